@@ -1,0 +1,1 @@
+"""Orchestrator, core runner, scenarios and benchmarks."""

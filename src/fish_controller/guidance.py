@@ -1,0 +1,182 @@
+"""Guidance and velocity correction (Section 3.2) with the adaptive current estimate (Eq 35).
+
+Per control step, from the (tail-beat averaged) pose and the reference sample:
+- the reference velocity through the water w = p_d' - v_f_hat (the current estimate is taken
+  out of the reference, Eq 25), and from it psi_d (Eq 17), u_d = |w| and
+  r_d = (w_x w_y' - w_y w_x') / u_d^2 (the corrected formula below Eq 19, NOTES.md);
+- the body-frame errors x_e, y_e (Eq 16) and psi_e = psi - psi_d (Eq 18);
+- the velocity correction (Eq 22) u_r = u_d cos psi_e - k_x x_e,
+  r_r = r_d - k_y u_d y_e - k_psi sin psi_e. The paper writes k_y = 1 [1/m^2]; the lateral
+  convergence rate of this law is about k_y u_d^2 / k_psi, so with the time-scaled references
+  (u_d ~ 0.08 m/s instead of the paper's ~1.2 m/s) k_y is scaled by (1.2/0.08)^2 to keep the
+  paper's rate (docs/design.md);
+- the current estimate (Eq 35) v_f_hat' = gamma (z1 + c1 z2) with z1 = p - p_d (Eq 24) and
+  z2 = z1' + c1 z1 (the sliding variable of Eq 27, z1' measured from the averaged pose),
+  projected onto |v_f_hat| <= v_f_max (Assumption 1) so it cannot wind up.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fish_controller.trajectories import RefSample
+from fish_plant.errors import FishConfigError, NonFiniteError
+from fish_plant.params import FishParams
+
+
+@dataclass(frozen=True)
+class GuidanceGains:
+    """Gains of Eq 22 and Eq 35 (paper values in Section 4 where the paper gives them)."""
+
+    k_x: float = 1.35  # 1/s, Eq 22 (Section 4)
+    k_psi: float = 3.2  # 1/s, Eq 22 (Section 4, "k_phi")
+    k_y: float = 225.0  # 1/m^2, Eq 22 has 1; scaled by (1.2 / 0.08)^2, see module docstring
+    c1: float = 1.25  # 1/s, Eq 27/35 (Section 4)
+    gamma: float = 0.85  # 1/s, Eq 35 (Section 4)
+    v_f_max: float = 0.1  # m/s, Assumption 1 bound: about the fish's cruise speed
+    u_max: float = 0.12  # m/s, surge reference limit: just below cruise at f_max (0.125 m/s)
+    r_max: float = 0.09  # rad/s, yaw-rate reference limit: 90 % of the tightest turn's rate
+    tau_beta: float = 3.0  # s, low-pass of the measured sideslip angle (if use_sideslip)
+    use_sideslip: bool = False  # feed back the measured sideslip (non-minimum phase: off)
+    sideslip_feedforward: bool = True  # add the steady-turn crab angle of the reference
+    adapt_current: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("k_x", "k_psi", "k_y", "c1", "gamma", "v_f_max", "u_max", "r_max"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
+                raise FishConfigError(f"guidance gain {name}={value!r} must be finite and >= 0")
+
+
+@dataclass(frozen=True)
+class GuidanceState:
+    """Current estimate v_f_hat (world, m/s) and the last z1 for its derivative."""
+
+    v_f_hat: np.ndarray  # (2,)
+    last_z1: np.ndarray | None = None
+    beta: float | None = None  # rad, low-passed sideslip angle
+
+
+@dataclass(frozen=True)
+class GuidanceOutput:
+    """Everything the velocity correction computed at one step."""
+
+    psi_d: float  # rad, Eq 17 (through the water)
+    u_d: float  # m/s
+    r_d: float  # rad/s
+    x_e: float  # m, Eq 16
+    y_e: float  # m, Eq 16
+    psi_e: float  # rad, Eq 18 (course minus psi_d), wrapped to (-pi, pi]
+    u_r: float  # m/s, Eq 22
+    r_r: float  # rad/s, Eq 22
+    z1: np.ndarray  # (2,) m, Eq 24 (position part)
+    v_f_hat: np.ndarray  # (2,) m/s
+
+
+def steady_turn_sway(params: FishParams, u: float, r: float) -> float:
+    """Sway speed v [m/s] of a steady turn at surge u and yaw rate r on the agent model.
+
+    In a steady turn the fin's side force Fy both makes the yaw torque (-c_t Fy balances the
+    yaw damping and the Munk moment) and pushes the fish sideways:
+      yaw:  0 = (m11 - m22) u v - (N_r + N_rr |r|) r - c_t Fy
+      sway: 0 = -m11 u r - (Y_v + Y_vv |v|) v + Fy
+    Eliminating Fy gives g(v) = b - c v - Y_vv |v| v = 0 with c = Y_v - (m11 - m22) u / c_t and
+    b = -m11 u r - (N_r + N_rr |r|) r / c_t; g is decreasing, its root has the sign of b.
+    """
+    p = params
+    c = p.y_v + p.n_v * 0.0 - (p.m11 - p.m22) * u / p.c_t
+    b = -p.m11 * u * r - (p.n_r + p.n_rr * abs(r)) * r / p.c_t
+    if c <= 0.0:
+        c = 1e-9
+    mag = (-c + math.sqrt(c * c + 4.0 * p.y_vv * abs(b))) / (2.0 * p.y_vv)
+    return math.copysign(mag, b)
+
+
+class Guidance:
+    """Velocity correction and current adaptation; ``step`` is one control period."""
+
+    def __init__(self, gains: GuidanceGains, params: FishParams | None = None) -> None:
+        self.gains = gains
+        self.params = params
+
+    def initial_state(self) -> GuidanceState:
+        return GuidanceState(v_f_hat=np.zeros(2))
+
+    def step(
+        self, state: GuidanceState, eta: np.ndarray, nu: np.ndarray, ref: RefSample, dt: float,
+        adapt: bool = True,
+    ) -> tuple[GuidanceState, GuidanceOutput]:
+        """One guidance step from the averaged pose eta = [x, y, psi], velocity nu = [u, v, r]
+        and the reference sample at this step's time."""
+        g = self.gains
+        eta = np.asarray(eta, dtype=float)
+        nu = np.asarray(nu, dtype=float)
+        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(nu))):
+            raise NonFiniteError(
+                f"guidance input not finite: eta={eta.tolist()}, nu={nu.tolist()}"
+            )
+        v_f_hat = state.v_f_hat
+        w = ref.dp - v_f_hat  # reference velocity through the water
+        w_dot = ref.ddp  # the current estimate is treated as slowly varying (Eq 33)
+        u_d = float(math.hypot(w[0], w[1]))
+        if u_d < 1e-6:
+            raise FishConfigError(
+                f"reference speed through the water {u_d:.3g} m/s at t={ref.t:.2f} s is ~0: "
+                "the fish cannot hold a heading without moving (Eq 17 undefined)"
+            )
+        psi_d = math.atan2(w[1], w[0])  # Eq 17
+        r_d = (w[0] * w_dot[1] - w[1] * w_dot[0]) / (u_d * u_d)  # corrected r_d below Eq 19
+        x, y, psi = float(eta[0]), float(eta[1]), float(eta[2])
+        # sideslip: the fin's side force makes the fish crab (v ~ 0.3 u in the tightest turn),
+        # so the errors are taken in the frame of the course chi = psi + beta, the direction
+        # the fish actually moves through the water (Eq 16-22 with psi -> chi).
+        u_m = float(nu[0])
+        beta_now = math.atan2(float(nu[1]), u_m) if u_m > 0.02 else 0.0
+        # low-passed (tau_beta): the sway answers the fin's side force in the wrong direction
+        # first (non-minimum phase), so only the slow crab angle is fed back
+        if state.beta is None or g.tau_beta <= 0.0:
+            beta = beta_now if g.tau_beta > 0.0 or state.beta is None else beta_now
+        else:
+            a = dt / (g.tau_beta + dt)
+            beta = state.beta + a * (beta_now - state.beta)
+        if not g.use_sideslip:
+            beta = 0.0
+        if g.sideslip_feedforward and self.params is not None:
+            # the crab angle the reference turn needs (model feedforward, no feedback delay)
+            beta += math.atan2(steady_turn_sway(self.params, u_d, r_d), u_d)
+        chi = psi + beta
+        ex, ey = x - ref.p[0], y - ref.p[1]
+        c, s = math.cos(chi), math.sin(chi)
+        x_e = c * ex + s * ey  # Eq 16
+        y_e = -s * ex + c * ey
+        psi_e = math.remainder(chi - psi_d, 2.0 * math.pi)  # Eq 18
+        speed_r = u_d * math.cos(psi_e) - g.k_x * x_e  # Eq 22, speed along the course
+        u_r = min(max(speed_r * math.cos(beta), 0.0), g.u_max)  # its surge component
+        # Eq 22: r_r = r_d - k_y u_d y_e - k_psi sin(psi_e). The lateral term is put inside the
+        # heading error, k_psi sin(psi_e + atan(k_y u_d y_e / k_psi)): identical to first order,
+        # but a large y_e then asks at most a 90-degree correction instead of an unbounded
+        # yaw rate (line-of-sight form, lookahead k_psi / (k_y u_d)).
+        los = math.atan(g.k_y * u_d * y_e / g.k_psi) if g.k_psi > 0.0 else 0.0
+        r_r = r_d - g.k_psi * math.sin(psi_e + los)
+        r_r = min(max(r_r, -g.r_max), g.r_max)
+        z1 = np.array([ex, ey])  # Eq 24
+        if state.last_z1 is None:
+            z1_dot = np.zeros(2)
+        else:
+            z1_dot = (z1 - state.last_z1) / dt
+        if g.adapt_current and adapt:
+            z2 = z1_dot + g.c1 * z1  # sliding variable of Eq 27, measured
+            v_new = v_f_hat + dt * g.gamma * (z1 + g.c1 * z2)  # Eq 35
+            norm = float(np.hypot(v_new[0], v_new[1]))
+            if norm > g.v_f_max:  # projection onto Assumption 1's bound
+                v_new = v_new * (g.v_f_max / norm)
+        else:
+            v_new = v_f_hat
+        out = GuidanceOutput(
+            psi_d=psi_d, u_d=u_d, r_d=r_d, x_e=x_e, y_e=y_e, psi_e=psi_e, u_r=u_r, r_r=r_r,
+            z1=z1, v_f_hat=v_new,
+        )
+        return GuidanceState(v_f_hat=v_new, last_z1=z1, beta=beta), out

@@ -1,0 +1,629 @@
+"""rosbag2 bags (metadata.yaml + one .mcap file) of the fish topics, without ROS.
+
+Writing and reading go through ``rosbags`` (ROS 2 Jazzy message definitions, CDR
+serialization), so a bag written here is a normal rosbag2/MCAP bag: schemas are named
+``geometry_msgs/msg/PoseStamped`` etc. with encoding ``ros2msg``, messages are ``cdr``.
+
+- :class:`BagRecorder` writes typed values (``write_pose`` ...) or CDR bytes received from DDS
+  (``write_raw``). Header stamps are the time since run start; the bag's log time is the same
+  instant in integer nanoseconds. Nothing non-finite is ever written.
+- :func:`read_bag` returns per-topic numpy columns (:class:`BagData`).
+- :func:`recover_bag` rewrites what a killed recorder left (no metadata.yaml, no MCAP summary)
+  into a complete bag.
+
+Loss on SIGKILL: rosbags' MCAP writer keeps its current chunk in memory until it exceeds 1 MiB
+(a fixed constant). :meth:`BagRecorder.flush` closes that chunk and pushes it to the OS, so a
+kill loses only what was written since the last flush; ``flush_interval_s`` does that
+automatically.
+
+Micro-benchmark of 30,000 writes: ``python -m fish_msgs_py.bag_benchmark``.
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from rosbags.interfaces import (
+    Connection,
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.store import Typestore
+
+from fish_msgs_py.convert import NS_PER_S, quaternion_to_yaw, yaw_to_quaternion
+from fish_msgs_py.topics import (
+    ALL_TOPICS,
+    CLOCK_MSG,
+    POSE_STAMPED,
+    TWIST_STAMPED,
+    VECTOR3_STAMPED,
+    WRENCH_STAMPED,
+    QosSpec,
+    TopicSpec,
+)
+from fish_plant.errors import NonFiniteError
+
+__all__ = [
+    "COLUMNS",
+    "BagData",
+    "BagMetadata",
+    "BagRecorder",
+    "read_bag",
+    "recover_bag",
+    "typestore",
+]
+
+#: Numpy columns :func:`read_bag` returns per message type; ``t`` = header stamp [s].
+COLUMNS: dict[str, tuple[str, ...]] = {
+    POSE_STAMPED: ("t", "x", "y", "psi"),
+    TWIST_STAMPED: ("t", "vx", "vy", "wz"),
+    WRENCH_STAMPED: ("t", "fx", "fy", "tz"),
+    VECTOR3_STAMPED: ("t", "x", "y", "z"),
+    CLOCK_MSG: ("t",),
+}
+
+#: rmw's "infinite" duration as rosbag2 writes it into offered_qos_profiles.
+_QOS_INFINITE = QosTime(sec=9223372036, nsec=854775807)
+#: rosbags' rosbag2 metadata version (9 = offered_qos_profiles as a list, as Jazzy writes).
+_BAG_VERSION = 9
+
+
+@cache
+def typestore() -> Typestore:
+    """The rosbags typestore with ROS 2 Jazzy definitions (Humble on rosbags without Jazzy)."""
+    store = getattr(Stores, "ROS2_JAZZY", None) or Stores.ROS2_HUMBLE
+    return get_typestore(store)
+
+
+def _qos_profile(qos: QosSpec) -> Qos:
+    """rosbags ``Qos`` (offered_qos_profiles entry of the bag metadata) of a :class:`QosSpec`."""
+    if qos.deadline_s is None:
+        deadline = _QOS_INFINITE
+    else:
+        sec, nsec = divmod(round(qos.deadline_s * 1e9), NS_PER_S)
+        deadline = QosTime(sec=sec, nsec=nsec)
+    return Qos(
+        history=QosHistory.KEEP_LAST,
+        depth=qos.depth,
+        reliability=(
+            QosReliability.RELIABLE
+            if qos.reliability == "reliable"
+            else QosReliability.BEST_EFFORT
+        ),
+        durability=QosDurability.VOLATILE,
+        deadline=deadline,
+        lifespan=_QOS_INFINITE,
+        liveliness=QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=_QOS_INFINITE,
+        avoid_ros_namespace_conventions=False,
+    )
+
+
+def _stamp_ns(spec: TopicSpec, t: float) -> int:
+    """Integer nanoseconds of stamp ``t`` [s] (``round(t * 1e9)``), checked finite and >= 0."""
+    if not math.isfinite(t):
+        msg = f"{spec.name}: header stamp t = {t!r} s is not finite; not written"
+        raise NonFiniteError(msg)
+    if t < 0.0:
+        msg = f"{spec.name}: header stamp t = {t!r} s must be >= 0 (time since run start)"
+        raise ValueError(msg)
+    return round(t * 1e9)
+
+
+def _refuse_non_finite(spec: TopicSpec, **fields: float) -> None:
+    """Raise NonFiniteError naming the first non-finite field of a message about to be written."""
+    for name, value in fields.items():
+        if not math.isfinite(value):
+            msg = f"{spec.name}: field {name} = {value!r} is not finite; not written"
+            raise NonFiniteError(msg)
+
+
+class BagRecorder:
+    """Writes the fish topics into a new rosbag2 bag (directory with metadata.yaml + .mcap).
+
+    One connection per topic of ``topics`` is created up front, with the topic's type and
+    offered QoS. Typed writers take the stamp ``t`` [s since run start]; the header carries
+    ``t`` and the spec's ``frame_id``, the bag log time is ``round(t * 1e9)`` ns. Every value is
+    checked finite first (:class:`~fish_plant.errors.NonFiniteError` names the field).
+
+    Use as a context manager; leaving the ``with`` block closes the bag also when an exception
+    is propagating, so the bag of a failed run stays readable.
+
+    Args:
+        path: bag directory to create; must not exist.
+        topics: topics to record (default: all of the contract).
+        flush_interval_s: if set, a write that comes at least this long (wall clock) after the
+            last flush flushes (see :meth:`flush`); bounds the loss on SIGKILL.
+
+    Raises:
+        FileExistsError: ``path`` exists.
+        ValueError: two specs share a name, or ``flush_interval_s`` is not > 0.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        topics: Iterable[TopicSpec] = ALL_TOPICS,
+        *,
+        flush_interval_s: float | None = None,
+    ) -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            raise FileExistsError(errno.EEXIST, "bag path exists, not overwriting", str(self.path))
+        if flush_interval_s is not None and not flush_interval_s > 0.0:
+            msg = f"flush_interval_s = {flush_interval_s!r} must be None or > 0 s"
+            raise ValueError(msg)
+        specs = tuple(topics)
+        names = [spec.name for spec in specs]
+        if len(set(names)) != len(names):
+            msg = f"topics hold a name twice: {names}"
+            raise ValueError(msg)
+
+        store = typestore()
+        self._store = store
+        self._flush_interval_s = flush_interval_s
+        self._last_flush = time.monotonic()
+        self._time = store.types["builtin_interfaces/msg/Time"]
+        self._header = store.types["std_msgs/msg/Header"]
+        self._vector3 = store.types["geometry_msgs/msg/Vector3"]
+        self._point = store.types["geometry_msgs/msg/Point"]
+        self._quaternion = store.types["geometry_msgs/msg/Quaternion"]
+        self._pose = store.types["geometry_msgs/msg/Pose"]
+        self._twist = store.types["geometry_msgs/msg/Twist"]
+        self._wrench = store.types["geometry_msgs/msg/Wrench"]
+        self._stamped = {msgtype: store.types[msgtype] for msgtype in COLUMNS}
+
+        self._writer: Writer | None = Writer(
+            self.path, version=_BAG_VERSION, storage_plugin=StoragePlugin.MCAP
+        )
+        self._writer.open()
+        self._topics: dict[str, tuple[TopicSpec, Connection]] = {}
+        try:
+            for spec in specs:
+                conn = self._writer.add_connection(
+                    spec.name,
+                    spec.msg_type,
+                    typestore=store,
+                    offered_qos_profiles=[_qos_profile(spec.qos)],
+                )
+                self._topics[spec.name] = (spec, conn)
+        except BaseException:
+            self._writer.abort()
+            self._writer = None
+            raise
+        self.message_count = 0
+
+    # --- context manager -------------------------------------------------------------------
+    def __enter__(self) -> BagRecorder:
+        """Return the (already open) recorder."""
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc_val: BaseException | None,
+        exc_tb: TracebackType | None,
+    ) -> None:
+        """Close the bag, also when an exception propagates (that exception wins)."""
+        if exc_type is None:
+            self.close()
+            return
+        try:
+            self.close()
+        except Exception:  # the propagating exception is the one to report
+            self._abort()
+
+    # --- typed writers ---------------------------------------------------------------------
+    def write_pose(self, spec: TopicSpec, t: float, x: float, y: float, psi: float) -> None:
+        """Write a PoseStamped: position (x, y, 0) [m], yaw ``psi`` [rad] as a quaternion."""
+        conn, frame = self._target(spec, POSE_STAMPED)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(psi)):
+            _refuse_non_finite(spec, x=x, y=y, psi=psi)
+        ns = _stamp_ns(spec, t)
+        qx, qy, qz, qw = yaw_to_quaternion(psi)
+        msg = self._stamped[POSE_STAMPED](
+            header=self._make_header(ns, frame),
+            pose=self._pose(
+                position=self._point(x=x, y=y, z=0.0),
+                orientation=self._quaternion(x=qx, y=qy, z=qz, w=qw),
+            ),
+        )
+        self._write(conn, ns, self._store.serialize_cdr(msg, POSE_STAMPED))
+
+    def write_twist(self, spec: TopicSpec, t: float, vx: float, vy: float, wz: float) -> None:
+        """Write a TwistStamped: linear (vx, vy, 0) [m/s], angular (0, 0, wz) [rad/s]."""
+        conn, frame = self._target(spec, TWIST_STAMPED)
+        if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
+            _refuse_non_finite(spec, vx=vx, vy=vy, wz=wz)
+        ns = _stamp_ns(spec, t)
+        msg = self._stamped[TWIST_STAMPED](
+            header=self._make_header(ns, frame),
+            twist=self._twist(
+                linear=self._vector3(x=vx, y=vy, z=0.0),
+                angular=self._vector3(x=0.0, y=0.0, z=wz),
+            ),
+        )
+        self._write(conn, ns, self._store.serialize_cdr(msg, TWIST_STAMPED))
+
+    def write_wrench(self, spec: TopicSpec, t: float, fx: float, fy: float, tz: float) -> None:
+        """Write a WrenchStamped: force (fx, fy, 0) [N], torque (0, 0, tz) [N m]."""
+        conn, frame = self._target(spec, WRENCH_STAMPED)
+        if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(tz)):
+            _refuse_non_finite(spec, fx=fx, fy=fy, tz=tz)
+        ns = _stamp_ns(spec, t)
+        msg = self._stamped[WRENCH_STAMPED](
+            header=self._make_header(ns, frame),
+            wrench=self._wrench(
+                force=self._vector3(x=fx, y=fy, z=0.0),
+                torque=self._vector3(x=0.0, y=0.0, z=tz),
+            ),
+        )
+        self._write(conn, ns, self._store.serialize_cdr(msg, WRENCH_STAMPED))
+
+    def write_vector3(self, spec: TopicSpec, t: float, x: float, y: float, z: float) -> None:
+        """Write a Vector3Stamped (x, y, z) in the spec's units (FIN: Hz, rad, rad)."""
+        conn, frame = self._target(spec, VECTOR3_STAMPED)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            _refuse_non_finite(spec, x=x, y=y, z=z)
+        ns = _stamp_ns(spec, t)
+        msg = self._stamped[VECTOR3_STAMPED](
+            header=self._make_header(ns, frame),
+            vector=self._vector3(x=x, y=y, z=z),
+        )
+        self._write(conn, ns, self._store.serialize_cdr(msg, VECTOR3_STAMPED))
+
+    def write_raw(self, topic_name: str, t_ns: int, cdr: bytes | bytearray | memoryview) -> None:
+        """Write CDR bytes as received from DDS (e.g. an rclpy ``raw=True`` subscription).
+
+        The bytes are stored as they are (no re-encoding); the log time is ``t_ns``
+        [ns since run start], normally the message's header stamp. The bytes are deserialized
+        first (about 6 us) and refused if they do not decode as the topic's type or hold a
+        non-finite float: no NaN reaches a bag.
+
+        Raises:
+            KeyError: ``topic_name`` is not recorded by this bag.
+            ValueError: ``t_ns`` is not an int >= 0, or the bytes do not decode.
+            NonFiniteError: a float in the message is NaN or inf.
+        """
+        spec, conn = self._lookup(topic_name)
+        if isinstance(t_ns, bool) or not isinstance(t_ns, (int, np.integer)) or t_ns < 0:
+            msg = f"{topic_name}: log time t_ns = {t_ns!r} must be an integer >= 0 ns"
+            raise ValueError(msg)
+        _check_cdr(self._store, spec, cdr)
+        self._write(conn, int(t_ns), cdr)
+
+    # --- flushing and closing --------------------------------------------------------------
+    def flush(self) -> bool:
+        """Close rosbags' pending MCAP chunk and hand everything written so far to the OS.
+
+        After a flush, a SIGKILL loses nothing written before it: the .mcap is then a valid
+        MCAP prefix (no summary, no metadata.yaml) that :func:`recover_bag` rewrites into a
+        complete bag. Costs one chunk record plus message indexes (~100 bytes per topic).
+
+        Returns:
+            True if a chunk was closed; False if nothing was pending.
+
+        Raises:
+            RuntimeError: the bag is closed, or the installed rosbags' MCAP writer lacks
+                the ``close_chunk`` internals this relies on.
+        """
+        storage = self._storage()
+        self._last_flush = time.monotonic()
+        if not storage.chunk.msgs:  # only schema/channel records or nothing: keep them pending
+            storage.bio.flush()
+            return False
+        storage.close_chunk()
+        storage.bio.flush()
+        return True
+
+    def close(self) -> None:
+        """Finish the bag: last chunk, MCAP summary and footer, metadata.yaml. Idempotent."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            writer.close()
+
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` has run."""
+        return self._writer is None
+
+    @property
+    def mcap_path(self) -> Path:
+        """Path of the .mcap file inside the bag directory."""
+        return self.path / f"{self.path.name}.mcap"
+
+    # --- internals -------------------------------------------------------------------------
+    def _abort(self) -> None:
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            writer.abort()
+
+    def _lookup(self, topic_name: str) -> tuple[TopicSpec, Connection]:
+        try:
+            return self._topics[topic_name]
+        except KeyError:
+            msg = f"topic {topic_name!r} is not recorded by this bag; it has: {list(self._topics)}"
+            raise KeyError(msg) from None
+
+    def _target(self, spec: TopicSpec, msgtype: str) -> tuple[Connection, str]:
+        known, conn = self._lookup(spec.name)
+        if known.msg_type != msgtype:
+            msg = f"{spec.name} carries {known.msg_type}, not {msgtype}"
+            raise TypeError(msg)
+        return conn, known.frame_id
+
+    def _make_header(self, ns: int, frame_id: str) -> Any:
+        sec, nanosec = divmod(ns, NS_PER_S)
+        return self._header(stamp=self._time(sec=sec, nanosec=nanosec), frame_id=frame_id)
+
+    def _write(self, conn: Connection, ns: int, data: bytes | bytearray | memoryview) -> None:
+        if self._writer is None:
+            msg = f"bag {self.path} is closed"
+            raise RuntimeError(msg)
+        self._writer.write(conn, ns, data)
+        self.message_count += 1
+        if (
+            self._flush_interval_s is not None
+            and time.monotonic() - self._last_flush >= self._flush_interval_s
+        ):
+            self.flush()
+
+    def _storage(self) -> Any:
+        if self._writer is None:
+            msg = f"bag {self.path} is closed"
+            raise RuntimeError(msg)
+        storage = self._writer.storage
+        if not all(hasattr(storage, a) for a in ("close_chunk", "chunk", "bio")):
+            msg = "this rosbags version's MCAP writer has no close_chunk(); flush unsupported"
+            raise RuntimeError(msg)
+        return storage
+
+
+# --- reading ---------------------------------------------------------------------------------
+def _floats(msg: Any, msgtype: str) -> tuple[float, ...]:
+    """Data columns (all but t) of one deserialized message, in COLUMNS order."""
+    if msgtype == POSE_STAMPED:
+        p, q = msg.pose.position, msg.pose.orientation
+        return (p.x, p.y, quaternion_to_yaw(q.x, q.y, q.z, q.w))
+    if msgtype == TWIST_STAMPED:
+        lin, ang = msg.twist.linear, msg.twist.angular
+        return (lin.x, lin.y, ang.z)
+    if msgtype == WRENCH_STAMPED:
+        f, tq = msg.wrench.force, msg.wrench.torque
+        return (f.x, f.y, tq.z)
+    if msgtype == VECTOR3_STAMPED:
+        v = msg.vector
+        return (v.x, v.y, v.z)
+    return ()
+
+
+def _all_floats(msg: Any, msgtype: str) -> tuple[tuple[str, float], ...]:
+    """Every float field of a known stamped message, with its dotted name (for checks)."""
+    if msgtype == POSE_STAMPED:
+        p, q = msg.pose.position, msg.pose.orientation
+        return (
+            ("pose.position.x", p.x), ("pose.position.y", p.y), ("pose.position.z", p.z),
+            ("pose.orientation.x", q.x), ("pose.orientation.y", q.y),
+            ("pose.orientation.z", q.z), ("pose.orientation.w", q.w),
+        )  # fmt: skip
+    if msgtype in (TWIST_STAMPED, WRENCH_STAMPED):
+        part, a, b = (
+            ("twist", "linear", "angular")
+            if msgtype == TWIST_STAMPED
+            else ("wrench", "force", "torque")
+        )
+        inner = getattr(msg, part)
+        va, vb = getattr(inner, a), getattr(inner, b)
+        return tuple(
+            (f"{part}.{sub}.{axis}", getattr(vec, axis))
+            for sub, vec in ((a, va), (b, vb))
+            for axis in "xyz"
+        )
+    if msgtype == VECTOR3_STAMPED:
+        return tuple((f"vector.{axis}", getattr(msg.vector, axis)) for axis in "xyz")
+    return ()
+
+
+def _check_cdr(store: Typestore, spec: TopicSpec, cdr: bytes | bytearray | memoryview) -> None:
+    """Deserialize ``cdr`` as ``spec.msg_type`` and refuse non-finite floats."""
+    try:
+        msg = store.deserialize_cdr(cdr, spec.msg_type)
+    except Exception as exc:  # rosbags SerdeError and friends
+        text = f"{spec.name}: bytes do not decode as {spec.msg_type}: {exc}"
+        raise ValueError(text) from exc
+    for name, value in _all_floats(msg, spec.msg_type):
+        if not math.isfinite(value):
+            text = f"{spec.name}: field {name} = {value!r} is not finite; not written"
+            raise NonFiniteError(text)
+
+
+@dataclass(frozen=True)
+class BagMetadata:
+    """Summary of a bag.
+
+    Attributes:
+        duration_s: time between the first and the last log time [s].
+        start_s: first log time [s since run start].
+        message_count: messages in the bag (all topics, also skipped ones).
+        topic_counts: messages per topic.
+        topic_types: message type per topic.
+    """
+
+    duration_s: float
+    start_s: float
+    message_count: int
+    topic_counts: dict[str, int]
+    topic_types: dict[str, str]
+
+
+@dataclass(frozen=True)
+class BagData:
+    """Contents of a bag as numpy columns.
+
+    Attributes:
+        path: the bag directory.
+        topics: ``topic -> column -> float64 array`` with the columns of :data:`COLUMNS`
+            (``t`` = header stamp [s], or the clock time for /clock); topics without messages
+            in the bag are absent.
+        metadata: :class:`BagMetadata`.
+        skipped: one warning line per topic that was not converted (unknown message type).
+    """
+
+    path: Path
+    topics: dict[str, dict[str, np.ndarray]]
+    metadata: BagMetadata
+    skipped: tuple[str, ...] = field(default=())
+
+    def has(self, topic: str) -> bool:
+        """True if the bag holds converted messages of ``topic``."""
+        return topic in self.topics
+
+    def __getitem__(self, topic: str) -> dict[str, np.ndarray]:
+        """Columns of ``topic`` (KeyError naming the topics present if absent)."""
+        try:
+            return self.topics[topic]
+        except KeyError:
+            msg = f"bag {self.path} has no topic {topic!r}; it has: {sorted(self.topics)}"
+            raise KeyError(msg) from None
+
+
+def read_bag(path: str | Path) -> BagData:
+    """Read a rosbag2 bag (directory) into per-topic numpy columns.
+
+    Topics of the types in :data:`COLUMNS` are converted; other types are listed in
+    ``skipped``. Messages keep the order of the bag (log time).
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: the bag cannot be opened (e.g. metadata.yaml missing after a kill; use
+            :func:`recover_bag`).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(errno.ENOENT, "no such bag", str(path))
+    store = typestore()
+    rows: dict[str, list[tuple[float, ...]]] = {}
+    skipped: list[str] = []
+    try:
+        reader_cm = Reader(path)
+        reader_cm.open()
+    except Exception as exc:
+        msg = f"cannot open bag {path}: {exc} (a killed recording needs recover_bag first)"
+        raise ValueError(msg) from exc
+    try:
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        wanted: list[Connection] = []
+        for conn in reader_cm.connections:
+            counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
+            types[conn.topic] = conn.msgtype
+            if conn.msgtype in COLUMNS:
+                wanted.append(conn)
+            else:
+                skipped.append(
+                    f"{conn.topic}: message type {conn.msgtype} has no column layout; skipped"
+                )
+        deserialize: Callable[[bytes | memoryview, str], Any] = store.deserialize_cdr
+        for conn, _log_ns, raw in reader_cm.messages(connections=wanted):
+            msg = deserialize(raw, conn.msgtype)
+            stamp = msg.clock if conn.msgtype == CLOCK_MSG else msg.header.stamp
+            t = (stamp.sec * NS_PER_S + stamp.nanosec) / 1e9
+            rows.setdefault(conn.topic, []).append((t, *_floats(msg, conn.msgtype)))
+        metadata = BagMetadata(
+            # rosbags reports end - start + 1 ns; the bag's own duration is last - first
+            duration_s=(reader_cm.duration - 1) / 1e9 if reader_cm.message_count else 0.0,
+            start_s=reader_cm.start_time / 1e9 if reader_cm.message_count else 0.0,
+            message_count=reader_cm.message_count,
+            topic_counts=counts,
+            topic_types=types,
+        )
+    finally:
+        reader_cm.close()
+
+    topics: dict[str, dict[str, np.ndarray]] = {}
+    for topic, topic_rows in rows.items():
+        names = COLUMNS[types[topic]]
+        table = np.array(topic_rows, dtype=np.float64).reshape(len(topic_rows), len(names))
+        topics[topic] = {name: table[:, i].copy() for i, name in enumerate(names)}
+    return BagData(path=path, topics=topics, metadata=metadata, skipped=tuple(skipped))
+
+
+def _channel_qos(metadata: dict[str, str]) -> list[Qos]:
+    """offered_qos_profiles stored in an MCAP channel's metadata (empty if unreadable)."""
+    from rosbags.rosbag2.metadata import parse_qos
+
+    try:
+        return parse_qos(metadata.get("offered_qos_profiles", ""))
+    except Exception:  # QoS metadata is informative only
+        return []
+
+
+def recover_bag(src: str | Path, dst: str | Path) -> int:
+    """Rewrite the readable part of a killed recording ``src`` into a complete bag ``dst``.
+
+    A recorder killed by SIGKILL leaves a .mcap without summary and no metadata.yaml, which
+    neither rosbags nor mcap's indexed readers open. This reads it front to back with mcap's
+    NonSeekingReader, stops at the first incomplete record and writes every complete message
+    (same topics, types, QoS metadata, log times and bytes) into ``dst``.
+
+    Returns:
+        number of messages recovered.
+
+    Raises:
+        FileNotFoundError: ``src`` holds no .mcap file.
+        FileExistsError: ``dst`` exists.
+    """
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+
+    src, dst = Path(src), Path(dst)
+    mcaps = sorted(src.glob("*.mcap")) if src.is_dir() else [src]
+    if not mcaps or not mcaps[0].is_file():
+        raise FileNotFoundError(errno.ENOENT, "no .mcap file in bag", str(src))
+    if dst.exists():
+        raise FileExistsError(errno.EEXIST, "bag path exists, not overwriting", str(dst))
+    store = typestore()
+    count = 0
+    writer = Writer(dst, version=_BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    try:
+        conns: dict[int, Connection] = {}
+        with mcaps[0].open("rb") as stream:
+            try:
+                for schema, channel, message in NonSeekingReader(stream).iter_messages(
+                    log_time_order=False
+                ):
+                    if schema is None or schema.name not in store.types:
+                        continue  # not a ROS 2 type rosbags knows: the fish never records one
+                    conn = conns.get(channel.id)
+                    if conn is None:
+                        conn = writer.add_connection(
+                            channel.topic,
+                            schema.name,
+                            typestore=store,
+                            serialization_format=channel.message_encoding,
+                            offered_qos_profiles=_channel_qos(channel.metadata),
+                        )
+                        conns[channel.id] = conn
+                    writer.write(conn, message.log_time, message.data)
+                    count += 1
+            except (McapError, EOFError, ValueError, OSError):
+                pass  # the killed tail: everything before it is kept
+    finally:
+        writer.close()
+    return count

@@ -1,0 +1,222 @@
+"""The topic contract: names, message types, frames, QoS, content and units of every topic.
+
+Defined once here and imported by both ends of every topic (publisher node, subscriber node,
+bag recorder, bag reader, plots). Plain data only: no rclpy import; a ``*_node.py`` module turns
+a :class:`QosSpec` into an ``rclpy.qos.QoSProfile``.
+
+Conventions shared by all topics:
+
+- Every header stamp is the time since the start of the run (simulated time), not wall time.
+- All messages of one control step carry the same stamp, so consumers join on stamps.
+- All topics are reliable, volatile, keep-last depth 10, also the sensor-style state topics:
+  a lockstep simulation must not drop a sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+#: Inertial frame: x, y span the horizontal plane; yaw psi is the rotation about its z axis.
+WORLD = "world"
+#: Body frame at the fish's centre, x forward (surge u), y sideways (sway v).
+BASE_LINK = "base_link"
+#: Caudal-fin frame: the fin command is expressed there.
+CAUDAL_FIN = "caudal_fin"
+
+#: Message type names (ROS 2 interface names, as used by rosbag2 and rosidl).
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
+VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
+CLOCK_MSG = "rosgraph_msgs/msg/Clock"
+
+Reliability = Literal["reliable", "best_effort"]
+Durability = Literal["volatile"]
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """QoS of a topic as plain data (turned into an rclpy ``QoSProfile`` by the nodes).
+
+    Attributes:
+        reliability: ``"reliable"`` or ``"best_effort"``.
+        durability: only ``"volatile"`` is used in this project.
+        depth: keep-last history depth, >= 1.
+        deadline_s: expected maximum period between messages [s], or ``None`` for no deadline.
+    """
+
+    reliability: Reliability = "reliable"
+    durability: Durability = "volatile"
+    depth: int = 10
+    deadline_s: float | None = None
+
+    def __post_init__(self) -> None:
+        """Reject values no ROS QoS profile can hold."""
+        if self.reliability not in ("reliable", "best_effort"):
+            msg = f"reliability {self.reliability!r} must be 'reliable' or 'best_effort'"
+            raise ValueError(msg)
+        if self.durability != "volatile":
+            msg = f"durability {self.durability!r} must be 'volatile'"
+            raise ValueError(msg)
+        if isinstance(self.depth, bool) or not isinstance(self.depth, int) or self.depth < 1:
+            msg = f"depth {self.depth!r} must be an integer >= 1"
+            raise ValueError(msg)
+        if self.deadline_s is not None and not (0.0 < self.deadline_s < float("inf")):
+            msg = f"deadline_s {self.deadline_s!r} must be None or a finite value > 0 s"
+            raise ValueError(msg)
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One topic of the contract.
+
+    Attributes:
+        name: absolute topic name, e.g. ``/fish/state/pose``.
+        msg_type: ROS 2 interface name, e.g. ``geometry_msgs/msg/PoseStamped``.
+        frame_id: ``header.frame_id`` every message on the topic carries (``""`` if no header).
+        qos: QoS offered by the publisher and requested by the subscribers.
+        content: which message fields carry which quantity.
+        units: units of those quantities.
+    """
+
+    name: str
+    msg_type: str
+    frame_id: str
+    qos: QosSpec
+    content: str
+    units: str
+
+    def __post_init__(self) -> None:
+        """Reject names that are not absolute ROS topic names."""
+        if not self.name.startswith("/") or self.name.endswith("/") or " " in self.name:
+            msg = f"topic name {self.name!r} must be absolute, without trailing '/' or spaces"
+            raise ValueError(msg)
+        if self.msg_type.count("/") != 2:
+            msg = f"msg_type {self.msg_type!r} must look like 'pkg/msg/Type'"
+            raise ValueError(msg)
+
+
+#: QoS of every topic of the fish graph: reliable, volatile, keep last 10.
+DEFAULT_QOS = QosSpec(reliability="reliable", durability="volatile", depth=10, deadline_s=None)
+
+POSE = TopicSpec(
+    name="/fish/state/pose",
+    msg_type=POSE_STAMPED,
+    frame_id=WORLD,
+    qos=DEFAULT_QOS,
+    content="position.x = x, position.y = y, orientation = yaw psi as a quaternion about z",
+    units="m, m, rad",
+)
+TWIST = TopicSpec(
+    name="/fish/state/twist",
+    msg_type=TWIST_STAMPED,
+    frame_id=BASE_LINK,
+    qos=DEFAULT_QOS,
+    content="linear.x = u (surge), linear.y = v (sway), angular.z = r (yaw rate); "
+    "velocity through the water",
+    units="m/s, m/s, rad/s",
+)
+REF_POSE = TopicSpec(
+    name="/fish/reference/pose",
+    msg_type=POSE_STAMPED,
+    frame_id=WORLD,
+    qos=DEFAULT_QOS,
+    content="position.x = x_d, position.y = y_d, orientation = psi_d as a quaternion about z",
+    units="m, m, rad",
+)
+REF_TWIST = TopicSpec(
+    name="/fish/reference/twist",
+    msg_type=TWIST_STAMPED,
+    frame_id=BASE_LINK,
+    qos=DEFAULT_QOS,
+    content="linear.x = u_r (reference surge), angular.z = r_r (reference yaw rate)",
+    units="m/s, rad/s",
+)
+WRENCH = TopicSpec(
+    name="/fish/control/wrench",
+    msg_type=WRENCH_STAMPED,
+    frame_id=BASE_LINK,
+    qos=DEFAULT_QOS,
+    content="virtual control tau: force.x = tau_u, force.y = tau_v, torque.z = tau_r",
+    units="N, N, N m",
+)
+FIN = TopicSpec(
+    name="/fish/fin/command",
+    msg_type=VECTOR3_STAMPED,
+    frame_id=CAUDAL_FIN,
+    qos=DEFAULT_QOS,
+    content="vector.x = frequency f, vector.y = bias delta0, vector.z = amplitude deltaA",
+    units="Hz, rad, rad",
+)
+DIST_HAT = TopicSpec(
+    name="/fish/observer/disturbance",
+    msg_type=WRENCH_STAMPED,
+    frame_id=BASE_LINK,
+    qos=DEFAULT_QOS,
+    content="disturbance estimate d_hat: force.x, force.y, torque.z",
+    units="N, N, N m",
+)
+CURRENT_HAT = TopicSpec(
+    name="/fish/observer/current",
+    msg_type=TWIST_STAMPED,
+    frame_id=WORLD,
+    qos=DEFAULT_QOS,
+    content="water-current estimate: linear.x, linear.y",
+    units="m/s, m/s",
+)
+DIST_TRUE = TopicSpec(
+    name="/fish/truth/disturbance",
+    msg_type=WRENCH_STAMPED,
+    frame_id=BASE_LINK,
+    qos=DEFAULT_QOS,
+    content="injected disturbance d: force.x, force.y, torque.z",
+    units="N, N, N m",
+)
+CURRENT_TRUE = TopicSpec(
+    name="/fish/truth/current",
+    msg_type=TWIST_STAMPED,
+    frame_id=WORLD,
+    qos=DEFAULT_QOS,
+    content="injected water current: linear.x, linear.y",
+    units="m/s, m/s",
+)
+#: Simulated time. Not in ALL_TOPICS. Published reliable: a reliable publisher also matches
+#: rclpy's own best-effort /clock subscription.
+CLOCK = TopicSpec(
+    name="/clock",
+    msg_type=CLOCK_MSG,
+    frame_id="",
+    qos=DEFAULT_QOS,
+    content="clock = time since run start (no header)",
+    units="s",
+)
+
+#: Every topic of the fish graph, in contract order (CLOCK excluded).
+ALL_TOPICS: tuple[TopicSpec, ...] = (
+    POSE,
+    TWIST,
+    REF_POSE,
+    REF_TWIST,
+    WRENCH,
+    FIN,
+    DIST_HAT,
+    CURRENT_HAT,
+    DIST_TRUE,
+    CURRENT_TRUE,
+)
+
+_BY_NAME: dict[str, TopicSpec] = {spec.name: spec for spec in (*ALL_TOPICS, CLOCK)}
+
+
+def topic_by_name(name: str) -> TopicSpec:
+    """Return the spec of topic ``name`` (any of ALL_TOPICS or CLOCK).
+
+    Raises:
+        KeyError: ``name`` is not part of the contract; the message lists the known names.
+    """
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        msg = f"unknown topic {name!r}; known topics: {', '.join(_BY_NAME)}"
+        raise KeyError(msg) from None

@@ -1,0 +1,174 @@
+"""Exact plant: 3-DOF surge-sway-yaw fish driven by the un-averaged caudal fin (Eq 1, 2, 36-43).
+
+State x = [x, y, psi, u, v, r, phi]:
+  x, y [m], psi [rad]  pose in the world frame (ENU), Eq 1;
+  u, v [m/s], r [rad/s] velocity of the body through the water, body frame (x fwd, y left);
+  phi [rad]            phase of the tail beat, phi' = 2 pi f, continuous across commands.
+
+Dynamics (Fossen's 3-DOF manoeuvring model, the structure of Eq 2), with
+M = diag(m11, m22, m33) (rigid body plus added mass), centre of gravity at the origin:
+  m11 u' =  m22 v r - (X_u + X_uu |u|) u             + Fx_fin + d_x
+  m22 v' = -m11 u r - (Y_v + Y_vv |v|) v - Y_r r     + Fy_fin + d_y
+  m33 r' = (m11 - m22) u v - N_v v - (N_r + N_rr |r|) r + Tz_fin + d_psi
+where the fin wrench is Eq 43 at the instantaneous tail angle (not averaged). The ocean
+current v_f (world frame) enters the kinematics as in Eq 25:
+  x' = u cos psi - v sin psi + v_fx,  y' = u sin psi + v cos psi + v_fy,  psi' = r.
+This relative-velocity form is exact for an irrotational current and a neutrally buoyant body
+(Fossen 2011, Sec. 10.3): an accelerating uniform current then moves the fish with it.
+
+The fin servo follows its command through rate limits (f_slew [Hz/s], bias_slew [rad/s])
+applied once per integrator sub-step. Integration: classical RK4 on ``plant_dt`` sub-steps,
+cross-checked against scipy's solve_ivp in tests/unit/test_plant.py.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fish_plant.errors import FishConfigError, NonFiniteError
+from fish_plant.params import FishParams
+
+TWO_PI = 2.0 * math.pi
+STATE_SIZE = 7
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """Immutable state of the exact plant at time t [s]."""
+
+    t: float
+    x: np.ndarray  # (7,) [x, y, psi, u, v, r, phi]
+    freq: float  # Hz, frequency the fin servo is at now
+    bias: float  # rad, bias the fin servo is at now
+
+    @property
+    def eta(self) -> np.ndarray:
+        """Pose [x, y, psi] (Eq 1)."""
+        return self.x[0:3].copy()
+
+    @property
+    def nu(self) -> np.ndarray:
+        """Velocity through the water [u, v, r] in the body frame."""
+        return self.x[3:6].copy()
+
+
+class ExactPlant:
+    """The referee: exact fish model, un-averaged Lighthill fin, current in the kinematics."""
+
+    def __init__(self, params: FishParams) -> None:
+        self.params = params
+        p = params
+        # constants of the right-hand side, unpacked once for speed
+        self._k = (
+            p.m11, p.m22, p.m33, p.x_u, p.x_uu, p.y_v, p.y_vv, p.y_r, p.n_v, p.n_r, p.n_rr,
+            p.fin_gain, p.c_t, p.tail_length, p.delta_a,
+        )
+
+    # --- initial state ----------------------------------------------------------------
+    def initial_state(
+        self, eta0: np.ndarray, nu0: np.ndarray, t0: float = 0.0, phi0: float = 0.0,
+        freq0: float = 0.0, bias0: float = 0.0,
+    ) -> PlantState:
+        """A state at rest in the fin (frequency freq0, bias bias0) with pose and velocity."""
+        eta0 = np.asarray(eta0, dtype=float).reshape(3)
+        nu0 = np.asarray(nu0, dtype=float).reshape(3)
+        x = np.concatenate([eta0, nu0, [phi0]])
+        if not np.all(np.isfinite(x)):
+            raise NonFiniteError(f"initial plant state has a non-finite value: {x.tolist()}")
+        self._check_command(freq0, bias0)
+        return PlantState(t=float(t0), x=x, freq=float(freq0), bias=float(bias0))
+
+    # --- right-hand side --------------------------------------------------------------
+    def rhs(
+        self, x: np.ndarray | list[float], freq: float, bias: float,
+        d: tuple[float, float, float] | np.ndarray, current: tuple[float, float] | np.ndarray,
+    ) -> list[float]:
+        """Time derivative of the state for a fin held at (freq, bias) (Eq 1, 2, 25, 43)."""
+        (m11, m22, m33, x_u, x_uu, y_v, y_vv, y_r, n_v, n_r, n_rr, g, c_t, L, d_a) = self._k
+        _, _, psi, u, v, r, phi = x
+        w = TWO_PI * freq
+        s_phi = math.sin(phi)
+        delta = bias + d_a * s_phi  # Eq 36
+        dd = -d_a * w * w * s_phi  # delta'' for constant w
+        sd = math.sin(delta)
+        cd = math.cos(delta)
+        fx = -0.5 * g * dd * sd  # Eq 43
+        fy = 0.5 * g * dd * cd
+        tz = -0.5 * g * c_t * dd * cd - g * L / 3.0 * dd
+        cp = math.cos(psi)
+        sp = math.sin(psi)
+        return [
+            u * cp - v * sp + current[0],
+            u * sp + v * cp + current[1],
+            r,
+            (m22 * v * r - (x_u + x_uu * abs(u)) * u + fx + d[0]) / m11,
+            (-m11 * u * r - (y_v + y_vv * abs(v)) * v - y_r * r + fy + d[1]) / m22,
+            ((m11 - m22) * u * v - n_v * v - (n_r + n_rr * abs(r)) * r + tz + d[2]) / m33,
+            w,
+        ]
+
+    # --- one control step -------------------------------------------------------------
+    def step(
+        self, state: PlantState, fin_cmd: tuple[float, float], d_body: np.ndarray,
+        current_world: np.ndarray, dt: float,
+    ) -> PlantState:
+        """Advance by dt [s] with the fin command (freq [Hz], bias [rad]) held (zero-order hold).
+
+        The disturbance wrench d_body (3,) [N, N, N m] and current (2,) [m/s] are held over the
+        step, as the disturbance injector publishes them once per control step.
+        """
+        p = self.params
+        freq_cmd, bias_cmd = float(fin_cmd[0]), float(fin_cmd[1])
+        if not (math.isfinite(freq_cmd) and math.isfinite(bias_cmd)):
+            raise NonFiniteError(f"fin command freq={freq_cmd} Hz, bias={bias_cmd} rad is not finite")
+        # the servo saturates: a command beyond the limits is clipped, never applied
+        freq_cmd = min(max(freq_cmd, p.f_min), p.f_max)
+        bias_cmd = min(max(bias_cmd, -p.bias_max), p.bias_max)
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise FishConfigError(f"plant step dt={dt} s must be > 0")
+        d = (float(d_body[0]), float(d_body[1]), float(d_body[2]))
+        cur = (float(current_world[0]), float(current_world[1]))
+        if not all(math.isfinite(q) for q in d + cur):
+            raise NonFiniteError(f"disturbance {d} or current {cur} is not finite")
+        n_sub = max(1, math.ceil(dt / p.plant_dt - 1e-9))
+        h = dt / n_sub
+        x = state.x.tolist()
+        freq, bias = state.freq, state.bias
+        df_max = p.f_slew * h
+        db_max = p.bias_slew * h
+        rhs = self.rhs
+        for _ in range(n_sub):
+            freq += min(max(freq_cmd - freq, -df_max), df_max)
+            bias += min(max(bias_cmd - bias, -db_max), db_max)
+            k1 = rhs(x, freq, bias, d, cur)
+            x2 = [a + 0.5 * h * b for a, b in zip(x, k1)]
+            k2 = rhs(x2, freq, bias, d, cur)
+            x3 = [a + 0.5 * h * b for a, b in zip(x, k2)]
+            k3 = rhs(x3, freq, bias, d, cur)
+            x4 = [a + h * b for a, b in zip(x, k3)]
+            k4 = rhs(x4, freq, bias, d, cur)
+            x = [
+                a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)
+            ]
+        x[6] = math.fmod(x[6], TWO_PI)  # keep the phase bounded; sin/cos are unchanged
+        out = np.array(x)
+        if not np.all(np.isfinite(out)):
+            raise NonFiniteError(
+                f"plant state became non-finite at t={state.t + dt:.3f} s: {out.tolist()}"
+            )
+        return PlantState(t=state.t + dt, x=out, freq=freq, bias=bias)
+
+    def _check_command(self, freq: float, bias: float) -> None:
+        p = self.params
+        if not (math.isfinite(freq) and math.isfinite(bias)):
+            raise NonFiniteError(f"fin command freq={freq} Hz, bias={bias} rad is not finite")
+        if freq < p.f_min - 1e-9 or freq > p.f_max + 1e-9:
+            raise FishConfigError(
+                f"fin frequency {freq} Hz outside [{p.f_min}, {p.f_max}] Hz (fin limits)"
+            )
+        if abs(bias) > p.bias_max + 1e-9:
+            raise FishConfigError(f"fin bias {bias} rad outside +-{p.bias_max} rad (fin limits)")

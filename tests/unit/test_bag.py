@@ -1,0 +1,396 @@
+"""rosbag2/MCAP recording and reading of the fish topics (fish_msgs_py.bag), through tmp_path."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from fish_msgs_py import topics as tp
+from fish_msgs_py.bag import COLUMNS, BagRecorder, read_bag, recover_bag, typestore
+from fish_msgs_py.convert import yaw_to_quaternion
+from fish_plant.errors import NonFiniteError
+
+pytestmark = pytest.mark.unit
+
+N_STEPS = 50
+
+
+def _writer_for(bag: BagRecorder, spec: tp.TopicSpec):
+    return {
+        tp.POSE_STAMPED: bag.write_pose,
+        tp.TWIST_STAMPED: bag.write_twist,
+        tp.WRENCH_STAMPED: bag.write_wrench,
+        tp.VECTOR3_STAMPED: bag.write_vector3,
+    }[spec.msg_type]
+
+
+def _record_all(path: Path, n_steps: int = N_STEPS, seed: int = 1) -> dict[str, np.ndarray]:
+    """Write n_steps control steps of every topic with random values; return what was written."""
+    rng = np.random.default_rng(seed)
+    written: dict[str, np.ndarray] = {}
+    with BagRecorder(path) as bag:
+        for spec in tp.ALL_TOPICS:
+            written[spec.name] = rng.uniform(-5.0, 5.0, size=(n_steps, 3))
+            if spec.msg_type == tp.POSE_STAMPED:
+                written[spec.name][:, 2] = rng.uniform(-math.pi, math.pi, n_steps)
+        for k in range(n_steps):
+            for spec in tp.ALL_TOPICS:
+                _writer_for(bag, spec)(spec, k / 100, *map(float, written[spec.name][k]))
+    return written
+
+
+def _msg(msgtype: str, sec: int, nanosec: int, frame_id: str, *values: float) -> object:
+    """A typestore message of one of the stamped types (independent of BagRecorder)."""
+    types = typestore().types
+    vec = types["geometry_msgs/msg/Vector3"]
+    header = types["std_msgs/msg/Header"](
+        stamp=types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), frame_id=frame_id
+    )
+    a, b, c = values
+    if msgtype == tp.POSE_STAMPED:
+        qx, qy, qz, qw = yaw_to_quaternion(c)
+        body = types["geometry_msgs/msg/Pose"](
+            position=types["geometry_msgs/msg/Point"](x=a, y=b, z=0.0),
+            orientation=types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
+        )
+        return types[msgtype](header=header, pose=body)
+    if msgtype == tp.TWIST_STAMPED:
+        body = types["geometry_msgs/msg/Twist"](
+            linear=vec(x=a, y=b, z=0.0), angular=vec(x=0.0, y=0.0, z=c)
+        )
+        return types[msgtype](header=header, twist=body)
+    if msgtype == tp.WRENCH_STAMPED:
+        body = types["geometry_msgs/msg/Wrench"](
+            force=vec(x=a, y=b, z=0.0), torque=vec(x=0.0, y=0.0, z=c)
+        )
+        return types[msgtype](header=header, wrench=body)
+    return types[msgtype](header=header, vector=vec(x=a, y=b, z=c))
+
+
+def _cdr(msgtype: str, *args: object) -> bytes:
+    return bytes(typestore().serialize_cdr(_msg(msgtype, *args), msgtype))  # type: ignore[arg-type]
+
+
+# --- round trip ------------------------------------------------------------------------------
+def test_round_trip_every_topic(tmp_path: Path) -> None:
+    path = tmp_path / "run"
+    written = _record_all(path)
+    data = read_bag(path)
+    assert data.skipped == ()
+    t = np.arange(N_STEPS) / 100
+    for spec in tp.ALL_TOPICS:
+        assert data.has(spec.name)
+        cols = data[spec.name]
+        assert tuple(cols) == COLUMNS[spec.msg_type]
+        assert all(col.dtype == np.float64 for col in cols.values())
+        np.testing.assert_array_equal(cols["t"], t)
+        values = np.column_stack([cols[c] for c in COLUMNS[spec.msg_type][1:]])
+        if spec.msg_type == tp.POSE_STAMPED:
+            np.testing.assert_array_equal(values[:, :2], written[spec.name][:, :2])
+            np.testing.assert_allclose(values[:, 2], written[spec.name][:, 2], rtol=0, atol=1e-15)
+        else:
+            np.testing.assert_array_equal(values, written[spec.name])
+
+
+def test_metadata(tmp_path: Path) -> None:
+    path = tmp_path / "run"
+    _record_all(path)
+    meta_file = path / "metadata.yaml"
+    assert meta_file.is_file()
+    info = yaml.safe_load(meta_file.read_text())["rosbag2_bagfile_information"]
+    assert info["storage_identifier"] == "mcap"
+    assert info["message_count"] == N_STEPS * len(tp.ALL_TOPICS)
+    by_topic = {x["topic_metadata"]["name"]: x for x in info["topics_with_message_count"]}
+    for spec in tp.ALL_TOPICS:
+        meta = by_topic[spec.name]
+        assert meta["message_count"] == N_STEPS
+        assert meta["topic_metadata"]["type"] == spec.msg_type
+        (qos,) = meta["topic_metadata"]["offered_qos_profiles"]
+        assert (qos["reliability"], qos["durability"], qos["depth"]) == (
+            "reliable",
+            "volatile",
+            10,
+        )
+    data = read_bag(path)
+    assert data.metadata.message_count == N_STEPS * len(tp.ALL_TOPICS)
+    assert data.metadata.topic_counts == {s.name: N_STEPS for s in tp.ALL_TOPICS}
+    assert data.metadata.topic_types == {s.name: s.msg_type for s in tp.ALL_TOPICS}
+    assert data.metadata.duration_s == pytest.approx((N_STEPS - 1) / 100, abs=1e-12)
+    assert data.metadata.start_s == 0.0
+
+
+def test_mcap_reader_sees_ros2_schemas_and_stamps(tmp_path: Path) -> None:
+    path = tmp_path / "run"
+    written = _record_all(path, n_steps=5)
+    (mcap_file,) = path.glob("*.mcap")
+    with mcap_file.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = {s.name: s for s in summary.schemas.values()}
+        assert set(schemas) == {s.msg_type for s in tp.ALL_TOPICS}
+        assert all(s.encoding == "ros2msg" for s in schemas.values())
+        channels = {c.topic: c for c in summary.channels.values()}
+        assert set(channels) == {s.name for s in tp.ALL_TOPICS}
+        assert all(c.message_encoding == "cdr" for c in channels.values())
+        count = 0
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None
+            spec = tp.topic_by_name(channel.topic)
+            msg = typestore().deserialize_cdr(message.data, schema.name)
+            stamp = msg.header.stamp  # type: ignore[attr-defined]
+            assert msg.header.frame_id == spec.frame_id  # type: ignore[attr-defined]
+            assert message.log_time == stamp.sec * 10**9 + stamp.nanosec
+            # the bytes are exactly what typestore.serialize_cdr makes of the same values
+            k = round(message.log_time / 1e7)
+            expected = _cdr(
+                schema.name, 0, k * 10_000_000, spec.frame_id, *written[spec.name][k].tolist()
+            )
+            assert bytes(message.data) == expected
+            count += 1
+        assert count == 5 * len(tp.ALL_TOPICS)
+
+
+def test_write_raw_round_trip(tmp_path: Path) -> None:
+    path = tmp_path / "raw"
+    raw = {
+        tp.POSE.name: _cdr(tp.POSE_STAMPED, 2, 500_000_000, "world", 1.5, -2.25, 0.5),
+        tp.TWIST.name: _cdr(tp.TWIST_STAMPED, 2, 500_000_000, "base_link", 0.3, -0.01, 0.2),
+        tp.WRENCH.name: _cdr(tp.WRENCH_STAMPED, 2, 500_000_000, "base_link", 1.0, 2.0, -3.0),
+        tp.FIN.name: _cdr(tp.VECTOR3_STAMPED, 2, 500_000_000, "caudal_fin", 1.5, 0.1, 0.4),
+    }
+    with BagRecorder(path) as bag:
+        for name, data in raw.items():
+            bag.write_raw(name, 2_500_000_000, data)
+    data = read_bag(path)
+    assert data[tp.POSE.name]["t"].tolist() == [2.5]
+    assert data[tp.POSE.name]["x"].tolist() == [1.5]
+    assert data[tp.POSE.name]["y"].tolist() == [-2.25]
+    assert data[tp.POSE.name]["psi"][0] == pytest.approx(0.5, abs=1e-15)
+    assert [data[tp.TWIST.name][c][0] for c in ("vx", "vy", "wz")] == [0.3, -0.01, 0.2]
+    assert [data[tp.WRENCH.name][c][0] for c in ("fx", "fy", "tz")] == [1.0, 2.0, -3.0]
+    assert [data[tp.FIN.name][c][0] for c in ("x", "y", "z")] == [1.5, 0.1, 0.4]
+    assert not data.has(tp.REF_POSE.name)
+    with (path / "raw.mcap").open("rb") as stream:
+        stored = {c.topic: bytes(m.data) for _, c, m in make_reader(stream).iter_messages()}
+    assert stored == raw  # no re-encoding
+
+
+def test_write_raw_clock(tmp_path: Path) -> None:
+    types = typestore().types
+    clock = types[tp.CLOCK_MSG](clock=types["builtin_interfaces/msg/Time"](sec=3, nanosec=10))
+    cdr = bytes(typestore().serialize_cdr(clock, tp.CLOCK_MSG))
+    with BagRecorder(tmp_path / "c", topics=(tp.CLOCK,)) as bag:
+        bag.write_raw(tp.CLOCK.name, 3_000_000_010, cdr)
+    assert read_bag(tmp_path / "c")[tp.CLOCK.name]["t"].tolist() == [3.00000001]
+
+
+# --- refusals --------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("spec", "args", "field"),
+    [
+        (tp.POSE, (1.0, math.nan, 0.0), "y"),
+        (tp.REF_POSE, (1.0, 2.0, math.inf), "psi"),
+        (tp.TWIST, (math.nan, 0.0, 0.0), "vx"),
+        (tp.REF_TWIST, (0.0, 0.0, -math.inf), "wz"),
+        (tp.WRENCH, (0.0, math.nan, 0.0), "fy"),
+        (tp.DIST_HAT, (0.0, 0.0, math.nan), "tz"),
+        (tp.FIN, (math.nan, 0.1, 0.2), "x"),
+        (tp.FIN, (1.0, 0.1, math.inf), "z"),
+    ],
+)
+def test_non_finite_refused_with_field_named(
+    tmp_path: Path, spec: tp.TopicSpec, args: tuple[float, float, float], field: str
+) -> None:
+    path = tmp_path / "nan"
+    with BagRecorder(path) as bag:
+        with pytest.raises(NonFiniteError, match=rf"{spec.name}: field {field} = -?(nan|inf)"):
+            _writer_for(bag, spec)(spec, 0.1, *args)
+        assert bag.message_count == 0
+    assert not read_bag(path).topics
+
+
+def test_non_finite_or_negative_stamp_refused(tmp_path: Path) -> None:
+    with BagRecorder(tmp_path / "t") as bag:
+        with pytest.raises(NonFiniteError, match="stamp t = nan"):
+            bag.write_vector3(tp.FIN, math.nan, 1.0, 0.0, 0.0)
+        with pytest.raises(ValueError, match=r"t = -0\.01"):
+            bag.write_vector3(tp.FIN, -0.01, 1.0, 0.0, 0.0)
+        with pytest.raises(ValueError, match="t_ns"):
+            bag.write_raw(tp.FIN.name, -1, b"")
+        assert bag.message_count == 0
+
+
+def test_write_raw_refuses_nan_and_garbage(tmp_path: Path) -> None:
+    with BagRecorder(tmp_path / "r") as bag:
+        bad = _cdr(tp.WRENCH_STAMPED, 0, 0, "base_link", 1.0, math.nan, 0.0)
+        with pytest.raises(NonFiniteError, match=r"/fish/control/wrench: field wrench\.force\.y"):
+            bag.write_raw(tp.WRENCH.name, 0, bad)
+        with pytest.raises(ValueError, match="do not decode"):
+            bag.write_raw(tp.WRENCH.name, 0, b"\x00\x01\x00\x00\x01")
+        assert bag.message_count == 0
+
+
+def test_existing_path_refused(tmp_path: Path) -> None:
+    path = tmp_path / "run"
+    _record_all(path, n_steps=2)
+    before = sorted(p.name for p in path.iterdir())
+    with pytest.raises(FileExistsError, match="run"):
+        BagRecorder(path)
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(FileExistsError, match="file"):
+        BagRecorder(tmp_path / "file")
+    assert sorted(p.name for p in path.iterdir()) == before
+    assert read_bag(path).metadata.message_count == 2 * len(tp.ALL_TOPICS)
+
+
+def test_wrong_type_and_unknown_topic(tmp_path: Path) -> None:
+    with BagRecorder(tmp_path / "w", topics=(tp.POSE,)) as bag:
+        with pytest.raises(TypeError, match="PoseStamped"):
+            bag.write_twist(tp.POSE, 0.0, 0.0, 0.0, 0.0)
+        with pytest.raises(KeyError, match="/fish/fin/command"):
+            bag.write_vector3(tp.FIN, 0.0, 1.0, 0.0, 0.0)
+        with pytest.raises(KeyError, match="/nope"):
+            bag.write_raw("/nope", 0, b"")
+
+
+def test_duplicate_topics_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="twice"):
+        BagRecorder(tmp_path / "d", topics=(tp.POSE, tp.POSE))
+    assert not (tmp_path / "d").exists()
+
+
+# --- reading partial and foreign bags --------------------------------------------------------
+def test_read_bag_lacking_topics(tmp_path: Path) -> None:
+    path = tmp_path / "part"
+    with BagRecorder(path, topics=(tp.POSE, tp.FIN)) as bag:
+        bag.write_pose(tp.POSE, 0.0, 1.0, 2.0, 0.3)
+        bag.write_pose(tp.POSE, 0.01, 1.1, 2.0, 0.3)
+    data = read_bag(path)
+    assert data.has(tp.POSE.name)
+    assert data[tp.POSE.name]["x"].tolist() == [1.0, 1.1]
+    assert not data.has(tp.FIN.name)  # connection without messages
+    assert not data.has(tp.WRENCH.name)  # not in the bag at all
+    assert data.metadata.topic_counts == {tp.POSE.name: 2, tp.FIN.name: 0}
+    with pytest.raises(KeyError, match="/fish/control/wrench"):
+        data[tp.WRENCH.name]
+
+
+def test_unknown_types_skipped(tmp_path: Path) -> None:
+    path = tmp_path / "foreign"
+    store = typestore()
+    string = store.types["std_msgs/msg/String"](data="hello")
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
+        writer.write(conn, 5, bytes(store.serialize_cdr(string, "std_msgs/msg/String")))
+        conn = writer.add_connection(tp.FIN.name, tp.VECTOR3_STAMPED, typestore=store)
+        writer.write(conn, 7, _cdr(tp.VECTOR3_STAMPED, 0, 7, "caudal_fin", 1.0, 2.0, 3.0))
+    data = read_bag(path)
+    assert len(data.skipped) == 1 and "/chatter" in data.skipped[0]
+    assert "std_msgs/msg/String" in data.skipped[0]
+    assert not data.has("/chatter")
+    assert data[tp.FIN.name]["z"].tolist() == [3.0]
+    assert data[tp.FIN.name]["t"].tolist() == [7e-9]
+    assert data.metadata.message_count == 2
+
+
+def test_read_missing_bag(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="nothing"):
+        read_bag(tmp_path / "nothing")
+
+
+# --- closing, exceptions, flushing and recovery ----------------------------------------------
+def test_close_idempotent_and_write_after_close(tmp_path: Path) -> None:
+    bag = BagRecorder(tmp_path / "c")
+    bag.write_vector3(tp.FIN, 0.0, 1.0, 0.0, 0.0)
+    bag.close()
+    bag.close()
+    assert bag.closed
+    with pytest.raises(RuntimeError, match="closed"):
+        bag.write_vector3(tp.FIN, 0.01, 1.0, 0.0, 0.0)
+    with pytest.raises(RuntimeError, match="closed"):
+        bag.flush()
+    assert read_bag(tmp_path / "c").metadata.message_count == 1
+
+
+def test_bag_of_failed_run_stays_readable(tmp_path: Path) -> None:
+    path = tmp_path / "failed"
+    with pytest.raises(ZeroDivisionError), BagRecorder(path) as bag:
+        bag.write_pose(tp.POSE, 0.0, 1.0, 2.0, 0.0)
+        _ = 1 / 0
+    assert read_bag(path)[tp.POSE.name]["x"].tolist() == [1.0]
+
+
+def _simulate_kill(bag: BagRecorder, dst: Path) -> Path:
+    """Copy the bag directory as a SIGKILL would leave it now (OS-visible bytes only)."""
+    shutil.copytree(bag.path, dst)
+    return dst
+
+
+def test_flush_then_kill_loses_only_pending(tmp_path: Path) -> None:
+    bag = BagRecorder(tmp_path / "live")
+    assert bag.flush() is False  # nothing pending yet
+    for k in range(30):
+        bag.write_twist(tp.TWIST, k / 100, 0.1 * k, 0.0, 0.0)
+    assert bag.flush() is True
+    for k in range(30, 40):
+        bag.write_twist(tp.TWIST, k / 100, 0.1 * k, 0.0, 0.0)
+    assert bag.flush() is True
+    for k in range(40, 45):  # pending, not flushed: lost on a kill
+        bag.write_twist(tp.TWIST, k / 100, 0.1 * k, 0.0, 0.0)
+    killed = _simulate_kill(bag, tmp_path / "killed")
+    bag.close()
+    assert not (killed / "metadata.yaml").exists()
+    with pytest.raises(ValueError, match="recover_bag"):
+        read_bag(killed)
+
+    assert recover_bag(killed, tmp_path / "recovered") == 40
+    data = read_bag(tmp_path / "recovered")
+    np.testing.assert_array_equal(data[tp.TWIST.name]["t"], np.arange(40) / 100)
+    np.testing.assert_array_equal(data[tp.TWIST.name]["vx"], 0.1 * np.arange(40))
+    meta = yaml.safe_load((tmp_path / "recovered" / "metadata.yaml").read_text())
+    (topic,) = meta["rosbag2_bagfile_information"]["topics_with_message_count"]
+    assert topic["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "reliable"
+    # the live bag, closed normally, has everything, also for mcap's indexed reader
+    assert read_bag(tmp_path / "live").metadata.message_count == 45
+    with (tmp_path / "live" / "live.mcap").open("rb") as stream:
+        assert sum(1 for _ in make_reader(stream).iter_messages()) == 45
+
+
+def test_recover_truncated_mid_chunk(tmp_path: Path) -> None:
+    bag = BagRecorder(tmp_path / "live")
+    for k in range(20):
+        bag.write_vector3(tp.FIN, k / 100, 1.0, 0.0, float(k))
+    bag.flush()
+    size_after_first_chunk = bag.mcap_path.stat().st_size
+    for k in range(20, 40):
+        bag.write_vector3(tp.FIN, k / 100, 1.0, 0.0, float(k))
+    bag.flush()
+    killed = _simulate_kill(bag, tmp_path / "killed")
+    bag.close()
+    mcap_file = killed / "live.mcap"
+    mcap_file.write_bytes(mcap_file.read_bytes()[: size_after_first_chunk + 100])
+    assert recover_bag(killed, tmp_path / "recovered") == 20
+    assert read_bag(tmp_path / "recovered")[tp.FIN.name]["z"].tolist() == [
+        float(k) for k in range(20)
+    ]
+    with pytest.raises(FileExistsError):
+        recover_bag(killed, tmp_path / "recovered")
+
+
+def test_flush_interval_flushes_while_writing(tmp_path: Path) -> None:
+    bag = BagRecorder(tmp_path / "live", flush_interval_s=1e-9)  # every write flushes
+    for k in range(12):
+        bag.write_wrench(tp.WRENCH, k / 100, float(k), 0.0, 0.0)
+    killed = _simulate_kill(bag, tmp_path / "killed")
+    bag.close()
+    assert recover_bag(killed, tmp_path / "recovered") == 12
+    with pytest.raises(ValueError, match="flush_interval_s"):
+        BagRecorder(tmp_path / "x", flush_interval_s=0.0)
