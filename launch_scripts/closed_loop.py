@@ -53,6 +53,8 @@ def split_gains(gains: dict[str, Any], controller: str) -> tuple[GuidanceGains, 
             f"known: {sorted(g_names | s_names)}"
         )
     for key, value in gains.items():
+        if key == "current_law":
+            continue
         if isinstance(value, bool) and key not in BOOL_GAINS:
             raise FishConfigError(f"controller.gains.{key}={value!r} must be a number")
         if not isinstance(value, bool) and not (
@@ -98,7 +100,7 @@ class ClosedLoop:
 
     def __init__(self, scenario: Any, controller: str | None = None) -> None:
         self.scenario = scenario
-        self.controller = controller or scenario.controller["type"]
+        self.controller = controller or scenario.controller
         if self.controller not in CONTROLLERS:
             raise FishConfigError(
                 f"controller '{self.controller}' unknown; known: {list(CONTROLLERS)}"
@@ -116,9 +118,9 @@ class ClosedLoop:
         self.injector = scenario.build_injector()
         self.plant = ExactPlant(self.params)
         self.model = AgentModel(self.params)
-        gains = dict(scenario.controller.get("gains", {}) or {})
+        gains = dict(scenario.gains or {})
         self.guidance_gains, self.smc_gains = split_gains(gains, self.controller)
-        self.observer_gain = float(scenario.observer.get("K", 0.78))
+        self.observer_gain = float(scenario.observer_gain)
         self.ndo = DisturbanceObserver(self.model, self.observer_gain)
         self.guidance = Guidance(self.guidance_gains, self.params)
         self.fin_inverse = FinInverse(self.params)
@@ -128,8 +130,6 @@ class ClosedLoop:
         self.obs_filter = TailBeatFilter(3, self.rate)
         self.gd_filter = TailBeatFilter(3, self.rate)
         self.ctl_filter = TailBeatFilter(3, self.rate)
-        self.observer_events = self._observer_schedule()
-        self.disturbance_gate = self._disturbance_gate()
 
     # --- checks and schedules ---------------------------------------------------------
     def turning_limits(self) -> tuple[float, float]:
@@ -141,42 +141,17 @@ class ClosedLoop:
         kappa, vmax = self.turning_limits()
         check_feasible(self.trajectory, self.scenario.duration, kappa, vmax)
 
-    def _observer_schedule(self) -> list[tuple[float, bool]]:
-        sched: list[tuple[float, bool]] = []
-        enabled_from = float(self.scenario.observer.get("enabled_from", 0.0))
-        for ev in self.scenario.events or []:
-            if ev["action"] == "observer_on":
-                sched.append((float(ev["t"]), True))
-            elif ev["action"] == "observer_off":
-                sched.append((float(ev["t"]), False))
-        if enabled_from > 0.0:
-            sched.append((enabled_from, True))
-        return sorted(sched)
-
-    def _disturbance_gate(self) -> float:
-        ts = [float(ev["t"]) for ev in self.scenario.events or []
-              if ev["action"] == "disturbance_on"]
-        return min(ts) if ts else 0.0
-
     def observer_enabled(self, t: float) -> bool:
         """Whether the NDO output is used at t (the `asmc` ablation never uses it)."""
         if self.controller == "asmc":
             return False
-        enabled_from = float(self.scenario.observer.get("enabled_from", 0.0))
-        first_is_on = bool(self.observer_events) and self.observer_events[0][1]
-        state = enabled_from <= 0.0 and not first_is_on
-        for t_ev, on in self.observer_events:
-            if t + 1e-9 >= t_ev:
-                state = on
-        return state
+        return bool(self.scenario.observer_active(t))
 
     # --- the loop -----------------------------------------------------------------------
     def initial_state(self) -> LoopState:
         ref0 = self.trajectory.sample(0.0)
         psi_d0 = math.atan2(ref0.dp[1], ref0.dp[0])
-        off = np.asarray(self.scenario.initial_state.get("offset", [0.0, 0.0, 0.0]), float)
-        nu0 = np.asarray(self.scenario.initial_state.get("nu", [0.0, 0.0, 0.0]), float)
-        eta0 = np.array([ref0.p[0], ref0.p[1], psi_d0]) + off
+        eta0, nu0 = self.scenario.initial_conditions([ref0.p[0], ref0.p[1], psi_d0])
         fin0 = FinCommand(freq=0.0, bias=0.0, amplitude=self.params.delta_a)
         plant = self.plant.initial_state(eta0, nu0, freq0=0.0, bias0=0.0)
         return LoopState(
@@ -194,9 +169,6 @@ class ClosedLoop:
         ds = self.injector.evaluate(t, float(eta[2]))
         d_true = np.asarray(ds.d_body, float)
         v_f_true = np.asarray(ds.current_world, float)
-        if t + 1e-12 < self.disturbance_gate:
-            d_true = np.zeros(3)
-            v_f_true = np.zeros(2)
         f_prev = st.fin.freq
         # 3. observer
         nu_obs = self.obs_filter.step(nu, f_prev)

@@ -43,8 +43,13 @@ class GuidanceGains:
     use_sideslip: bool = False  # feed back the measured sideslip (non-minimum phase: off)
     sideslip_feedforward: bool = True  # add the steady-turn crab angle of the reference
     adapt_current: bool = True
+    current_law: str = "kinematic"  # "kinematic" (measurable error) or "paper" (Eq 35)
 
     def __post_init__(self) -> None:
+        if self.current_law not in ("kinematic", "paper"):
+            raise FishConfigError(
+                f"current_law={self.current_law!r} must be 'kinematic' or 'paper'"
+            )
         for name in ("k_x", "k_psi", "k_y", "c1", "gamma", "v_f_max", "u_max", "r_max"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
@@ -57,6 +62,7 @@ class GuidanceState:
 
     v_f_hat: np.ndarray  # (2,)
     last_z1: np.ndarray | None = None
+    last_p: np.ndarray | None = None
     beta: float | None = None  # rad, low-passed sideslip angle
 
 
@@ -130,6 +136,7 @@ class Guidance:
         psi_d = math.atan2(w[1], w[0])  # Eq 17
         r_d = (w[0] * w_dot[1] - w[1] * w_dot[0]) / (u_d * u_d)  # corrected r_d below Eq 19
         x, y, psi = float(eta[0]), float(eta[1]), float(eta[2])
+        c0, s0 = math.cos(psi), math.sin(psi)
         # sideslip: the fin's side force makes the fish crab (v ~ 0.3 u in the tightest turn),
         # so the errors are taken in the frame of the course chi = psi + beta, the direction
         # the fish actually moves through the water (Eq 16-22 with psi -> chi).
@@ -163,20 +170,24 @@ class Guidance:
         r_r = r_d - g.k_psi * math.sin(psi_e + los)
         r_r = min(max(r_r, -g.r_max), g.r_max)
         z1 = np.array([ex, ey])  # Eq 24
-        if state.last_z1 is None:
-            z1_dot = np.zeros(2)
-        else:
-            z1_dot = (z1 - state.last_z1) / dt
-        if g.adapt_current and adapt:
-            z2 = z1_dot + g.c1 * z1  # sliding variable of Eq 27, measured
-            v_new = v_f_hat + dt * g.gamma * (z1 + g.c1 * z2)  # Eq 35
+        p_now = np.array([x, y])
+        v_new = v_f_hat
+        if g.adapt_current and adapt and state.last_p is not None:
+            if g.current_law == "kinematic":
+                # measurable current error (docs/design.md): ground velocity from the pose
+                # minus the velocity through the water rotated to the world frame, J(psi) v
+                ground = (p_now - state.last_p) / dt
+                water = np.array([c0 * nu[0] - s0 * nu[1], s0 * nu[0] + c0 * nu[1]])
+                v_new = v_f_hat + dt * g.gamma * (ground - water - v_f_hat)
+            else:  # "paper": Eq 35 with z2 = z1' + c1 z1 measured from the pose
+                assert state.last_z1 is not None
+                z2 = (z1 - state.last_z1) / dt + g.c1 * z1
+                v_new = v_f_hat + dt * g.gamma * (z1 + g.c1 * z2)
             norm = float(np.hypot(v_new[0], v_new[1]))
             if norm > g.v_f_max:  # projection onto Assumption 1's bound
                 v_new = v_new * (g.v_f_max / norm)
-        else:
-            v_new = v_f_hat
         out = GuidanceOutput(
             psi_d=psi_d, u_d=u_d, r_d=r_d, x_e=x_e, y_e=y_e, psi_e=psi_e, u_r=u_r, r_r=r_r,
             z1=z1, v_f_hat=v_new,
         )
-        return GuidanceState(v_f_hat=v_new, last_z1=z1, beta=beta), out
+        return GuidanceState(v_f_hat=v_new, last_z1=z1, last_p=p_now, beta=beta), out
