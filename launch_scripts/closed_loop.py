@@ -17,23 +17,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from fish_controller.asmc import InverseSlidingModeController, SmcGains, SmcState
-from fish_controller.filters import TailBeatFilter
-from fish_controller.fin_inverse import FinCommand, FinInverse
-from fish_controller.guidance import Guidance, GuidanceGains, GuidanceState
+from fish_controller.asmc import SmcGains
+from fish_controller.blocks import ControllerBlock, GuidanceBlock
+from fish_controller.guidance import GuidanceGains
 from fish_controller.trajectories import Trajectory, check_feasible
-from fish_observer.ndo import DisturbanceObserver, NdoState
-from fish_plant.agent_model import AgentModel
+from fish_observer.block import ObserverBlock
+from fish_plant.blocks import InjectorBlock, PlantBlock
 from fish_plant.envelope import fish_envelope
 from fish_plant.errors import FishConfigError
-from fish_plant.fin import mean_fin_wrench
 from fish_plant.params import FishParams
-from fish_plant.plant import ExactPlant, PlantState
 
 #: Controllers this loop knows; issue-4 baselines register here too.
 CONTROLLERS = ("dob_asmc", "asmc")
@@ -84,124 +81,112 @@ class StepRecord:
 
 
 @dataclass
-class LoopState:
-    plant: PlantState
-    ndo: NdoState
-    guidance: GuidanceState
-    smc: SmcState
-    fin: FinCommand
-    observer_on: bool
-    k: int = 0
-    extra: dict[str, Any] = field(default_factory=dict)
+class System:
+    """The blocks of one scenario, as the nodes of the graph hold them (one per node)."""
+
+    scenario: Any
+    controller: str
+    params: FishParams
+    rate: float
+    trajectory: Trajectory
+    plant: PlantBlock
+    injector: InjectorBlock
+    observer: ObserverBlock
+    guidance: GuidanceBlock
+    control: ControllerBlock
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.scenario.duration * self.rate))
+
+
+def turning_limits(params: FishParams) -> tuple[float, float]:
+    """(max curvature [1/m], max speed [m/s]) a reference may ask (Eq 15 and speed)."""
+    env = fish_envelope(params)
+    return env.max_curvature, env.max_reference_speed
+
+
+def build_trajectory_checked(scenario: Any, params: FishParams) -> Trajectory:
+    """The scenario's reference, refused before the run if the fish cannot fly it."""
+    traj: Trajectory = scenario.build_trajectory()
+    if traj.t_end < scenario.duration:
+        raise FishConfigError(
+            f"trajectory ends at t={traj.t_end} s, before the run's duration "
+            f"{scenario.duration} s"
+        )
+    kappa, vmax = turning_limits(params)
+    check_feasible(traj, scenario.duration, kappa, vmax)
+    return traj
+
+
+def observer_schedule(scenario: Any, controller: str) -> Any:
+    """t -> observer on? (the `asmc` ablation never uses the observer)."""
+    if controller == "asmc":
+        return lambda t: False
+    return scenario.observer_active
+
+
+def initial_pose(scenario: Any, trajectory: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """(eta0, nu0): the reference's start pose plus the scenario's offset."""
+    ref0 = trajectory.sample(0.0)
+    psi_d0 = math.atan2(ref0.dp[1], ref0.dp[0])
+    eta0, nu0 = scenario.initial_conditions([ref0.p[0], ref0.p[1], psi_d0])
+    return np.asarray(eta0, float), np.asarray(nu0, float)
+
+
+def build_system(scenario: Any, controller: str | None = None) -> System:
+    """Every block of the scenario, built from one FishParams."""
+    kind = controller or scenario.controller
+    if kind not in CONTROLLERS:
+        raise FishConfigError(f"controller '{kind}' unknown; known: {list(CONTROLLERS)}")
+    params: FishParams = scenario.fish_params()
+    rate = float(scenario.control_rate)
+    traj = build_trajectory_checked(scenario, params)
+    g_gains, s_gains = split_gains(dict(scenario.gains or {}), kind)
+    eta0, nu0 = initial_pose(scenario, traj)
+    return System(
+        scenario=scenario, controller=kind, params=params, rate=rate, trajectory=traj,
+        plant=PlantBlock(params, eta0, nu0),
+        injector=InjectorBlock(scenario.build_injector()),
+        observer=ObserverBlock(params, float(scenario.observer_gain), rate,
+                               observer_schedule(scenario, kind)),
+        guidance=GuidanceBlock(params, g_gains, traj, rate),
+        control=ControllerBlock(params, s_gains, rate),
+    )
 
 
 class ClosedLoop:
-    """Plant, injector, observer, guidance and controller of one scenario, in one loop."""
+    """All blocks in one loop; ``step`` is one control period (see the module docstring)."""
 
     def __init__(self, scenario: Any, controller: str | None = None) -> None:
+        self.system = build_system(scenario, controller)
         self.scenario = scenario
-        self.controller = controller or scenario.controller
-        if self.controller not in CONTROLLERS:
-            raise FishConfigError(
-                f"controller '{self.controller}' unknown; known: {list(CONTROLLERS)}"
-            )
-        self.params: FishParams = scenario.fish_params()
-        self.rate = float(scenario.control_rate)
-        self.dt = 1.0 / self.rate
-        self.n_steps = int(round(scenario.duration * self.rate))
-        self.trajectory: Trajectory = scenario.build_trajectory()
-        if self.trajectory.t_end < scenario.duration:
-            raise FishConfigError(
-                f"trajectory ends at t={self.trajectory.t_end} s, before the run's "
-                f"duration {scenario.duration} s"
-            )
-        self.injector = scenario.build_injector()
-        self.plant = ExactPlant(self.params)
-        self.model = AgentModel(self.params)
-        gains = dict(scenario.gains or {})
-        self.guidance_gains, self.smc_gains = split_gains(gains, self.controller)
-        self.observer_gain = float(scenario.observer_gain)
-        self.ndo = DisturbanceObserver(self.model, self.observer_gain)
-        self.guidance = Guidance(self.guidance_gains, self.params)
-        self.fin_inverse = FinInverse(self.params)
-        self.smc = InverseSlidingModeController(self.model, self.smc_gains, self.fin_inverse)
-        self.check_trajectory()
-        # tail-beat filters: one per consuming block, as in the node graph
-        self.obs_filter = TailBeatFilter(3, self.rate)
-        self.gd_filter = TailBeatFilter(3, self.rate)
-        self.ctl_filter = TailBeatFilter(3, self.rate)
+        self.controller = self.system.controller
+        self.params = self.system.params
+        self.dt = self.system.dt
+        self.n_steps = self.system.n_steps
+        self.k = 0
+        self.fin_prev = (0.0, 0.0)
 
-    # --- checks and schedules ---------------------------------------------------------
-    def turning_limits(self) -> tuple[float, float]:
-        """(max curvature [1/m], max speed [m/s]) the reference may ask (Eq 15, speed)."""
-        env = fish_envelope(self.params)
-        return env.max_curvature, env.max_reference_speed
-
-    def check_trajectory(self) -> None:
-        kappa, vmax = self.turning_limits()
-        check_feasible(self.trajectory, self.scenario.duration, kappa, vmax)
-
-    def observer_enabled(self, t: float) -> bool:
-        """Whether the NDO output is used at t (the `asmc` ablation never uses it)."""
-        if self.controller == "asmc":
-            return False
-        return bool(self.scenario.observer_active(t))
-
-    # --- the loop -----------------------------------------------------------------------
-    def initial_state(self) -> LoopState:
-        ref0 = self.trajectory.sample(0.0)
-        psi_d0 = math.atan2(ref0.dp[1], ref0.dp[0])
-        eta0, nu0 = self.scenario.initial_conditions([ref0.p[0], ref0.p[1], psi_d0])
-        fin0 = FinCommand(freq=0.0, bias=0.0, amplitude=self.params.delta_a)
-        plant = self.plant.initial_state(eta0, nu0, freq0=0.0, bias0=0.0)
-        return LoopState(
-            plant=plant, ndo=self.ndo.initial_state(), guidance=self.guidance.initial_state(),
-            smc=self.smc.initial_state(fin0), fin=fin0, observer_on=self.observer_enabled(0.0),
-        )
-
-    def step(self, st: LoopState) -> tuple[LoopState, StepRecord]:
-        dt = self.dt
-        t = st.k * dt
-        ps = st.plant
-        eta = ps.x[0:3].copy()
-        nu = ps.x[3:6].copy()
-        # 2. injector
-        ds = self.injector.evaluate(t, float(eta[2]))
-        d_true = np.asarray(ds.d_body, float)
-        v_f_true = np.asarray(ds.current_world, float)
-        f_prev = st.fin.freq
-        # 3. observer
-        nu_obs = self.obs_filter.step(nu, f_prev)
-        on = self.observer_enabled(t)
-        ndo_state = st.ndo
-        if on and not st.observer_on:
-            ndo_state = self.ndo.initial_state()  # switched on now (Fig. 4): start from 0
-        tau_prev = mean_fin_wrench(self.params, st.fin.freq, st.fin.bias)
-        if on:
-            ndo_state, d_hat = self.ndo.step(ndo_state, nu_obs, tau_prev, dt)
-        else:
-            d_hat = np.zeros(3)
-        # 4. guidance
-        # the pose ripples by < 1 mm and < 0.005 rad over a beat: guidance takes the raw pose
-        # (an average would lag it by half a beat, 10-20 mm at the reference speed) and the
-        # averaged velocity (whose beat ripple is as large as the steering yaw rates)
-        nu_gd = self.gd_filter.step(nu, f_prev)
-        ref = self.trajectory.sample(t)
-        gd_state, gd = self.guidance.step(st.guidance, eta, nu_gd, ref, dt)
-        # 5. controller
-        nu_ctl = self.ctl_filter.step(nu, f_prev)
-        smc_state, out = self.smc.step(st.smc, nu_ctl, gd.u_r, gd.r_r, d_hat, dt)
-        fin = out.fin.command
+    def step(self) -> StepRecord:
+        s = self.system
+        t = self.k * self.dt
+        eta, nu = s.plant.eta, s.plant.nu  # 1. state of step k
+        d_true, v_f_true = s.injector.step(t, float(eta[2]))  # 2.
+        d_hat = s.observer.step(t, nu, self.fin_prev)  # 3.
+        gd = s.guidance.step(t, eta, nu, self.fin_prev)  # 4.
+        ctl = s.control.step(t, nu, gd.out.u_r, gd.out.r_r, d_hat)  # 5.
+        cmd = ctl.command
         rec = StepRecord(
-            t=t, eta=eta, nu=nu, ref_eta=np.array([ref.p[0], ref.p[1], gd.psi_d]),
-            ref_twist=np.array([gd.u_r, gd.r_r]), tau=out.tau,
-            fin=np.array([fin.freq, fin.bias, fin.amplitude]), d_hat=d_hat,
-            v_f_hat=gd.v_f_hat.copy(), d_true=d_true, v_f_true=v_f_true,
+            t=t, eta=eta, nu=nu, ref_eta=gd.ref_pose, ref_twist=gd.ref_twist, tau=ctl.tau,
+            fin=np.array([cmd.freq, cmd.bias, cmd.amplitude]), d_hat=d_hat,
+            v_f_hat=gd.out.v_f_hat.copy(), d_true=d_true, v_f_true=v_f_true,
         )
-        # 6. plant
-        new_plant = self.plant.step(ps, (fin.freq, fin.bias), d_true, v_f_true, dt)
-        new = LoopState(
-            plant=new_plant, ndo=ndo_state, guidance=gd_state, smc=smc_state, fin=fin,
-            observer_on=on, k=st.k + 1,
-        )
-        return new, rec
+        s.plant.step((cmd.freq, cmd.bias), d_true, v_f_true, self.dt)  # 6.
+        self.fin_prev = (cmd.freq, cmd.bias)
+        self.k += 1
+        return rec
