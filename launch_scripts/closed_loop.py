@@ -36,7 +36,7 @@ from fish_plant.params import FishParams
 CONTROLLERS = ("dob_asmc", "asmc")
 
 
-BOOL_GAINS = ("adapt_current", "use_sideslip", "sideslip_feedforward")
+BOOL_GAINS = ("adapt_current", "use_sideslip", "sideslip_feedforward", "lag_sideslip")
 
 
 def split_gains(gains: dict[str, Any], controller: str) -> tuple[GuidanceGains, SmcGains]:

@@ -465,7 +465,9 @@ def _gains(c: _Check, raw: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in gains.items():
         key = f"controller.gains.{k}"
-        if isinstance(v, list):
+        if isinstance(v, bool) or (isinstance(v, str) and v.isidentifier()):
+            out[k] = v  # switches (e.g. sideslip_feedforward) and mode names; the law checks
+        elif isinstance(v, list):
             for i, x in enumerate(v):
                 c.number(f"{key}[{i}]", x, ge=0.0)
             out[k] = list(v)

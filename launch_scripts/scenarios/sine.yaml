@@ -1,18 +1,18 @@
 # The paper's experiment of Figs. 4-11: sine reference, wave force and current, DOB-ASMC.
 # The paper's eta_d = [t, sin t] needs 1.0-1.41 m/s; this fish cruises at 0.125 m/s, so the
-# sine is shrunk to amplitude a = 1.5 m (x = a tau, y = a sin tau) and flown at a constant
+# sine is shrunk to amplitude a = 2.0 m (x = a tau, y = a sin tau) and flown at a constant
 # 0.08 m/s (NOTES.md "Speeds"). Disturbances are scaled to the fin's authority (NOTES.md
 # "Disturbance"). The ratios below are checked by tests/unit/test_scenarios_shipped.py.
 name: sine
 description: >-
-  Figs. 4-11 of the paper, time-scaled: sine of amplitude 1.5 m at 0.08 m/s, wave force
+  Figs. 4-11 of the paper, time-scaled: sine of amplitude 2.0 m at 0.08 m/s, wave force
   0.02 N / 0.02 N / 0.0013 N m at 1 rad/s on every axis, cross current 0.02 m/s.
 duration: 30.0          # s, paper Section 4
 control_rate: 100.0     # Hz
 seed: 1
 trajectory:
   type: sine
-  amplitude: 1.5        # m: peak curvature 0.67 1/m = 62 % of the tightest turn (1.08 1/m)
+  amplitude: 2.0        # m: peak curvature 0.5 1/m = 46 % of the tightest turn (1.08 1/m)
   speed: 0.08           # m/s: 64 % of the cruise speed at 3.3 Hz (0.125 m/s)
   tau0: 0.7853981633974483   # rad (pi/4): the crest's bend falls mid-run, at t = 16 s
 initial_state:
@@ -34,6 +34,6 @@ disturbances:
 events: []
 ratios:                 # stated here, checked against FishParams by a test
   ref_speed_over_cruise: 0.64        # >= 0.5
-  curvature_over_tightest: 0.62      # >= 0.3
+  curvature_over_tightest: 0.46      # >= 0.3
   wave_over_max_thrust: 0.22         # >= 0.2
   current_over_ref_speed: 0.25       # >= 0.2

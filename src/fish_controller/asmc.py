@@ -38,7 +38,7 @@ from fish_plant.errors import FishConfigError, NonFiniteError
 class SmcGains:
     """Reaching-law gains of the surge and yaw sliding surfaces."""
 
-    h_u: float = 1.5  # 1/s, surge surface bandwidth (open loop 0.27 1/s, below the 1/0.15 s delay)
+    h_u: float = 0.5  # 1/s, surge surface bandwidth (open loop 0.27 1/s; tuning scenario)
     h_r: float = 3.0  # 1/s, yaw-rate surface bandwidth (open loop 2.8 1/s)
     c2_u: float = 0.004  # m/s^2, switching gain: 20 % of the fin's surge authority 0.022 m/s^2
     c2_r: float = 0.04  # rad/s^2, 20 % of the fin's yaw authority 0.18 rad/s^2

@@ -32,8 +32,12 @@ class GuidanceGains:
     """Gains of Eq 22 and Eq 35 (paper values in Section 4 where the paper gives them)."""
 
     k_x: float = 1.35  # 1/s, Eq 22 (Section 4)
-    k_psi: float = 3.2  # 1/s, Eq 22 (Section 4, "k_phi")
+    k_psi: float = 0.8  # 1/s, Eq 22; paper 3.2, lowered below the yaw loop (docs/design.md)
     k_y: float = 225.0  # 1/m^2, Eq 22 has 1; scaled by (1.2 / 0.08)^2, see module docstring
+    lookahead: float = 0.35  # m, if > 0 replaces k_y by k_psi / (lookahead u_d) (LOS form);
+    # 0.35 m (0.8 body lengths) = lateral bandwidth u_d / lookahead ~ 0.2 1/s, below the
+    # ~0.3 1/s where the fin's side force moves the fish the wrong way first (docs/design.md)
+    sigma_y: float = 0.0  # 1/s, ILOS integral gain (tried: destabilises the slow lateral loop)
     c1: float = 1.25  # 1/s, Eq 27/35 (Section 4)
     gamma: float = 0.85  # 1/s, Eq 35 (Section 4)
     v_f_max: float = 0.1  # m/s, Assumption 1 bound: about the fish's cruise speed
@@ -42,6 +46,7 @@ class GuidanceGains:
     tau_beta: float = 3.0  # s, low-pass of the measured sideslip angle (if use_sideslip)
     use_sideslip: bool = False  # feed back the measured sideslip (non-minimum phase: off)
     sideslip_feedforward: bool = True  # add the steady-turn crab angle of the reference
+    lag_sideslip: bool = False  # lag that crab angle by m22 / Y_v (tried: worse, docs)
     adapt_current: bool = True
     current_law: str = "kinematic"  # "kinematic" (measurable error) or "paper" (Eq 35)
 
@@ -50,7 +55,7 @@ class GuidanceGains:
             raise FishConfigError(
                 f"current_law={self.current_law!r} must be 'kinematic' or 'paper'"
             )
-        for name in ("k_x", "k_psi", "k_y", "c1", "gamma", "v_f_max", "u_max", "r_max"):
+        for name in ("k_x", "k_psi", "k_y", "lookahead", "sigma_y", "c1", "gamma", "v_f_max", "u_max", "r_max"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
                 raise FishConfigError(f"guidance gain {name}={value!r} must be finite and >= 0")
@@ -64,6 +69,8 @@ class GuidanceState:
     last_z1: np.ndarray | None = None
     last_p: np.ndarray | None = None
     beta: float | None = None  # rad, low-passed sideslip angle
+    beta_ff: float | None = None  # rad, lagged feedforward crab angle
+    y_int: float = 0.0  # m s, integral of the cross-track error (ILOS)
 
 
 @dataclass(frozen=True)
@@ -151,9 +158,17 @@ class Guidance:
             beta = state.beta + a * (beta_now - state.beta)
         if not g.use_sideslip:
             beta = 0.0
+        beta_ff = state.beta_ff
         if g.sideslip_feedforward and self.params is not None:
-            # the crab angle the reference turn needs (model feedforward, no feedback delay)
-            beta += math.atan2(steady_turn_sway(self.params, u_d, r_d), u_d)
+            # the crab angle the reference turn needs (model feedforward, no feedback delay),
+            # lagged by the sway time constant m22 / Y_v as the real sideslip builds up
+            target = math.atan2(steady_turn_sway(self.params, u_d, r_d), u_d)
+            if beta_ff is None:
+                beta_ff = target
+            else:
+                tau_v = self.params.m22 / max(self.params.y_v, 1e-9) if g.lag_sideslip else 0.0
+                beta_ff += dt / (tau_v + dt) * (target - beta_ff)
+            beta += beta_ff
         chi = psi + beta
         ex, ey = x - ref.p[0], y - ref.p[1]
         c, s = math.cos(chi), math.sin(chi)
@@ -166,7 +181,16 @@ class Guidance:
         # heading error, k_psi sin(psi_e + atan(k_y u_d y_e / k_psi)): identical to first order,
         # but a large y_e then asks at most a 90-degree correction instead of an unbounded
         # yaw rate (line-of-sight form, lookahead k_psi / (k_y u_d)).
-        los = math.atan(g.k_y * u_d * y_e / g.k_psi) if g.k_psi > 0.0 else 0.0
+        y_int = state.y_int
+        if g.lookahead > 0.0:  # k_y u_d / k_psi = 1 / lookahead: a speed-independent LOS
+            # integral LOS (Borhaug, Pavlov & Pettersen 2008): the integral of the cross-track
+            # error takes out what the model's crab angle and the current estimate miss
+            ye_i = y_e + g.sigma_y * y_int
+            los = math.atan(ye_i / g.lookahead)
+            if g.sigma_y > 0.0:
+                y_int += dt * u_d * y_e * g.lookahead / (ye_i * ye_i + g.lookahead**2) / g.lookahead
+        else:
+            los = math.atan(g.k_y * u_d * y_e / g.k_psi) if g.k_psi > 0.0 else 0.0
         r_r = r_d - g.k_psi * math.sin(psi_e + los)
         r_r = min(max(r_r, -g.r_max), g.r_max)
         z1 = np.array([ex, ey])  # Eq 24
@@ -190,4 +214,6 @@ class Guidance:
             psi_d=psi_d, u_d=u_d, r_d=r_d, x_e=x_e, y_e=y_e, psi_e=psi_e, u_r=u_r, r_r=r_r,
             z1=z1, v_f_hat=v_new,
         )
-        return GuidanceState(v_f_hat=v_new, last_z1=z1, last_p=p_now, beta=beta), out
+        return GuidanceState(
+            v_f_hat=v_new, last_z1=z1, last_p=p_now, beta=beta, beta_ff=beta_ff, y_int=y_int
+        ), out
