@@ -274,7 +274,7 @@ def plot_trajectories(
     *,
     reference: BagData | None = None,
     inset_last_s: float | None = INSET_LAST_S,
-    inset_size: float = 0.36,
+    inset_size: float = 0.4,
 ) -> list[str]:
     """Overlay the x-y paths of several runs over one reference trajectory on ``ax``.
 
@@ -350,32 +350,47 @@ def plot_trajectories(
 
     px, py = frac(*_thin(allx, ally))
     qx, qy = frac(*_thin(wx, wy, n=500))
-    s_ = inset_size
-    # room for the inset's own tick labels (left, bottom) and title (top)
-    corners = {
-        "upper right": (0.98 - s_, 0.93 - s_), "upper left": (0.1, 0.93 - s_),
-        "lower right": (0.98 - s_, 0.08), "lower left": (0.1, 0.08),
-    }
+    # inset box shaped like the padded window (equal aspect), its larger side inset_size
+    wpad = 0.15 * max(float(np.ptp(wx)), float(np.ptp(wy)), 4 * SETTLED_ERROR)
+    x0, x1 = float(wx.min()) - wpad, float(wx.max()) + wpad
+    y0, y1 = float(wy.min()) - wpad, float(wy.max()) + wpad
+    q = (y1 - y0) / (x1 - x0) / _display_ratio(ax)
+    w_, h_ = (max(inset_size / q, 0.12), inset_size) if q >= 1 else (
+        inset_size, max(inset_size * q, 0.12))
+    h_ = min(h_, 0.8)
 
-    def crowd(name: str) -> float:
-        c = corners[name]
-        inside = (px >= c[0]) & (px <= c[0] + s_) & (py >= c[1]) & (py <= c[1] + s_)
-        inside_w = (qx >= c[0]) & (qx <= c[0] + s_) & (qy >= c[1]) & (qy <= c[1] + s_)
-        return float(np.mean(inside)) + 5.0 * float(np.mean(inside_w))
+    def crowd(r: tuple[float, float, float, float]) -> float:
+        def share(u: np.ndarray, v: np.ndarray) -> float:
+            inside = (u >= r[0]) & (u <= r[0] + r[2]) & (v >= r[1]) & (v <= r[1] + r[3])
+            return float(np.mean(inside))
 
-    ranked = sorted(corners, key=crowd)
-    corner = corners[ranked[0]]
-    ax.legend(loc=ranked[1], fontsize=8)
-    ins = ax.inset_axes([corner[0], corner[1], s_, s_])
+        return share(px, py) + 5.0 * share(qx, qy)
+
+    # room left of and below the inset for its tick labels, above it for its title
+    cols, rows = (0.1, 0.98 - w_, 0.54 - w_ / 2), (0.08, 0.93 - h_, 0.5 - h_ / 2)
+    spots = [(c, r, w_, h_) for r in rows for c in cols][:-1]  # corners first, not the centre
+    spot = min(spots, key=crowd)
+    ins = ax.inset_axes(list(spot))
     for (x, y), style in zip(win, styles):
         ins.plot(x, y, **style)
-    wpad = 0.15 * max(float(np.ptp(wx)), float(np.ptp(wy)), 4 * SETTLED_ERROR)
-    ilims = _fit_aspect(float(wx.min()) - wpad, float(wx.max()) + wpad,
-                        float(wy.min()) - wpad, float(wy.max()) + wpad,
-                        _display_ratio(ax, s_, s_), 4 * SETTLED_ERROR)
+    ilims = _fit_aspect(x0, x1, y0, y1, _display_ratio(ax, w_, h_), 4 * SETTLED_ERROR)
     ins.set_xlim(ilims[0], ilims[1])
     ins.set_ylim(ilims[2], ilims[3])
     ins.set_aspect("equal", adjustable="datalim")
+    lw_, lh_ = 0.25, 0.14  # about the legend's size
+    legend_spots = {
+        "upper right": (1 - lw_, 1 - lh_, lw_, lh_), "upper left": (0.0, 1 - lh_, lw_, lh_),
+        "lower right": (1 - lw_, 0.0, lw_, lh_), "lower left": (0.0, 0.0, lw_, lh_),
+    }
+
+    def clear(r: tuple[float, float, float, float]) -> bool:
+        m = 0.02
+        return (r[0] > spot[0] + spot[2] + m or r[0] + r[2] < spot[0] - m
+                or r[1] > spot[1] + spot[3] + m or r[1] + r[3] < spot[1] - m)
+
+    free = [k for k, r in legend_spots.items() if clear(r)]
+    ax.legend(loc=min(free, key=lambda k: crowd(legend_spots[k])) if free else "best",
+              fontsize=8)
     ins.tick_params(labelsize=7)
     ins.set_title(f"last {inset_last_s:g} s", fontsize=8)
     ins.grid(True, alpha=0.3)

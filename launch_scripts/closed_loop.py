@@ -179,7 +179,7 @@ class ClosedLoop:
         d_true, v_f_true = s.injector.step(t, float(eta[2]))  # 2.
         d_hat = s.observer.step(t, nu, self.fin_prev)  # 3.
         gd = s.guidance.step(t, eta, nu, self.fin_prev)  # 4.
-        ctl = s.control.step(t, nu, gd.out.u_r, gd.out.r_r, d_hat)  # 5.
+        ctl = s.control.step(t, nu, gd.out.u_r, gd.out.r_r, d_hat, eta, gd.ref_pose)  # 5.
         cmd = ctl.command
         rec = StepRecord(
             t=t, eta=eta, nu=nu, ref_eta=gd.ref_pose, ref_twist=gd.ref_twist, tau=ctl.tau,

@@ -80,9 +80,23 @@ class ControllerBlock:
         self._last = self.initial_command
 
     def step(
-        self, t: float, nu: np.ndarray, u_r: float, r_r: float, d_hat: np.ndarray
+        self, t: float, nu: np.ndarray, u_r: float, r_r: float, d_hat: np.ndarray,
+        eta: np.ndarray | None = None, ref_pose: np.ndarray | None = None,
     ) -> ControlStep:
+        """tau and fin command at t. ``eta`` (pose) and ``ref_pose`` (x_d, y_d, psi_d) are
+        not used by the sliding mode but are part of the interface every controller block
+        shares (the baselines of issue #4 act on position errors)."""
         nu_avg = self.filter.step(nu, self._last.freq)
         self._state, out = self.smc.step(self._state, nu_avg, u_r, r_r, d_hat, self.dt)
         self._last = out.fin.command
         return ControlStep(tau=out.tau, command=out.fin.command, fin=out.fin)
+
+
+#: controller kind -> factory(params, gains: dict, rate, trajectory) -> block with the
+#: ``ControllerBlock.step`` signature. Baselines register here (fish_controller.baselines).
+CONTROLLER_FACTORIES: dict[str, object] = {}
+
+
+def uses_observer(kind: str) -> bool:
+    """Whether a controller kind compensates the NDO estimate (dob_* and the paper's)."""
+    return kind.startswith("dob_")
