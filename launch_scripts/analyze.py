@@ -117,6 +117,7 @@ FIGURES: tuple[FigureSpec, ...] = (
     FigureSpec("fin", "fig11_fin.png", "Fig. 11", "Caudal-fin frequency and bias"),
 )
 _SPEC = {f.key: f for f in FIGURES}
+_NO_TRUTH = " (truth not recorded)"
 
 
 @dataclass
@@ -518,7 +519,7 @@ def _fig_disturbance(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn
             "within_tolerance_from_s": (
                 _stays_below(t, np.abs(e), OBSERVER_TOL * amp) if amp > 0 else None),
         }
-    _finish(fig, axes, _SPEC["disturbance"].title)
+    _finish(fig, axes, _SPEC["disturbance"].title + _NO_TRUTH * (d is None))
     return _Drawn(fig, out, missing)
 
 
@@ -541,7 +542,7 @@ def _fig_current(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
         ax.plot(t, h[axis], "C1", lw=1.0, label="estimate")
         ax.set_ylabel(f"{name} [m/s]")
         ax.legend(fontsize=8, loc="best")
-    _finish(fig, axes, _SPEC["current"].title)
+    _finish(fig, axes, _SPEC["current"].title + _NO_TRUTH * (v is None))
     w = t >= STEADY_FROM
     out: dict[str, Any] = {"window_from_s": STEADY_FROM, "tolerance_of_magnitude": CURRENT_TOL}
     if v is None:
@@ -845,10 +846,11 @@ def _flatten(d: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
     return rows
 
 
-def _table(rows: list[tuple[str, str]]) -> str:
+def _table(rows: list[tuple[str, str]], head: tuple[str, str] = ("quantity", "value")) -> str:
     body = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(v)}</td></tr>"
                    for k, v in rows)
-    return f"<table><tr><th>quantity</th><th>value</th></tr>{body}</table>"
+    return (f"<table><tr><th>{html.escape(head[0])}</th><th>{html.escape(head[1])}</th></tr>"
+            f"{body}</table>")
 
 
 _CSS = """
@@ -910,7 +912,7 @@ def _html(result: Mapping[str, Any], pngs: Mapping[str, bytes]) -> str:
         )
     parts.append("<h2>Topics</h2>")
     counts = result.get("topic_counts") or {}
-    parts.append(_table([(k, f"{v} messages") for k, v in counts.items()]))
+    parts.append(_table([(k, str(v)) for k, v in counts.items()], ("topic", "messages")))
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
 

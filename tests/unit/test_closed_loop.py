@@ -1,0 +1,108 @@
+"""Closed loop on the default scenario through the core runner, measured from the bag.
+
+The paper's targets that this honest plant does not reach are strict xfails: they document
+the gap (docs/design.md, "Results") and fail loudly the day the gap closes.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader
+
+from fish_msgs_py import topics as T
+from fish_msgs_py.bag import read_bag
+from launch_scripts.core_runner import run_core
+from launch_scripts.metrics import compute_metrics
+from launch_scripts.scenario import load_scenario
+
+pytestmark = [pytest.mark.unit, pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("core") / "sine"
+    metrics = run_core(load_scenario("sine"), out, progress=False)
+    return out, metrics
+
+
+@pytest.fixture(scope="module")
+def asmc_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    out = tmp_path_factory.mktemp("core") / "sine_asmc"
+    return run_core(load_scenario("sine").with_overrides(controller="asmc"), out, progress=False)
+
+
+def test_bag_round_trip_with_rosbags(default_run: tuple[Path, dict]) -> None:
+    out, _ = default_run
+    assert (out / "metadata.yaml").is_file()
+    with Reader(out) as reader:
+        names = {c.topic: c.msgtype for c in reader.connections}
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert names == {s.name: s.msg_type for s in T.ALL_TOPICS}
+    assert set(counts.values()) == {3000}  # 30 s at 100 Hz, every topic every step
+    data = read_bag(out)
+    stamps = [data[s.name]["t"] for s in T.ALL_TOPICS]
+    for s in stamps[1:]:  # every message of one control step carries the same stamp
+        np.testing.assert_array_equal(s, stamps[0])
+    np.testing.assert_allclose(np.diff(stamps[0]), 0.01, atol=1e-9)
+
+
+def test_metrics_from_bag_equal_runner_metrics(default_run: tuple[Path, dict]) -> None:
+    out, metrics = default_run
+    again = compute_metrics(read_bag(out), load_scenario("sine").fish_params())
+    assert again["tracking_rms_m"] == pytest.approx(metrics["tracking_rms_m"], rel=1e-12)
+
+
+def test_fin_commands_within_limits_and_rarely_saturated(default_run: tuple[Path, dict]) -> None:
+    _, m = default_run
+    assert m["fin_within_limits"] is True
+    assert m["freq_saturated_fraction"] < 0.30  # issue #2 target
+
+
+def test_tracking_converges(default_run: tuple[Path, dict]) -> None:
+    """Regression bounds on what this design reaches (measured 26 mm RMS, 64 mm max)."""
+    _, m = default_run
+    assert m["tracking_rms_m"] < 0.035
+    assert m["tracking_max_m"] < 0.08
+    assert m["tracking_final_m"] < 0.01
+
+
+def test_current_estimate_close(default_run: tuple[Path, dict]) -> None:
+    """Measured: max 11 % error from t = 5 s (the target is 5 %), RMS about 1 mm/s."""
+    _, m = default_run
+    assert m["current_max_rel_error"] < 0.15
+    assert m["current_rms_error_mps"] < 0.0015
+
+
+def test_observer_tracks_the_wave(default_run: tuple[Path, dict]) -> None:
+    """K = 0.78 (paper) is a first-order low-pass at 1 rad/s: |j/(j+K)| = 79 % (NOTES)."""
+    _, m = default_run
+    for axis in ("fx", "fy"):
+        assert m["observer"][axis]["rms_error_over_amplitude"] < 0.8
+
+
+@pytest.mark.xfail(strict=True, reason="paper's 0.0099 m not reached on the exact plant")
+def test_paper_tracking_target(default_run: tuple[Path, dict]) -> None:
+    _, m = default_run
+    assert m["tracking_rms_m"] <= 0.0099 and m["tracking_max_m"] <= 0.02
+
+
+@pytest.mark.xfail(strict=True, reason="NDO with K = 0.78 and the averaged model: ~65 %")
+def test_paper_observer_target(default_run: tuple[Path, dict]) -> None:
+    _, m = default_run
+    assert all(m["observer"][a]["rms_error_over_amplitude"] <= 0.05 for a in ("fx", "fy"))
+
+
+@pytest.mark.xfail(strict=True, reason="tracking error here is set by manoeuvring, not waves")
+def test_observer_matters_5x(default_run: tuple[Path, dict], asmc_run: dict) -> None:
+    _, m = default_run
+    assert asmc_run["tracking_rms_m"] >= 5.0 * m["tracking_rms_m"]
+
+
+def test_asmc_never_uses_the_observer(asmc_run: dict) -> None:
+    """The ablation publishes d_hat = 0: its observer error is the disturbance itself."""
+    obs = asmc_run["observer"]["fx"]
+    assert obs["rms_error_over_amplitude"] == pytest.approx(1 / math.sqrt(2), rel=0.05)
