@@ -198,3 +198,38 @@ def load_fish_params(path: str | Path | None = None) -> FishParams:
     except yaml.YAMLError as exc:
         raise FishConfigError(f"{source}: not valid YAML: {exc}") from exc
     return fish_params_from_dict(data)
+
+
+def parameter_table(params: FishParams | None = None) -> str:
+    """Markdown table of every parameter: name, value, unit and source (docs/parameters.md).
+
+    The unit and source are read from the field comments of this file, so the table cannot
+    drift from the code.
+    """
+    import inspect
+    import re
+
+    params = params or load_fish_params()
+    src = inspect.getsource(FishParams)
+    rows = ["| parameter | value | unit, source |", "|---|---|---|"]
+    for f in dataclasses.fields(FishParams):
+        if f.name.startswith("_"):
+            continue
+        m = re.search(rf"^\s+{f.name}: float = [^#\n]+#\s*(.+)$", src, re.M)
+        note = (m.group(1).strip() if m else "").replace("|", "\\|")
+        rows.append(f"| `{f.name}` | {getattr(params, f.name):.6g} | {note} |")
+    derived = [
+        ("m11 = m + X_udot", params.m11, "kg, surge inertia (M of Eq 3)"),
+        ("m22 = m + Y_vdot", params.m22, "kg, sway inertia"),
+        ("m33 = I_zz + N_rdot", params.m33, "kg m^2, yaw inertia"),
+        ("m_t = rho pi d^2 / 4", params.m_t, "kg/m, Eq 37"),
+        ("K_t (calibrated)", params.thrust_efficiency, "-, Eq 2, from cruise_speed"),
+        ("max mean thrust", params.max_thrust, "N, exact average of Eq 43 at f_max"),
+    ]
+    for name, value, note in derived:
+        rows.append(f"| {name} | {value:.6g} | {note} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(parameter_table())
