@@ -78,6 +78,7 @@ class StepRecord:
     v_f_hat: np.ndarray  # (2,)
     d_true: np.ndarray  # (3,)
     v_f_true: np.ndarray  # (2,)
+    residual: np.ndarray | None = None  # (3,) fin inverse: requested - achieved mean wrench
 
 
 @dataclass
@@ -185,6 +186,7 @@ class ClosedLoop:
             t=t, eta=eta, nu=nu, ref_eta=gd.ref_pose, ref_twist=gd.ref_twist, tau=ctl.tau,
             fin=np.array([cmd.freq, cmd.bias, cmd.amplitude]), d_hat=d_hat,
             v_f_hat=gd.out.v_f_hat.copy(), d_true=d_true, v_f_true=v_f_true,
+            residual=ctl.fin.residual,
         )
         s.plant.step((cmd.freq, cmd.bias), d_true, v_f_true, self.dt)  # 6.
         self.fin_prev = (cmd.freq, cmd.bias)

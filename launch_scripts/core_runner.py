@@ -8,6 +8,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from fish_msgs_py import topics as T
 from fish_msgs_py.bag import BagRecorder, read_bag
 from launch_scripts.closed_loop import ClosedLoop, StepRecord
@@ -38,10 +40,13 @@ def run_core(
     n = loop.n_steps
     t_wall = time.perf_counter()
     tick = max(1, n // 10)
+    residuals = []
     with BagRecorder(out) as bag:
         for k in range(n):
             rec = loop.step()
             write_step(bag, rec)
+            if rec.residual is not None:
+                residuals.append(rec.residual)
             if progress and (k + 1) % tick == 0:
                 print(f"  sim t = {rec.t + loop.dt:6.2f} s / {scenario.duration:g} s",
                       file=stream, flush=True)
@@ -50,6 +55,13 @@ def run_core(
     metrics["engine"] = "core"
     metrics["controller"] = loop.controller
     metrics["scenario"] = scenario.name
+    if residuals:
+        res = np.asarray(residuals)
+        metrics["fin_residual_rms"] = {  # requested minus achieved mean fin wrench
+            "fx_N": float(np.sqrt(np.mean(res[:, 0] ** 2))),
+            "fy_N": float(np.sqrt(np.mean(res[:, 1] ** 2))),
+            "tz_Nm": float(np.sqrt(np.mean(res[:, 2] ** 2))),
+        }
     metrics["wall_time_s"] = wall
     metrics["real_time_factor"] = scenario.duration / wall if wall > 0 else None
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))

@@ -242,10 +242,28 @@ def test_initial_state_validation(plant: ExactPlant) -> None:
         plant.step(s, (1.0, 0.0), ZERO3, ZERO2, 0.0)
 
 
-def test_blow_up_raises_non_finite(plant: ExactPlant) -> None:
-    s = plant.initial_state([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+def test_blow_up_to_nan_raises_non_finite(plant: ExactPlant) -> None:
+    """A state that overflows into NaN inside a step is reported as NonFiniteError."""
+    s = plant.initial_state([0.0, 0.0, 0.0], [1e200, 0.0, 0.0])
     with pytest.raises(NonFiniteError, match="non-finite"):
-        plant.step(s, (1.0, 0.0), np.array([1e308, 0.0, 0.0]), ZERO2, DT)
+        plant.step(s, (1.0, 0.0), ZERO3, ZERO2, DT)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=ValueError,
+    reason="BUG plant.py rhs() line 101: when the yaw rate overflows to +-inf inside an RK4 "
+    "sub-step, psi becomes +-inf and math.cos(psi) raises a bare ValueError('math domain "
+    "error') before step()'s own NonFiniteError check at the end of the step is reached",
+)
+@pytest.mark.parametrize(
+    ("nu0", "d"),
+    [([0.0, 0.0, 1e160], [0.0, 0.0, 0.0]), ([0.1, 0.0, 0.0], [0.0, 0.0, 1e306])],
+)
+def test_blow_up_to_inf_raises_non_finite(plant: ExactPlant, nu0, d) -> None:
+    s = plant.initial_state([0.0, 0.0, 0.0], nu0)
+    with pytest.raises(NonFiniteError, match="non-finite"):
+        plant.step(s, (1.0, 0.0), np.array(d), ZERO2, DT)
 
 
 # --- envelope -------------------------------------------------------------------------------

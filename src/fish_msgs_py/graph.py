@@ -1,0 +1,123 @@
+"""The node graph as data: which node publishes and subscribes which topic (no ROS imports).
+
+Used by the nodes (how many peers each endpoint waits for before step 0), by the orchestrator
+(what to start, what to report as missing) and by docs/node_graph.md. All nodes live in the
+namespace :data:`NAMESPACE`, so their relative topic names resolve to the contract's names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from fish_msgs_py.topics import (
+    ALL_TOPICS,
+    CLOCK,
+    CURRENT_HAT,
+    CURRENT_TRUE,
+    DIST_HAT,
+    DIST_TRUE,
+    FIN,
+    POSE,
+    REF_POSE,
+    REF_TWIST,
+    TWIST,
+    WRENCH,
+    TopicSpec,
+)
+
+#: Default namespace of every fish node: ``state/pose`` in it is ``/fish/state/pose``.
+NAMESPACE = "fish"
+
+#: Topics whose subscriptions a downstream node creates only once all its other endpoints are
+#: matched (the plant's readiness test, see :func:`readers`).
+STATE_TOPICS: tuple[TopicSpec, ...] = (POSE, TWIST)
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of the graph.
+
+    Attributes:
+        name: node name (inside :data:`NAMESPACE`).
+        executable: console script (``[project.scripts]``).
+        module: ``python -m`` module with the same ``main``.
+        publishes: topics it writes.
+        subscribes: topics it reads.
+        simulation_only: not part of a graph around the real fish.
+    """
+
+    name: str
+    executable: str
+    module: str
+    publishes: tuple[TopicSpec, ...]
+    subscribes: tuple[TopicSpec, ...]
+    simulation_only: bool = False
+
+
+PLANT = NodeSpec(
+    "plant", "fish-plant", "fish_plant.plant_node",
+    publishes=(POSE, TWIST, CLOCK), subscribes=(FIN, DIST_TRUE, CURRENT_TRUE),
+)
+DISTURBANCE = NodeSpec(
+    "disturbance", "fish-disturbance", "fish_plant.disturbance_node",
+    publishes=(DIST_TRUE, CURRENT_TRUE), subscribes=(POSE,), simulation_only=True,
+)
+OBSERVER = NodeSpec(
+    "observer", "fish-observer", "fish_observer.observer_node",
+    publishes=(DIST_HAT,), subscribes=(TWIST, FIN),
+)
+GUIDANCE = NodeSpec(
+    "guidance", "fish-guidance", "fish_controller.guidance_node",
+    publishes=(REF_POSE, REF_TWIST, CURRENT_HAT), subscribes=(POSE, TWIST, FIN),
+)
+CONTROLLER = NodeSpec(
+    "controller", "fish-controller", "fish_controller.controller_node",
+    publishes=(WRENCH, FIN), subscribes=(TWIST, REF_TWIST, DIST_HAT),
+)
+RECORDER = NodeSpec(
+    "recorder", "fish-record", "launch_scripts.recorder_node",
+    publishes=(), subscribes=ALL_TOPICS,
+)
+
+#: The control graph in start order (the recorder is added by the orchestrator).
+NODES: tuple[NodeSpec, ...] = (PLANT, DISTURBANCE, OBSERVER, GUIDANCE, CONTROLLER)
+#: By name, recorder included.
+BY_NAME: dict[str, NodeSpec] = {n.name: n for n in (*NODES, RECORDER)}
+
+
+def members(*, recorder: bool, disturbance: bool) -> tuple[NodeSpec, ...]:
+    """The nodes a graph holds: the control graph, with or without recorder and injector."""
+    out = [n for n in NODES if disturbance or n is not DISTURBANCE]
+    if recorder:
+        out.append(RECORDER)
+    return tuple(out)
+
+
+def readers(topic: TopicSpec, *, recorder: bool, disturbance: bool) -> int:
+    """How many subscriptions a writer of ``topic`` waits for before it publishes step 0."""
+    return sum(
+        1 for n in members(recorder=recorder, disturbance=disturbance) if topic in n.subscribes
+    )
+
+
+def reader_names(topic: TopicSpec, *, recorder: bool, disturbance: bool) -> list[str]:
+    """Names of the nodes that subscribe ``topic`` (for messages)."""
+    return [
+        n.name
+        for n in members(recorder=recorder, disturbance=disturbance)
+        if topic in n.subscribes
+    ]
+
+
+def writer_of(topic: TopicSpec) -> NodeSpec | None:
+    """The node that publishes ``topic`` (every topic has exactly one writer)."""
+    for n in NODES:
+        if topic in n.publishes:
+            return n
+    return None
+
+
+def relative_name(topic: TopicSpec, namespace: str = NAMESPACE) -> str:
+    """The topic's name relative to ``namespace`` (absolute if it lies outside it)."""
+    prefix = f"/{namespace.strip('/')}/"
+    return topic.name[len(prefix):] if topic.name.startswith(prefix) else topic.name
