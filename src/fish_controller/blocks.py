@@ -55,7 +55,9 @@ class GuidanceBlock:
         # averaged velocity (whose beat ripple is as large as the steering yaw rates)
         nu_avg = self.filter.step(nu, fin_prev[0])
         ref = self.trajectory.sample(t)
-        self._state, out = self.guidance.step(self._state, eta, nu_avg, ref, self.dt)
+        self._state, out = self.guidance.step(
+            self._state, eta, nu_avg, ref, self.dt, nu_raw=nu
+        )
         return GuidanceStep(ref=ref, out=out)
 
 

@@ -68,6 +68,7 @@ class GuidanceState:
     v_f_hat: np.ndarray  # (2,)
     last_z1: np.ndarray | None = None
     last_p: np.ndarray | None = None
+    last_water: np.ndarray | None = None  # (2,) J(psi) v at the previous sample
     beta: float | None = None  # rad, low-passed sideslip angle
     beta_ff: float | None = None  # rad, lagged feedforward crab angle
     y_int: float = 0.0  # m s, integral of the cross-track error (ILOS)
@@ -120,10 +121,11 @@ class Guidance:
 
     def step(
         self, state: GuidanceState, eta: np.ndarray, nu: np.ndarray, ref: RefSample, dt: float,
-        adapt: bool = True,
+        adapt: bool = True, nu_raw: np.ndarray | None = None,
     ) -> tuple[GuidanceState, GuidanceOutput]:
-        """One guidance step from the averaged pose eta = [x, y, psi], velocity nu = [u, v, r]
-        and the reference sample at this step's time."""
+        """One guidance step from the pose eta = [x, y, psi], the beat-averaged velocity
+        nu = [u, v, r] and the reference sample at this step's time. ``nu_raw`` (the
+        un-averaged velocity of this sample, default nu) feeds the current estimate."""
         g = self.gains
         eta = np.asarray(eta, dtype=float)
         nu = np.asarray(nu, dtype=float)
@@ -195,13 +197,18 @@ class Guidance:
         r_r = min(max(r_r, -g.r_max), g.r_max)
         z1 = np.array([ex, ey])  # Eq 24
         p_now = np.array([x, y])
+        nr = nu if nu_raw is None else np.asarray(nu_raw, dtype=float)
+        water_now = np.array([c0 * nr[0] - s0 * nr[1], s0 * nr[0] + c0 * nr[1]])
         v_new = v_f_hat
         if g.adapt_current and adapt and state.last_p is not None:
             if g.current_law == "kinematic":
                 # measurable current error (docs/design.md): ground velocity from the pose
-                # minus the velocity through the water rotated to the world frame, J(psi) v
+                # minus the velocity through the water rotated to the world frame, J(psi) v,
+                # both un-averaged (the beat ripple is in both and cancels), the latter by the
+                # trapezoid rule over the sample interval
                 ground = (p_now - state.last_p) / dt
-                water = np.array([c0 * nu[0] - s0 * nu[1], s0 * nu[0] + c0 * nu[1]])
+                water = 0.5 * (water_now + state.last_water) if state.last_water is not None \
+                    else water_now
                 v_new = v_f_hat + dt * g.gamma * (ground - water - v_f_hat)
             else:  # "paper": Eq 35 with z2 = z1' + c1 z1 measured from the pose
                 assert state.last_z1 is not None
@@ -215,5 +222,6 @@ class Guidance:
             z1=z1, v_f_hat=v_new,
         )
         return GuidanceState(
-            v_f_hat=v_new, last_z1=z1, last_p=p_now, beta=beta, beta_ff=beta_ff, y_int=y_int
+            v_f_hat=v_new, last_z1=z1, last_p=p_now, beta=beta, beta_ff=beta_ff, y_int=y_int,
+            last_water=water_now,
         ), out
