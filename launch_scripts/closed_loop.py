@@ -17,13 +17,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from fish_controller.asmc import SmcGains
-from fish_controller.blocks import ControllerBlock, GuidanceBlock
+from fish_controller.baselines import BASELINES, BaselineBlock, baseline_gains
+from fish_controller.blocks import (
+    CONTROLLER_FACTORIES,
+    ControllerBlock,
+    GuidanceBlock,
+    uses_observer,
+)
 from fish_controller.guidance import GuidanceGains
 from fish_controller.trajectories import Trajectory, check_feasible
 from fish_observer.block import ObserverBlock
@@ -32,15 +39,22 @@ from fish_plant.envelope import fish_envelope
 from fish_plant.errors import FishConfigError
 from fish_plant.params import FishParams
 
-#: Controllers this loop knows; issue-4 baselines register here too.
-CONTROLLERS = ("dob_asmc", "asmc")
+#: Controllers this loop knows: the paper's law, its ablation and the baselines (registered in
+#: CONTROLLER_FACTORIES by fish_controller.baselines, docs/baselines.md).
+CONTROLLERS = ("dob_asmc", "asmc", *BASELINES)
 
 
 BOOL_GAINS = ("adapt_current", "use_sideslip", "sideslip_feedforward", "lag_sideslip")
 
 
-def split_gains(gains: dict[str, Any], controller: str) -> tuple[GuidanceGains, SmcGains]:
-    """Split a scenario's flat gains mapping into guidance and sliding-mode gains."""
+def split_gains(gains: dict[str, Any], controller: str) -> tuple[GuidanceGains, Any]:
+    """Split a scenario's flat gains mapping into guidance and controller gains.
+
+    A baseline's gains are all its own, validated by its dataclass (fish_controller.
+    baselines); its guidance runs without the adaptive current estimate of Eq 35, which is
+    part of the paper's law, so it only publishes the reference."""
+    if controller in CONTROLLER_FACTORIES:
+        return GuidanceGains(adapt_current=False), baseline_gains(controller, gains)
     g_names = {f.name for f in dataclasses.fields(GuidanceGains)}
     s_names = {f.name for f in dataclasses.fields(SmcGains)}
     unknown = sorted(set(gains) - g_names - s_names)
@@ -79,6 +93,8 @@ class StepRecord:
     d_true: np.ndarray  # (3,)
     v_f_true: np.ndarray  # (2,)
     residual: np.ndarray | None = None  # (3,) fin inverse: requested - achieved mean wrench
+    compute_time: float = 0.0  # s, wall time of the controller block's step
+    solve_time: float | None = None  # s, optimiser time of the step (the MPC), else None
 
 
 @dataclass
@@ -94,7 +110,7 @@ class System:
     injector: InjectorBlock
     observer: ObserverBlock
     guidance: GuidanceBlock
-    control: ControllerBlock
+    control: ControllerBlock | BaselineBlock  # same step() signature
 
     @property
     def dt(self) -> float:
@@ -125,8 +141,8 @@ def build_trajectory_checked(scenario: Any, params: FishParams) -> Trajectory:
 
 
 def observer_schedule(scenario: Any, controller: str) -> Any:
-    """t -> observer on? (the `asmc` ablation never uses the observer)."""
-    if controller == "asmc":
+    """t -> observer on? (`asmc`, `pid` and `smc` never use the observer)."""
+    if not uses_observer(controller):
         return lambda t: False
     return scenario.observer_active
 
@@ -149,6 +165,11 @@ def build_system(scenario: Any, controller: str | None = None) -> System:
     traj = build_trajectory_checked(scenario, params)
     g_gains, s_gains = split_gains(dict(scenario.gains or {}), kind)
     eta0, nu0 = initial_pose(scenario, traj)
+    factory = CONTROLLER_FACTORIES.get(kind)
+    control: ControllerBlock | BaselineBlock = (
+        ControllerBlock(params, s_gains, rate) if factory is None
+        else factory(params, dict(scenario.gains or {}), rate, traj)  # type: ignore[operator]
+    )
     return System(
         scenario=scenario, controller=kind, params=params, rate=rate, trajectory=traj,
         plant=PlantBlock(params, eta0, nu0),
@@ -156,7 +177,7 @@ def build_system(scenario: Any, controller: str | None = None) -> System:
         observer=ObserverBlock(params, float(scenario.observer_gain), rate,
                                observer_schedule(scenario, kind)),
         guidance=GuidanceBlock(params, g_gains, traj, rate),
-        control=ControllerBlock(params, s_gains, rate),
+        control=control,
     )
 
 
@@ -180,13 +201,16 @@ class ClosedLoop:
         d_true, v_f_true = s.injector.step(t, float(eta[2]))  # 2.
         d_hat = s.observer.step(t, nu, self.fin_prev)  # 3.
         gd = s.guidance.step(t, eta, nu, self.fin_prev)  # 4.
+        t_ctl = time.perf_counter()
         ctl = s.control.step(t, nu, gd.out.u_r, gd.out.r_r, d_hat, eta, gd.ref_pose)  # 5.
+        compute_time = time.perf_counter() - t_ctl
         cmd = ctl.command
         rec = StepRecord(
             t=t, eta=eta, nu=nu, ref_eta=gd.ref_pose, ref_twist=gd.ref_twist, tau=ctl.tau,
             fin=np.array([cmd.freq, cmd.bias, cmd.amplitude]), d_hat=d_hat,
             v_f_hat=gd.out.v_f_hat.copy(), d_true=d_true, v_f_true=v_f_true,
-            residual=ctl.fin.residual,
+            residual=ctl.fin.residual, compute_time=compute_time,
+            solve_time=getattr(ctl, "solve_time", None),
         )
         s.plant.step((cmd.freq, cmd.bias), d_true, v_f_true, self.dt)  # 6.
         self.fin_prev = (cmd.freq, cmd.bias)

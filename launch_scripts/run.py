@@ -1,21 +1,27 @@
-"""`fish-run`: run a scenario through the core loop or the ROS 2 node graph, record a bag.
+"""`fish-run`: run a scenario through the ROS 2 node graph or the core loop, record a bag.
 
-  fish-run [--engine core|inprocess|processes] [--scenario NAME|FILE] [--out BAG_DIR]
+  fish-run [--engine processes|inprocess|core] [--scenario NAME|FILE] [--out BAG_DIR]
            [--controller NAME] [--trajectory CSV] [--duration S] [--seed N]
+           [--realtime] [--plant-cmd "CMD"] [--domain-id N] [--quiet] [--verbose]
+
+Exit codes: 0 done; 1 done but the bag misses messages; 2 bad scenario or option; 3 a node
+failed (died, did not start, stalled); 130 stopped by SIGINT (Ctrl-C), 143 by SIGTERM (the
+bag is closed and holds the run up to there, the summary covers that part).
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import signal
 import sys
 from pathlib import Path
 
 from fish_plant.errors import FishConfigError, InfeasibleTrajectoryError, NonFiniteError
 from launch_scripts.metrics import format_summary
-from launch_scripts.scenario import load_scenario
+from launch_scripts.scenario import load_scenario, scenario_path
 
-ENGINES = ("core", "inprocess", "processes")
+ENGINES = ("processes", "inprocess", "core")
 
 
 def default_out_dir(scenario_name: str, root: Path | None = None) -> Path:
@@ -32,20 +38,52 @@ def default_out_dir(scenario_name: str, root: Path | None = None) -> Path:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fish-run", description=__doc__.splitlines()[0])
-    p.add_argument("--engine", choices=ENGINES, default="core")
+    p.add_argument("--engine", choices=ENGINES, default="processes",
+                   help="processes: one process per node (default); inprocess: all nodes in "
+                   "one process; core: the loop without ROS")
     p.add_argument("--scenario", default="sine", help="shipped name or YAML file (default sine)")
     p.add_argument("--out", type=Path, default=None, help="bag directory (must not exist)")
     p.add_argument("--controller", default=None, help="override the scenario's controller")
     p.add_argument("--trajectory", type=Path, default=None, help="CSV reference with t,x,y")
     p.add_argument("--duration", type=float, default=None, help="override duration [s]")
     p.add_argument("--seed", type=int, default=None, help="override the seed")
+    p.add_argument("--realtime", action="store_true",
+                   help="wall clock at the control rate instead of lockstep simulated time")
+    p.add_argument("--plant-cmd", default=None, metavar="CMD",
+                   help="start CMD instead of fish-plant (gets the parameters as "
+                   "'--ros-args -p name:=value' and FISH_<NAME> variables)")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID of the run (default: a free one in 1..101)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--verbose", action="store_true", help="show the nodes' INFO logs")
     return p
+
+
+def _print_graph_lines(metrics: dict) -> None:
+    rt = metrics.get("realtime")
+    if rt:
+        def ms(v: float | None) -> str:
+            return "n/a" if v is None else f"{v:.2f} ms"
+
+        print(f"real time: state-to-fin-command latency p50 {ms(rt['latency_p50_ms'])}, "
+              f"p99 {ms(rt['latency_p99_ms'])}, max {ms(rt['latency_max_ms'])}; "
+              f"missed deadlines {rt['missed_deadlines']} of {rt['states']} states")
+    counts = metrics.get("topic_counts")
+    if counts:
+        print(f"recorded {sum(counts.values())} messages on "
+              f"{sum(1 for c in counts.values() if c)} topics"
+              + (f" ({metrics['expected_count']} per topic expected)"
+                 if metrics.get("expected_count") else ""))
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if args.engine == "core" and (args.realtime or args.plant_cmd):
+            raise FishConfigError("--realtime and --plant-cmd need a graph engine "
+                                  "(processes or inprocess), not core")
+        if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+            raise FishConfigError(f"--domain-id {args.domain_id} must be within 0..232")
         scenario = load_scenario(args.scenario)
         scenario = scenario.with_overrides(
             duration=args.duration, seed=args.seed, controller=args.controller,
@@ -56,24 +94,47 @@ def main(argv: list[str] | None = None) -> int:
             raise FishConfigError(f"output directory {out} exists already; choose another --out")
         out.parent.mkdir(parents=True, exist_ok=True)
         print(f"fish-run: scenario '{scenario.name}', controller '{scenario.controller}', "
-              f"engine {args.engine}, {scenario.duration:g} s -> {out}", file=sys.stderr)
+              f"engine {args.engine}{', real time' if args.realtime else ''}, "
+              f"{scenario.duration:g} s -> {out}", file=sys.stderr)
         if args.engine == "core":
             from launch_scripts.core_runner import run_core
 
             metrics = run_core(scenario, out, progress=not args.quiet)
         else:
-            from launch_scripts.graph_runner import run_graph
+            from launch_scripts.closed_loop import build_system
+            from launch_scripts.graph_config import GraphParams
+            from launch_scripts.graph_runner import GraphOptions, GraphRunError, run_graph
 
-            metrics = run_graph(scenario, out, engine=args.engine, progress=not args.quiet,
-                                argv=args)
+            build_system(scenario)  # refuse a bad scenario here, not in five nodes
+            params = GraphParams.of(
+                scenario, str(scenario_path(args.scenario)),
+                trajectory=str(args.trajectory.resolve()) if args.trajectory else "",
+            )
+            options = GraphOptions(
+                engine=args.engine, realtime=args.realtime, plant_cmd=args.plant_cmd,
+                domain_id=args.domain_id, progress=not args.quiet, verbose=args.verbose,
+            )
+            try:
+                metrics = run_graph(params, out, options)
+            except GraphRunError as exc:
+                print(f"fish-run: error: {exc}", file=sys.stderr)
+                print(f"bag (up to the failure): {out}", file=sys.stderr)
+                return exc.exit_code
     except (FishConfigError, InfeasibleTrajectoryError, NonFiniteError) as exc:
         print(f"fish-run: error: {exc}", file=sys.stderr)
         return 2
     print(format_summary(metrics))
+    _print_graph_lines(metrics)
     rtf = metrics.get("real_time_factor")
     if rtf:
         print(f"wall time {metrics['wall_time_s']:.2f} s ({rtf:.1f}x real time)")
     print(f"bag: {out}")
+    stopped = metrics.get("interrupted")
+    if stopped:
+        print(f"fish-run: stopped by {stopped} at sim t = "
+              f"{metrics.get('duration_s') or 0.0:.2f} s; the bag holds the run up to there",
+              file=sys.stderr)
+        return 128 + int(getattr(signal, stopped, signal.SIGINT))
     return 0 if metrics.get("ok", True) else 1
 
 

@@ -66,6 +66,7 @@ class ControlStep:
     tau: np.ndarray  # (3,) virtual wrench [N, N, N m]
     command: FinCommand
     fin: FinInverseResult
+    solve_time: float | None = None  # s, optimiser time of this step (the MPC), else None
 
 
 class ControllerBlock:

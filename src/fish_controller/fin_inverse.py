@@ -89,6 +89,8 @@ class FinInverse:
         elif force < self.f_min_force:
             force = self.f_min_force
         freq = math.sqrt(force / self.a0) if force > 0.0 else 0.0
+        if force <= 0.0:
+            bias = 0.0  # no thrust wanted: centre the tail rather than park it at a limit
         if previous is not None:  # servo slew limits (the plant's servo has the same)
             df = p.f_slew * dt
             db = p.bias_slew * dt

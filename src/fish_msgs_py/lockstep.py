@@ -53,6 +53,14 @@ class StepGrid:
 _MISSING: Any = object()
 
 
+def _incomplete(slot: list[Any]) -> bool:
+    """True if an input of ``slot`` is still missing (by identity: values may be arrays)."""
+    for v in slot:
+        if v is _MISSING:
+            return True
+    return False
+
+
 class StampJoin:
     """Collects one value per input name for each key; releases keys whose inputs are all in.
 
@@ -101,11 +109,11 @@ class StampJoin:
             out = []
             while True:
                 slot = self._pending.get(self.next_key)
-                if slot is None or _MISSING in slot:
+                if slot is None or _incomplete(slot):
                     return out
                 out.append((self.next_key, self._pending.pop(self.next_key)))
                 self.next_key += 1
-        if _MISSING in slot:
+        if _incomplete(slot):
             return []
         del self._pending[key]
         for old in [k for k in self._pending if k < key]:

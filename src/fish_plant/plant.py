@@ -140,6 +140,25 @@ class ExactPlant:
         df_max = p.f_slew * h
         db_max = p.bias_slew * h
         rhs = self.rhs
+        try:
+            x, freq, bias = self._integrate(
+                x, n_sub, h, freq, bias, freq_cmd, bias_cmd, df_max, db_max, d, cur, rhs
+            )
+        except (ValueError, OverflowError) as exc:  # inf reached math.cos/sin mid-step
+            raise NonFiniteError(
+                f"plant state became non-finite at t={state.t + dt:.3f} s ({exc})"
+            ) from exc
+        x[6] = math.fmod(x[6], TWO_PI)  # keep the phase bounded; sin/cos are unchanged
+        out = np.array(x)
+        if not np.all(np.isfinite(out)):
+            raise NonFiniteError(
+                f"plant state became non-finite at t={state.t + dt:.3f} s: {out.tolist()}"
+            )
+        return PlantState(t=state.t + dt, x=out, freq=freq, bias=bias)
+
+    def _integrate(self, x, n_sub, h, freq, bias, freq_cmd, bias_cmd, df_max, db_max, d, cur,
+                   rhs):  # type: ignore[no-untyped-def]
+        """RK4 over n_sub sub-steps with the servo slewing towards the command."""
         for _ in range(n_sub):
             freq += min(max(freq_cmd - freq, -df_max), df_max)
             bias += min(max(bias_cmd - bias, -db_max), db_max)
@@ -154,13 +173,7 @@ class ExactPlant:
                 a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
                 for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)
             ]
-        x[6] = math.fmod(x[6], TWO_PI)  # keep the phase bounded; sin/cos are unchanged
-        out = np.array(x)
-        if not np.all(np.isfinite(out)):
-            raise NonFiniteError(
-                f"plant state became non-finite at t={state.t + dt:.3f} s: {out.tolist()}"
-            )
-        return PlantState(t=state.t + dt, x=out, freq=freq, bias=bias)
+        return x, freq, bias
 
     def _check_command(self, freq: float, bias: float) -> None:
         p = self.params

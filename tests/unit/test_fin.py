@@ -138,8 +138,9 @@ def test_taylor_error_is_the_expected_expansion_remainder(freq: float, bias: flo
 
 
 def test_taylor_close_to_exact_for_small_bias() -> None:
-    """Small bias: thrust within 0.3 % (J1 term a^4/192 = 0.2 % plus a^2 d0^2/16); side force too large by
-    a^2/8 + d0^2/6 <= 7.9 % (the J1(a) ~ a/2 (1 - a^2/8) factor Eq 46 drops in Fy)."""
+    """Small bias: thrust within 0.3 % (J1 term a^4/192 = 0.2 % plus a^2 d0^2/16); side force
+    too large by a^2/8 + d0^2/6 <= 7.9 % (the J1(a) ~ a/2 (1 - a^2/8) factor Eq 46 drops
+    in Fy)."""
     a = A_DELTA
     for freq in FREQS:
         for bias in np.linspace(-0.1, 0.1, 9):

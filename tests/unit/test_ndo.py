@@ -154,7 +154,8 @@ def test_zero_disturbance_gives_small_estimate() -> None:
 
 
 def test_discrete_step_matches_hand_formula() -> None:
-    """z+ = e^{-K dt} z + (1 - e^{-K dt}) (B(v0) v0 - tau - K M v0), d_hat = z + K M v (Eq 9/10)."""
+    """Eq 10 by ZOH: z+ = e^{-K dt} z + (1 - e^{-K dt}) (B(v0) v0 - tau - K M v0);
+    Eq 9: d_hat = z + K M v."""
     K = 1.3
     ndo = DisturbanceObserver(MODEL, K)
     nu0 = np.array([0.08, 0.01, -0.02])

@@ -249,18 +249,12 @@ def test_blow_up_to_nan_raises_non_finite(plant: ExactPlant) -> None:
         plant.step(s, (1.0, 0.0), ZERO3, ZERO2, DT)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="BUG plant.py rhs() line 101: when the yaw rate overflows to +-inf inside an RK4 "
-    "sub-step, psi becomes +-inf and math.cos(psi) raises a bare ValueError('math domain "
-    "error') before step()'s own NonFiniteError check at the end of the step is reached",
-)
 @pytest.mark.parametrize(
     ("nu0", "d"),
     [([0.0, 0.0, 1e160], [0.0, 0.0, 0.0]), ([0.1, 0.0, 0.0], [0.0, 0.0, 1e306])],
 )
 def test_blow_up_to_inf_raises_non_finite(plant: ExactPlant, nu0, d) -> None:
+    """An overflow to inf inside a sub-step (math.cos(inf) raises) is a NonFiniteError too."""
     s = plant.initial_state([0.0, 0.0, 0.0], nu0)
     with pytest.raises(NonFiniteError, match="non-finite"):
         plant.step(s, (1.0, 0.0), np.array(d), ZERO2, DT)

@@ -1,0 +1,538 @@
+"""`fish-run --engine processes|inprocess`: the ROS 2 node graph, recorded, with the metrics.
+
+- ``processes`` (default): every node a child process (``python -m <module>``), the recorder
+  in this process. ``inprocess``: every node and the recorder in this process, one
+  EventsExecutor.
+- Isolation: the run's DDS graph gets its own ROS_DOMAIN_ID (a free one in 1..101 unless
+  ``--domain-id``) and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
+- Start: every node holds its state subscriptions back until its other endpoints are matched;
+  the plant publishes step 0 only once all of those are there (fish_msgs_py.ros_node.FishNode),
+  so the first step starts on a fully matched graph.
+- End: when the recorder holds every message of the run (lockstep) or the last state plus a
+  grace period (real time), every child gets SIGINT, then SIGKILL after ``stop_timeout``.
+- Failures: a child that exits before the end, a graph that does not start within
+  ``start_timeout`` or stops making progress for ``stall_timeout`` raise
+  :class:`GraphRunError` naming the node (exit code 3). SIGINT / SIGTERM of this process stop
+  the run early (exit code 130 / 143); the bag is closed and complete up to that point.
+
+Exit codes of ``fish-run`` (see ``launch_scripts.run``): 0 done, 1 done but the bag misses
+messages, 2 bad scenario or option, 3 a node failed, 130 SIGINT, 143 SIGTERM.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shlex
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fish_msgs_py import graph
+from fish_msgs_py.bag import read_bag
+from fish_plant.errors import FishConfigError
+from launch_scripts.graph_config import GraphParams
+from launch_scripts.metrics import compute_metrics
+
+EXIT_INCOMPLETE = 1
+EXIT_NODE_FAILED = 3
+EXIT_SIGNAL_BASE = 128
+
+#: ROS_DOMAIN_IDs that map onto valid, unprivileged UDP ports on Linux (ROS 2 docs).
+DOMAIN_RANGE = range(1, 102)
+
+
+class GraphRunError(RuntimeError):
+    """The graph could not run to its end; ``exit_code`` is what fish-run returns."""
+
+    def __init__(self, message: str, exit_code: int = EXIT_NODE_FAILED) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+@dataclass
+class GraphOptions:
+    """How to run the graph (the scenario itself comes as :class:`GraphParams`)."""
+
+    engine: str = "processes"  # "processes" or "inprocess"
+    realtime: bool = False
+    plant_cmd: str | None = None  # executable (with arguments) replacing fish-plant
+    domain_id: int | None = None  # None: a free one in DOMAIN_RANGE
+    progress: bool = True
+    verbose: bool = False  # forward the nodes' INFO logs
+    start_timeout: float = 60.0  # s until the first state
+    stall_timeout: float = 15.0  # s without any new message
+    stop_timeout: float = 5.0  # s between SIGINT and SIGKILL
+    realtime_grace: float = 0.3  # s after the last state (real time) before stopping
+    stream: Any = None  # progress and node output (default stderr)
+
+
+# --- DDS isolation -------------------------------------------------------------------------------
+def domain_free(domain_id: int) -> bool:
+    """True if no DDS participant of this host seems to use ``domain_id``.
+
+    Fast DDS binds the unicast metatraffic ports 7410 + 250 d + 2 i (participant i); a
+    port that cannot be bound means the domain is in use.
+    """
+    base = 7400 + 250 * domain_id
+    for port in (base, base + 10, base + 12):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("", port))
+            except OSError:
+                return False
+    return True
+
+
+def pick_domain_id(rng: random.Random | None = None) -> int:
+    """A random free ROS_DOMAIN_ID in :data:`DOMAIN_RANGE` (GraphRunError if none)."""
+    ids = list(DOMAIN_RANGE)
+    (rng or random.Random()).shuffle(ids)
+    for d in ids:
+        if domain_free(d):
+            return d
+    raise GraphRunError(f"no free ROS_DOMAIN_ID in {DOMAIN_RANGE.start}..{DOMAIN_RANGE.stop - 1}")
+
+
+def graph_env(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
+    """Environment of the run's processes: own domain, discovery limited to this host."""
+    env = dict(os.environ if base is None else base)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_STATIC_PEERS", None)
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    return env
+
+
+# --- node parameters -----------------------------------------------------------------------------
+def node_parameters(params: GraphParams, *, lockstep: bool) -> dict[str, Any]:
+    """The parameters every node of the run gets (typed: floats stay floats)."""
+    out: dict[str, Any] = {
+        "scenario": params.scenario,
+        "controller": params.controller,
+        "duration": float(params.duration),
+        "seed": int(params.seed),
+        "control_rate": float(params.control_rate),
+        "lockstep": bool(lockstep),
+        "expect_recorder": True,
+    }
+    if params.trajectory:
+        out["trajectory"] = params.trajectory
+    return out
+
+
+def ros_args(values: dict[str, Any]) -> list[str]:
+    """``--ros-args -p name:=value ...`` with YAML-safe values (strings quoted)."""
+    args = ["--ros-args"]
+    for name, v in values.items():
+        if isinstance(v, bool):
+            text = "true" if v else "false"
+        elif isinstance(v, float):
+            text = repr(v)
+        elif isinstance(v, int):
+            text = str(v)
+        else:
+            text = "'" + str(v).replace("'", "''") + "'"
+        args += ["-p", f"{name}:={text}"]
+    return args
+
+
+def plant_env(values: dict[str, Any]) -> dict[str, str]:
+    """The same parameters as FISH_* environment variables (for a plant that is no ROS node
+    parser, e.g. a serial bridge's launcher)."""
+    return {
+        f"FISH_{k.upper()}": ("true" if v else "false") if isinstance(v, bool) else str(v)
+        for k, v in values.items()
+    }
+
+
+# --- children ------------------------------------------------------------------------------------
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+@dataclass
+class Child:
+    """One node process with its merged stdout/stderr forwarded line by line."""
+
+    name: str
+    argv: list[str]
+    proc: subprocess.Popen[bytes]
+    tail: deque[str] = field(default_factory=lambda: deque(maxlen=30))
+    _partial: bytes = b""
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def pump(self, stream: Any, forward: bool = True) -> None:
+        """Forward whatever output is available (non-blocking)."""
+        fd = self.proc.stdout.fileno() if self.proc.stdout else None
+        if fd is None:
+            return
+        while True:
+            try:
+                data = os.read(fd, 65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            if not data:
+                if self._partial:
+                    self._line(self._partial, stream, forward)
+                    self._partial = b""
+                return
+            lines = (self._partial + data).split(b"\n")
+            self._partial = lines.pop()
+            for line in lines:
+                self._line(line, stream, forward)
+
+    def _line(self, raw: bytes, stream: Any, forward: bool) -> None:
+        text = raw.decode(errors="replace").rstrip()
+        self.tail.append(text)
+        if forward and text:
+            print(f"[{self.name}] {text}", file=stream, flush=True)
+
+
+def spawn(name: str, argv: list[str], env: dict[str, str]) -> Child:
+    """Start a node process in its own session (the terminal's Ctrl-C reaches only fish-run,
+    which stops the nodes in order); it gets SIGTERM if fish-run dies."""
+    proc = subprocess.Popen(
+        argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        env=env, start_new_session=True, preexec_fn=_die_with_parent,
+    )
+    assert proc.stdout is not None
+    os.set_blocking(proc.stdout.fileno(), False)
+    return Child(name=name, argv=argv, proc=proc)
+
+
+# --- the run -------------------------------------------------------------------------------------
+class _Run:
+    """One graph run: start, supervise, stop. Use :func:`run_graph`."""
+
+    def __init__(self, params: GraphParams, out: Path, options: GraphOptions) -> None:
+        self.params = params
+        self.out = out
+        self.opt = options
+        self.stream = options.stream or sys.stderr
+        self.scenario = params.resolve()
+        self.lockstep = not options.realtime
+        self.rate = float(self.scenario.control_rate)
+        self.n_steps = int(round(self.scenario.duration * self.rate))
+        self.children: list[Child] = []
+        self.nodes: list[Any] = []
+        self.recorder: Any = None
+        self.context: Any = None
+        self.executor: Any = None
+        self.stop_request: Any = None
+        self.stopping = False
+        self.t_launch = time.monotonic()
+        self.t_done: float | None = None
+        self._next_progress = 0.1
+        self._last_total = -1
+        self._last_change = time.monotonic()
+        self._realtime_end: float | None = None
+
+    # --- start ------------------------------------------------------------------------------
+    def start(self) -> None:
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+
+        from fish_msgs_py.ros_node import ShutdownRequest, make_executor
+
+        self.domain_id = (
+            self.opt.domain_id if self.opt.domain_id is not None else pick_domain_id()
+        )
+        env = graph_env(self.domain_id)
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        os.environ["ROS_DOMAIN_ID"] = str(self.domain_id)
+        self.stop_request = ShutdownRequest()
+        self.stop_request.install()
+        self.context = rclpy.Context()
+        init_args = None if self.opt.verbose else ["--ros-args", "--log-level", "warn"]
+        rclpy.init(args=init_args, context=self.context, domain_id=self.domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.executor = make_executor(self.context)
+        values = node_parameters(self.params, lockstep=self.lockstep)
+        from launch_scripts.recorder_node import RecorderNode
+
+        self.recorder = self._make_node(RecorderNode, {**values, "out": str(self.out)})
+        members = self._members()
+        if self.opt.engine == "inprocess":
+            for spec in members:
+                if spec is graph.PLANT and self.opt.plant_cmd:
+                    continue
+                self.nodes.append(self._make_node(_node_class(spec), values))
+        child_args = [] if self.opt.verbose else ["--log-level", "warn"]
+        for spec in members:
+            if spec is graph.PLANT and self.opt.plant_cmd:
+                argv = [*shlex.split(self.opt.plant_cmd), *ros_args(values)]
+                self.children.append(spawn("plant", argv, {**env, **plant_env(values)}))
+            elif self.opt.engine == "processes":
+                argv = [sys.executable, "-m", spec.module, *ros_args(values), *child_args]
+                self.children.append(spawn(spec.name, argv, env))
+        mode = "lockstep" if self.lockstep else "real time"
+        pids = ", ".join(f"{c.name} pid {c.pid}" for c in self.children) or "none"
+        self._say(
+            f"fish-run: {self.opt.engine} engine, {mode}, ROS_DOMAIN_ID={self.domain_id}; "
+            f"node processes: {pids}"
+        )
+
+    def _members(self) -> list[Any]:
+        with_disturbance = not self.opt.plant_cmd  # the real fish has real disturbances
+        return list(graph.members(recorder=False, disturbance=with_disturbance))
+
+    def _make_node(self, cls: type, values: dict[str, Any]) -> Any:
+        from rclpy.parameter import Parameter
+
+        overrides = [Parameter(k, value=v) for k, v in values.items()]
+        node = cls(context=self.context, parameter_overrides=overrides)
+        self.executor.add_node(node)
+        return node
+
+    # --- supervise --------------------------------------------------------------------------
+    def supervise(self) -> str:
+        """Spin until the end; returns "done" or the signal name that stopped the run."""
+        rec = self.recorder
+        executor = self.executor
+        last_poll = 0.0
+        while True:
+            try:
+                executor.spin_once(timeout_sec=0.05)
+            except Exception as exc:  # a node callback of the inprocess engine failed
+                raise GraphRunError(f"a node callback failed: {exc!r}") from exc
+            if rec.complete and self.lockstep:
+                self.t_done = time.monotonic()
+                return "done"
+            now = time.monotonic()
+            if now - last_poll >= 0.1:
+                last_poll = now
+                if self.stop_request.requested:
+                    return signal.Signals(self.stop_request.signum).name
+                if self._poll(now):
+                    return "done"
+
+    def _poll(self, now: float) -> bool:
+        rec = self.recorder
+        for c in self.children:
+            c.pump(self.stream)
+            rc = c.proc.poll()
+            if rc is not None:
+                c.pump(self.stream)
+                tail = "\n".join(f"    {line}" for line in list(c.tail)[-8:] if line)
+                raise GraphRunError(
+                    f"node '{c.name}' (pid {c.pid}, {shlex.join(c.argv[:3])}) exited with "
+                    f"code {rc} at sim t = {rec.sim_time:.2f} s, before the end of the run"
+                    + (f"; its last output:\n{tail}" if tail else "")
+                )
+        total = sum(rec.counts)
+        if total != self._last_total:
+            self._last_total = total
+            self._last_change = now
+        if rec.first_state_ns is None:
+            if now - self.t_launch > self.opt.start_timeout:
+                missing = rec.missing_publishers()
+                what = "; ".join(missing) if missing else "the plant's first state"
+                raise GraphRunError(
+                    f"the graph did not start within {self.opt.start_timeout:g} s; "
+                    f"no publisher yet for: {what}"
+                )
+            return False
+        if now - self._last_change > self.opt.stall_timeout:
+            behind = [f"{name} ({c})" for name, c in rec.topic_counts().items()
+                      if c < rec.state_count]
+            raise GraphRunError(
+                f"no message for {self.opt.stall_timeout:g} s at sim t = {rec.sim_time:.2f} s; "
+                f"topics behind the state: {', '.join(behind) or 'none'}"
+            )
+        self._progress(rec.sim_time)
+        if not self.lockstep:
+            span = (rec.last_state_ns - rec.first_state_ns) / 1e9
+            if self._realtime_end is None and span >= (self.n_steps - 1.5) / self.rate:
+                self._realtime_end = now
+            if self._realtime_end is not None and now - self._realtime_end >= \
+                    self.opt.realtime_grace:
+                self.t_done = self._realtime_end
+                return True
+        return False
+
+    def _progress(self, sim_t: float) -> None:
+        if not self.opt.progress:
+            return
+        duration = self.scenario.duration
+        while sim_t + 1.0 / self.rate >= self._next_progress * duration - 1e-9 and \
+                self._next_progress <= 1.0 + 1e-9:
+            self._say(f"  sim t = {self._next_progress * duration:6.2f} s / {duration:g} s")
+            self._next_progress += 0.1
+
+    # --- stop -------------------------------------------------------------------------------
+    def stop(self) -> list[str]:
+        """SIGINT every child (plant first), spin the recorder meanwhile, SIGKILL stragglers.
+
+        Returns warnings (children that had to be killed or exited non-zero after SIGINT).
+        """
+        self.stopping = True
+        notes: list[str] = []
+        for c in self.children:
+            if c.proc.poll() is None:
+                try:
+                    c.proc.send_signal(signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + self.opt.stop_timeout
+        while time.monotonic() < deadline and any(c.proc.poll() is None for c in self.children):
+            if self.executor is not None:
+                try:
+                    self.executor.spin_once(timeout_sec=0.02)
+                except Exception:  # noqa: BLE001 - stopping anyway
+                    time.sleep(0.02)
+            else:
+                time.sleep(0.02)
+            for c in self.children:
+                c.pump(self.stream, forward=self.opt.verbose)
+        for c in self.children:
+            if c.proc.poll() is None:
+                c.proc.kill()
+                c.proc.wait()
+                notes.append(f"node '{c.name}' (pid {c.pid}) did not stop within "
+                             f"{self.opt.stop_timeout:g} s of SIGINT: killed")
+            elif c.proc.returncode not in (0, -signal.SIGINT):
+                notes.append(f"node '{c.name}' (pid {c.pid}) exited with code "
+                             f"{c.proc.returncode} when stopped")
+            c.pump(self.stream, forward=self.opt.verbose)
+            if c.proc.stdout:
+                c.proc.stdout.close()
+        return notes
+
+    def close(self) -> None:
+        """Close the bag, destroy the nodes, shut the context down (idempotent)."""
+        if self.recorder is not None:
+            self.recorder.close()
+        for node in [*self.nodes, self.recorder]:
+            if node is not None:
+                try:
+                    self.executor.remove_node(node)
+                except Exception:  # noqa: BLE001
+                    pass
+                node.destroy_node()
+        self.nodes = []
+        self.recorder = None
+        if self.context is not None:
+            self.context.try_shutdown()
+            self.context = None
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+    def _say(self, text: str) -> None:
+        print(text, file=self.stream, flush=True)
+
+
+def _node_class(spec: graph.NodeSpec) -> type:
+    if spec is graph.PLANT:
+        from fish_plant.plant_node import PlantNode
+
+        return PlantNode
+    if spec is graph.DISTURBANCE:
+        from fish_plant.disturbance_node import DisturbanceNode
+
+        return DisturbanceNode
+    if spec is graph.OBSERVER:
+        from fish_observer.observer_node import ObserverNode
+
+        return ObserverNode
+    if spec is graph.GUIDANCE:
+        from fish_controller.guidance_node import GuidanceNode
+
+        return GuidanceNode
+    if spec is graph.CONTROLLER:
+        from fish_controller.controller_node import ControllerNode
+
+        return ControllerNode
+    raise ValueError(f"no node class for {spec.name}")
+
+
+def run_graph(params: GraphParams, out: Path, options: GraphOptions | None = None
+              ) -> dict[str, Any]:
+    """Run the graph of ``params`` into bag ``out``; return the metrics (core runner's keys,
+    plus ``engine``, ``wall_time_s``, ``real_time_factor``, ``startup_s``, ``topic_counts``,
+    ``complete``, ``interrupted`` and, in real time, ``realtime``).
+
+    Raises:
+        GraphRunError: a node failed, the graph did not start or stalled (bag closed first).
+        FishConfigError: bad scenario or parameter (before anything starts).
+    """
+    opt = options or GraphOptions()
+    if opt.engine not in ("processes", "inprocess"):
+        raise FishConfigError(f"engine {opt.engine!r} must be 'processes' or 'inprocess'")
+    if out.exists():
+        raise FishConfigError(f"output directory {out} exists already; choose another --out")
+    run = _Run(params, out, opt)
+    outcome = "failed"
+    notes: list[str] = []
+    try:
+        run.start()
+        outcome = run.supervise()
+    except BaseException:
+        run.stop()
+        run.close()
+        raise
+    notes = run.stop()
+    rec = run.recorder
+    counts = rec.topic_counts()
+    realtime = None if run.lockstep else rec.realtime_stats()
+    first_wall, last_ns = rec.first_state_wall, rec.last_state_ns
+    rejected = rec.rejected
+    run.close()
+    for note in notes:
+        run._say(f"fish-run: warning: {note}")
+
+    t_end = run.t_done or time.monotonic()
+    wall = (t_end - first_wall) if first_wall is not None else None
+    sim = run.scenario.duration if outcome == "done" else (
+        (last_ns or 0) / 1e9 + 1.0 / run.rate if last_ns is not None else 0.0
+    )
+    metrics = compute_metrics(read_bag(out), run.scenario.fish_params())
+    expected = run.n_steps if run.lockstep else None
+    complete = (
+        all(c == run.n_steps for c in counts.values()) if run.lockstep
+        else counts[graph.PLANT.publishes[0].name] > 0
+    )
+    metrics.update(
+        engine=opt.engine,
+        mode="lockstep" if run.lockstep else "realtime",
+        controller=run.scenario.controller,
+        scenario=run.scenario.name,
+        domain_id=run.domain_id,
+        plant_cmd=opt.plant_cmd,
+        wall_time_s=wall,
+        real_time_factor=(sim / wall) if wall else None,
+        startup_s=(first_wall - run.t_launch) if first_wall is not None else None,
+        topic_counts=counts,
+        expected_count=expected,
+        complete=complete,
+        rejected_messages=rejected,
+        interrupted=None if outcome == "done" else outcome,
+        ok=complete or outcome != "done",
+    )
+    if realtime is not None:
+        metrics["realtime"] = realtime
+    if run.lockstep and outcome == "done" and not complete:
+        short = {k: v for k, v in counts.items() if v != run.n_steps}
+        metrics.setdefault("missing", []).append(
+            f"bag incomplete: expected {run.n_steps} messages per topic, got {short}"
+        )
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    return metrics

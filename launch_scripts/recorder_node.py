@@ -1,0 +1,198 @@
+"""`fish-record`: every topic of the contract, from the DDS graph, into a rosbag2 bag.
+
+Subscribes the ten topics of ``fish_msgs_py.topics.ALL_TOPICS`` with ``raw=True`` and writes
+the CDR bytes as received (``BagRecorder.write_raw``; log time = header stamp). A timer
+flushes the bag every ``flush_period`` (0.1 s), so a recorder killed outright loses at most
+that much (``fish_msgs_py.bag.recover_bag`` rewrites what it left); SIGINT / SIGTERM close the
+bag completely. The recording subscriptions keep ``depth`` samples (1000, not the contract's
+10): the recorder is off the control loop and may fall behind a fast lockstep run for a while.
+
+Also measures what the orchestrator and the benchmark report: progress (stamps of the
+states), completeness (messages per topic) and, in real time, the state-to-fin-command
+latency: receive time of /fish/fin/command stamped t_k minus receive time of
+/fish/state/pose stamped t_k, both taken in this process. A command that arrives more than
+one control period after its state, or never, is a missed control deadline.
+
+``fish-run`` runs this node inside its own process; ``fish-record`` runs it alone (e.g. next to
+the real fish), until Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from array import array
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rclpy.clock import Clock as RclClock
+from rclpy.clock import ClockType
+
+from fish_msgs_py import graph
+from fish_msgs_py.bag import BagRecorder
+from fish_msgs_py.cdr import stamp_ns
+from fish_msgs_py.ros_node import FishNode, ParamSpec, run_node_main
+from fish_msgs_py.topics import ALL_TOPICS, FIN, POSE
+
+_POSE_I = ALL_TOPICS.index(POSE)
+_FIN_I = ALL_TOPICS.index(FIN)
+
+
+class RecorderNode(FishNode):
+    """Records ALL_TOPICS into ``out`` (see module docstring)."""
+
+    SPEC = graph.RECORDER
+    EXTRA_PARAMS = (
+        ParamSpec("out", "", "bag directory to create (must not exist), "
+                  "'' = bags/<date-time>_<scenario>"),
+        ParamSpec("flush_period", 0.1, "flush the bag this often (bounds the loss if the "
+                  "recorder is killed)", "s", 0.01, 10.0),
+        ParamSpec("depth", 1000, "history depth of the recording subscriptions", "",
+                  10, 100000),
+    )
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        out = self.param_values["out"]
+        if not out:
+            from launch_scripts.run import default_out_dir
+
+            out = str(default_out_dir(self.scenario.name))
+        self.out = Path(out)
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.bag = BagRecorder(self.out)
+        self.counts = [0] * len(ALL_TOPICS)
+        self.rejected = 0
+        self.complete = self.n_steps == 0  # lockstep: every topic has n_steps messages
+        self._remaining = len(ALL_TOPICS)
+        self.first_state_ns: int | None = None
+        self.last_state_ns: int | None = None
+        self.first_state_wall: float | None = None
+        # real-time statistics (receive times in ns of time.perf_counter_ns)
+        self._pose_recv: dict[int, int] = {}
+        self._pose_order: deque[int] = deque()
+        self._last_pose_recv: int | None = None
+        self.latency_ms = array("d")
+        self.period_ms = array("d")
+        self.states_without_fin = 0
+        depth = int(self.param_values["depth"])
+        for i, spec in enumerate(ALL_TOPICS):
+            self.add_input(
+                spec, self._make_callback(i, spec.name), wait=False, defer=False, depth=depth
+            )
+        self._flush_timer = self.create_timer(
+            float(self.param_values["flush_period"]), self._flush,
+            clock=RclClock(clock_type=ClockType.STEADY_TIME),
+        )
+        self.get_logger().info(f"recording {len(ALL_TOPICS)} topics into {self.out}")
+
+    def _make_callback(self, i: int, name: str) -> Any:
+        write = self.bag.write_raw
+        n = self.n_steps
+        counts = self.counts
+
+        def on_message(raw: bytes) -> None:
+            recv = time.perf_counter_ns()
+            try:
+                ns = stamp_ns(raw)
+                write(name, ns, raw)
+            except ValueError as exc:  # does not decode, NaN, negative stamp: not written
+                self.rejected += 1
+                self.get_logger().error(f"{name}: not recorded: {exc}",
+                                        throttle_duration_sec=1.0)
+                return
+            c = counts[i] = counts[i] + 1
+            if c == n:
+                self._remaining -= 1
+                if self._remaining == 0:
+                    self.complete = True
+            if i == _POSE_I:
+                self._on_state(ns, recv)
+            elif i == _FIN_I:
+                sent = self._pose_recv.pop(ns, None)
+                if sent is not None:
+                    self.latency_ms.append((recv - sent) * 1e-6)
+
+        return on_message
+
+    def _on_state(self, ns: int, recv: int) -> None:
+        if self.first_state_ns is None:
+            self.first_state_ns = ns
+            self.first_state_wall = time.monotonic()
+        self.last_state_ns = ns
+        if self._last_pose_recv is not None:
+            self.period_ms.append((recv - self._last_pose_recv) * 1e-6)
+        self._last_pose_recv = recv
+        self._pose_recv[ns] = recv
+        self._pose_order.append(ns)
+        while len(self._pose_order) > 1000:  # a state whose command never came
+            old = self._pose_order.popleft()
+            if self._pose_recv.pop(old, None) is not None:
+                self.states_without_fin += 1
+
+    def _flush(self) -> None:
+        if not self.bag.closed:
+            self.bag.flush()
+
+    # --- reports ----------------------------------------------------------------------------
+    @property
+    def state_count(self) -> int:
+        return self.counts[_POSE_I]
+
+    @property
+    def sim_time(self) -> float:
+        """Stamp of the last state received [s] (0 before the first)."""
+        return 0.0 if self.last_state_ns is None else self.last_state_ns / 1e9
+
+    def topic_counts(self) -> dict[str, int]:
+        return {spec.name: c for spec, c in zip(ALL_TOPICS, self.counts)}
+
+    def missing_publishers(self) -> list[str]:
+        """Topics no publisher is matched with yet, with the node that should publish them."""
+        out = []
+        for sub in self.subscriptions:
+            if sub.get_publisher_count() == 0:
+                name = "/" + sub.topic_name.lstrip("/")
+                spec = next((s for s in ALL_TOPICS if s.name == name), None)
+                writer = graph.writer_of(spec) if spec is not None else None
+                out.append(f"{name} ({writer.name if writer else '?'})")
+        return out
+
+    def realtime_stats(self) -> dict[str, Any]:
+        """Latency and deadline figures of a real-time run (module docstring)."""
+        lat = np.frombuffer(self.latency_ms, dtype=np.float64) if self.latency_ms else None
+        per = np.frombuffer(self.period_ms, dtype=np.float64) if self.period_ms else None
+        dt_ms = self.dt * 1e3
+        pending = max(0, len(self._pose_recv) - 1)  # the last state's command may be in flight
+        late = int(np.sum(lat > dt_ms)) if lat is not None else 0
+        return {
+            "states": self.state_count,
+            "commands_matched": 0 if lat is None else int(lat.size),
+            "latency_p50_ms": None if lat is None else float(np.percentile(lat, 50)),
+            "latency_p99_ms": None if lat is None else float(np.percentile(lat, 99)),
+            "latency_max_ms": None if lat is None else float(np.max(lat)),
+            "missed_deadlines": late + self.states_without_fin + pending,
+            "deadline_ms": dt_ms,
+            "state_period_p01_ms": None if per is None else float(np.percentile(per, 1)),
+            "state_period_p99_ms": None if per is None else float(np.percentile(per, 99)),
+        }
+
+    def close(self) -> None:
+        """Finish the bag (idempotent)."""
+        if not self.bag.closed:
+            self._flush_timer.cancel()
+            self.bag.close()
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    sys.exit(run_node_main(RecorderNode, "fish-record", args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,588 @@
+"""rclpy glue shared by the fish nodes (the only fish_msgs_py module that imports rclpy).
+
+- :func:`qos_profile`: a contract :class:`~fish_msgs_py.topics.QosSpec` as an rclpy
+  ``QoSProfile``.
+- numpy <-> geometry_msgs conversions (``to_pose_stamped`` / ``from_pose_stamped`` ...), stamps
+  through :mod:`fish_msgs_py.convert`; what a plant bridge written in Python would use.
+- :class:`ParamSpec` / :func:`declare`: typed parameters with units and ranges; a bad value
+  fails at start with a message naming the value and the limit.
+- :class:`FishNode`: the base of every node: common parameters, the scenario, raw (CDR)
+  publishers and subscriptions through :mod:`fish_msgs_py.cdr`, and the start gate (no
+  message before every peer of an endpoint is matched).
+- :func:`run_node_main`: ``main()`` of a node process: own SIGINT/SIGTERM handler, the
+  EventsExecutor in a ``spin_once`` loop, the Jazzy shutdown idiom.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped, WrenchStamped
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
+from rclpy.clock import Clock as RclClock
+from rclpy.clock import ClockType
+from rclpy.context import Context
+from rclpy.duration import Duration
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterException,
+)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
+from rosgraph_msgs.msg import Clock
+
+from fish_msgs_py.cdr import ClockCodec, PlanarCodec
+from fish_msgs_py.convert import (
+    NS_PER_S,
+    check_finite,
+    quaternion_to_yaw,
+    seconds_from_stamp,
+    stamp_from_seconds,
+    yaw_to_quaternion,
+)
+from fish_msgs_py.graph import NAMESPACE, STATE_TOPICS, NodeSpec, readers, relative_name
+from fish_msgs_py.lockstep import StepGrid
+from fish_msgs_py.topics import (
+    BASE_LINK,
+    CAUDAL_FIN,
+    CLOCK_MSG,
+    POSE_STAMPED,
+    TWIST_STAMPED,
+    VECTOR3_STAMPED,
+    WORLD,
+    WRENCH_STAMPED,
+    QosSpec,
+    TopicSpec,
+)
+from fish_plant.errors import FishConfigError
+
+#: rclpy message class of each contract type name.
+MSG_TYPES: dict[str, type] = {
+    POSE_STAMPED: PoseStamped,
+    TWIST_STAMPED: TwistStamped,
+    WRENCH_STAMPED: WrenchStamped,
+    VECTOR3_STAMPED: Vector3Stamped,
+    CLOCK_MSG: Clock,
+}
+
+
+# --- QoS -----------------------------------------------------------------------------------------
+def qos_profile(spec: QosSpec, depth: int | None = None) -> QoSProfile:
+    """The rclpy profile of a contract QoS (``depth`` replaces the history depth if given)."""
+    profile = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth if depth is not None else spec.depth,
+        reliability=(
+            ReliabilityPolicy.RELIABLE
+            if spec.reliability == "reliable"
+            else ReliabilityPolicy.BEST_EFFORT
+        ),
+        durability=DurabilityPolicy.VOLATILE,
+    )
+    if spec.deadline_s is not None:
+        profile.deadline = Duration(nanoseconds=round(spec.deadline_s * NS_PER_S))
+    return profile
+
+
+# --- numpy <-> geometry_msgs ---------------------------------------------------------------------
+def _stamp(header: Any, t: float, frame_id: str) -> None:
+    header.stamp.sec, header.stamp.nanosec = stamp_from_seconds(t)
+    header.frame_id = frame_id
+
+
+def _time(header: Any) -> float:
+    return seconds_from_stamp(header.stamp.sec, header.stamp.nanosec)
+
+
+def to_pose_stamped(t: float, eta: Sequence[float], frame_id: str = WORLD) -> PoseStamped:
+    """PoseStamped of eta = (x [m], y [m], psi [rad]) at t [s since run start]."""
+    check_finite("pose", eta)
+    msg = PoseStamped()
+    _stamp(msg.header, t, frame_id)
+    msg.pose.position.x, msg.pose.position.y = float(eta[0]), float(eta[1])
+    q = msg.pose.orientation
+    q.x, q.y, q.z, q.w = yaw_to_quaternion(float(eta[2]))
+    return msg
+
+
+def from_pose_stamped(msg: PoseStamped) -> tuple[float, np.ndarray]:
+    """(t [s], eta = [x, y, psi]) of a PoseStamped (psi in [-pi, pi])."""
+    p, q = msg.pose.position, msg.pose.orientation
+    return _time(msg.header), np.array([p.x, p.y, quaternion_to_yaw(q.x, q.y, q.z, q.w)])
+
+
+def to_twist_stamped(t: float, nu: Sequence[float], frame_id: str = BASE_LINK) -> TwistStamped:
+    """TwistStamped of (vx, vy [m/s], wz [rad/s]) at t [s]."""
+    check_finite("twist", nu)
+    msg = TwistStamped()
+    _stamp(msg.header, t, frame_id)
+    msg.twist.linear.x, msg.twist.linear.y = float(nu[0]), float(nu[1])
+    msg.twist.angular.z = float(nu[2])
+    return msg
+
+
+def from_twist_stamped(msg: TwistStamped) -> tuple[float, np.ndarray]:
+    """(t [s], [vx, vy, wz]) of a TwistStamped."""
+    lin, ang = msg.twist.linear, msg.twist.angular
+    return _time(msg.header), np.array([lin.x, lin.y, ang.z])
+
+
+def to_wrench_stamped(
+    t: float, w: Sequence[float], frame_id: str = BASE_LINK
+) -> WrenchStamped:
+    """WrenchStamped of (fx, fy [N], tz [N m]) at t [s]."""
+    check_finite("wrench", w)
+    msg = WrenchStamped()
+    _stamp(msg.header, t, frame_id)
+    msg.wrench.force.x, msg.wrench.force.y = float(w[0]), float(w[1])
+    msg.wrench.torque.z = float(w[2])
+    return msg
+
+
+def from_wrench_stamped(msg: WrenchStamped) -> tuple[float, np.ndarray]:
+    """(t [s], [fx, fy, tz]) of a WrenchStamped."""
+    f, tq = msg.wrench.force, msg.wrench.torque
+    return _time(msg.header), np.array([f.x, f.y, tq.z])
+
+
+def to_vector3_stamped(
+    t: float, v: Sequence[float], frame_id: str = CAUDAL_FIN
+) -> Vector3Stamped:
+    """Vector3Stamped of (x, y, z) at t [s] (the fin command: f [Hz], bias, amplitude [rad])."""
+    check_finite("vector", v)
+    msg = Vector3Stamped()
+    _stamp(msg.header, t, frame_id)
+    msg.vector.x, msg.vector.y, msg.vector.z = float(v[0]), float(v[1]), float(v[2])
+    return msg
+
+
+def from_vector3_stamped(msg: Vector3Stamped) -> tuple[float, np.ndarray]:
+    """(t [s], [x, y, z]) of a Vector3Stamped."""
+    v = msg.vector
+    return _time(msg.header), np.array([v.x, v.y, v.z])
+
+
+def to_clock(t: float) -> Clock:
+    """rosgraph_msgs/Clock at t [s]."""
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = stamp_from_seconds(t)
+    return msg
+
+
+_TO = {
+    POSE_STAMPED: to_pose_stamped, TWIST_STAMPED: to_twist_stamped,
+    WRENCH_STAMPED: to_wrench_stamped, VECTOR3_STAMPED: to_vector3_stamped,
+}  # fmt: skip
+_FROM = {
+    POSE_STAMPED: from_pose_stamped, TWIST_STAMPED: from_twist_stamped,
+    WRENCH_STAMPED: from_wrench_stamped, VECTOR3_STAMPED: from_vector3_stamped,
+}  # fmt: skip
+
+
+def to_msg(spec: TopicSpec, t: float, values: Sequence[float]) -> Any:
+    """The message of topic ``spec`` with the planar values (the columns of bag.COLUMNS)."""
+    return _TO[spec.msg_type](t, values, spec.frame_id)
+
+
+def from_msg(spec: TopicSpec, msg: Any) -> tuple[float, np.ndarray]:
+    """(t [s], planar values) of a message of topic ``spec``."""
+    return _FROM[spec.msg_type](msg)
+
+
+# --- parameters ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ParamSpec:
+    """One node parameter: typed default, description, unit and (for numbers) range."""
+
+    name: str
+    default: bool | int | float | str
+    description: str
+    unit: str = ""
+    lo: float | None = None
+    hi: float | None = None
+
+    def descriptor(self) -> ParameterDescriptor:
+        unit = f" [{self.unit}]" if self.unit else ""
+        d = ParameterDescriptor(
+            name=self.name, description=f"{self.description}{unit}", read_only=True
+        )
+        if isinstance(self.default, bool):
+            d.type = ParameterType.PARAMETER_BOOL
+        elif isinstance(self.default, int):
+            d.type = ParameterType.PARAMETER_INTEGER
+            if self.lo is not None and self.hi is not None:
+                d.integer_range = [
+                    IntegerRange(from_value=int(self.lo), to_value=int(self.hi), step=1)
+                ]
+        elif isinstance(self.default, float):
+            d.type = ParameterType.PARAMETER_DOUBLE
+            if self.lo is not None and self.hi is not None:
+                d.floating_point_range = [
+                    FloatingPointRange(from_value=self.lo, to_value=self.hi, step=0.0)
+                ]
+        else:
+            d.type = ParameterType.PARAMETER_STRING
+        if self.lo is not None and self.hi is not None:
+            d.additional_constraints = f"{self.lo:g} .. {self.hi:g}{' ' + self.unit if self.unit else ''}"
+        return d
+
+
+_TYPE_NAMES = {bool: "bool", int: "integer", float: "double", str: "string"}
+
+
+def declare(node: Node, spec: ParamSpec) -> Any:
+    """Declare ``spec`` on ``node`` and return its value.
+
+    Raises:
+        FishConfigError: the given value is out of range or of the wrong type; the message names
+            the node, the parameter, the value, the limit and the unit.
+    """
+    try:
+        return node.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+    except InvalidParameterValueException:
+        given = _override(node, spec.name)
+        unit = f" {spec.unit}" if spec.unit else ""
+        raise FishConfigError(
+            f"{node.get_fully_qualified_name()}: parameter {spec.name} = {given!r}{unit} is "
+            f"outside its range: must be within [{spec.lo:g}, {spec.hi:g}]{unit} "
+            f"({spec.description})"
+        ) from None
+    except InvalidParameterTypeException:
+        given = _override(node, spec.name)
+        want = _TYPE_NAMES[type(spec.default)]
+        raise FishConfigError(
+            f"{node.get_fully_qualified_name()}: parameter {spec.name} = {given!r} has the wrong "
+            f"type: must be a {want} like {spec.default!r} ({spec.description})"
+        ) from None
+    except ParameterException as exc:
+        raise FishConfigError(f"{node.get_fully_qualified_name()}: {exc}") from None
+
+
+def _override(node: Node, name: str) -> Any:
+    param = getattr(node, "_parameter_overrides", {}).get(name)
+    return None if param is None else param.value
+
+
+#: Parameters every fish node declares (neutral defaults keep the scenario's values).
+COMMON_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("scenario", "sine", "shipped scenario name or path of a scenario YAML file"),
+    ParamSpec("controller", "", "control law, '' = the scenario's (dob_asmc or asmc)"),
+    ParamSpec("trajectory", "", "CSV reference (t,x,y) replacing the scenario's, '' = keep"),
+    ParamSpec("duration", 0.0, "run length, 0.0 = the scenario's", "s", 0.0, 3600.0),
+    ParamSpec("seed", -1, "seed of the random disturbances, -1 = the scenario's", "", -1,
+              2**31 - 1),
+    ParamSpec("control_rate", 0.0, "control rate, 0.0 = the scenario's (else 10 .. 1000)",
+              "Hz", 0.0, 1000.0),
+    ParamSpec("lockstep", True, "true: simulated time, step k waits for all its inputs "
+              "(joined on header stamps); false: real time, latest inputs"),
+    ParamSpec("expect_recorder", False, "a recorder is part of the graph: writers also wait "
+              "for its subscriptions before step 0"),
+)
+
+
+# --- the node base -------------------------------------------------------------------------------
+class Output:
+    """A raw publisher of one topic: ``send(ns, a, b, c)`` packs the planar values."""
+
+    __slots__ = ("codec", "pack", "pub", "spec")
+
+    def __init__(self, pub: Publisher, spec: TopicSpec) -> None:
+        self.pub = pub
+        self.spec = spec
+        self.codec = PlanarCodec(spec)
+        self.pack = self.codec.pack
+
+    def send(self, ns: int, a: float, b: float, c: float) -> None:
+        self.pub.publish(self.pack(ns, a, b, c))
+
+
+class FishNode(Node):
+    """Common parameters, the scenario, raw endpoints and the start gate.
+
+    Start gate: every publisher waits until it is matched with all the subscriptions the graph
+    table gives it (:func:`fish_msgs_py.graph.readers`), every other subscription until it is
+    matched with its publisher. Only then does a node create its subscriptions of the state
+    topics (pose, twist). The plant, whose own gate counts exactly those state subscriptions,
+    therefore publishes step 0 only once every endpoint of the graph is matched (the plant's
+    own inputs included): no sample of the run is published into an unmatched writer.
+
+    Subclasses set ``SPEC``, create their endpoints with :meth:`add_output` /
+    :meth:`add_input` in ``__init__`` and override :meth:`on_ready`.
+
+    Keyword arguments go to ``rclpy.node.Node`` (``context=``, ``parameter_overrides=`` ...).
+    """
+
+    SPEC: ClassVar[NodeSpec]
+    #: Node-specific parameters (declared before the scenario is resolved).
+    EXTRA_PARAMS: ClassVar[tuple[ParamSpec, ...]] = ()
+    #: How long the start gate waits before it logs what it still waits for.
+    GATE_WARN_S: ClassVar[float] = 10.0
+    #: What the node does with a step whose input was refused (for the error message).
+    HOLD_ACTION: ClassVar[str] = "holding the last valid output"
+
+    def __init__(self, node_name: str | None = None, *, namespace: str = NAMESPACE,
+                 **kwargs: Any) -> None:
+        super().__init__(node_name or self.SPEC.name, namespace=namespace, **kwargs)
+        values = {s.name: declare(self, s) for s in (*COMMON_PARAMS, *self.EXTRA_PARAMS)}
+        self.param_values = values
+        from launch_scripts.graph_config import GraphParams  # pure, no rclpy
+
+        self.graph_params = GraphParams(
+            scenario=values["scenario"], controller=values["controller"],
+            trajectory=values["trajectory"], duration=values["duration"], seed=values["seed"],
+            control_rate=values["control_rate"],
+            observer_gain=float(values.get("observer_gain", 0.0)),
+        )
+        self.scenario = self.graph_params.resolve()
+        self.lockstep: bool = bool(values["lockstep"])
+        self.expect_recorder: bool = bool(values["expect_recorder"])
+        self.rate = float(self.scenario.control_rate)
+        self.grid = StepGrid(self.rate)
+        self.dt = self.grid.dt
+        self.n_steps = int(round(self.scenario.duration * self.rate))
+        self.ready = False
+        self.bad_inputs = 0
+        self._system: Any = None
+        self._gate_pubs: list[tuple[Publisher, int, TopicSpec]] = []
+        self._gate_subs: list[tuple[Subscription, TopicSpec]] = []
+        self._deferred: list[tuple[TopicSpec, Callable[[bytes], None], int | None]] = []
+        self._gate_t0 = time.monotonic()
+        self._gate_warned = False
+        self._gate_timer = self.create_timer(
+            0.01, self._check_gate, clock=RclClock(clock_type=ClockType.STEADY_TIME)
+        )
+
+    # --- blocks -----------------------------------------------------------------------------
+    @property
+    def system(self) -> Any:
+        """All blocks of the scenario (``launch_scripts.closed_loop.System``), built once."""
+        if self._system is None:
+            from launch_scripts.graph_config import build_node_system
+
+            self._system = build_node_system(self.scenario)
+        return self._system
+
+    # --- endpoints --------------------------------------------------------------------------
+    def add_output(self, spec: TopicSpec, *, wait: bool = True) -> Output:
+        """A raw publisher of ``spec``; with ``wait`` the start gate counts its readers."""
+        pub = self.create_publisher(
+            MSG_TYPES[spec.msg_type], relative_name(spec), qos_profile(spec.qos)
+        )
+        if wait:
+            n = readers(spec, recorder=self.expect_recorder, disturbance=self.lockstep)
+            self._gate_pubs.append((pub, n, spec))
+        return Output(pub, spec)
+
+    def add_clock_output(self) -> tuple[Publisher, ClockCodec]:
+        """The /clock publisher (nobody waits for it: nodes join on stamps, not on /clock)."""
+        from fish_msgs_py.topics import CLOCK
+
+        pub = self.create_publisher(Clock, CLOCK.name, qos_profile(CLOCK.qos))
+        return pub, ClockCodec()
+
+    def add_input(
+        self, spec: TopicSpec, callback: Callable[[bytes], None], *, wait: bool = True,
+        defer: bool | None = None, depth: int | None = None,
+    ) -> None:
+        """A raw subscription of ``spec`` (callback gets CDR bytes).
+
+        State topics are subscribed only once the gate opens (``defer``, default: the topic is
+        pose or twist); other inputs at once, and with ``wait`` the gate waits for their writer.
+        """
+        if defer is None:
+            defer = spec in STATE_TOPICS
+        if defer:
+            self._deferred.append((spec, callback, depth))
+            return
+        sub = self._subscribe(spec, callback, depth)
+        if wait:
+            self._gate_subs.append((sub, spec))
+
+    def _subscribe(
+        self, spec: TopicSpec, callback: Callable[[bytes], None], depth: int | None
+    ) -> Subscription:
+        return self.create_subscription(
+            MSG_TYPES[spec.msg_type], relative_name(spec), callback,
+            qos_profile(spec.qos, depth), raw=True,
+        )
+
+    # --- the start gate ---------------------------------------------------------------------
+    def gate_missing(self) -> list[str]:
+        """What the start gate still waits for, one phrase per endpoint."""
+        out = []
+        for pub, n, spec in self._gate_pubs:
+            have = pub.get_subscription_count()
+            if have < n:
+                out.append(f"{spec.name}: {have} of {n} subscribers")
+        for sub, spec in self._gate_subs:
+            if sub.get_publisher_count() < 1:
+                out.append(f"{spec.name}: no publisher")
+        return out
+
+    def _check_gate(self) -> None:
+        if self.ready:
+            return
+        missing = self.gate_missing()
+        if missing:
+            if not self._gate_warned and time.monotonic() - self._gate_t0 > self.GATE_WARN_S:
+                self._gate_warned = True
+                self.get_logger().warning("still waiting for peers: " + "; ".join(missing))
+            return
+        self.ready = True
+        self._gate_timer.cancel()
+        for spec, callback, depth in self._deferred:
+            self._subscribe(spec, callback, depth)
+        self._deferred.clear()
+        self.on_ready()
+
+    def on_ready(self) -> None:
+        """Called once when every endpoint of this node is matched (state topics subscribed)."""
+
+    # --- keys: the step index in lockstep, the stamp in real time ----------------------------
+    def key_of(self, ns: int) -> int:
+        """Join key of stamp ``ns``: the step k in lockstep (ValueError off the grid), else ns."""
+        return self.grid.k(ns) if self.lockstep else ns
+
+    def stamp_of(self, key: int) -> int:
+        """Stamp [ns] of join key ``key``."""
+        return self.grid.ns(key) if self.lockstep else key
+
+    def time_of(self, key: int) -> float:
+        """Time [s] the blocks get for key ``key``: k * dt as in the core loop, else ns / 1e9."""
+        return key * self.dt if self.lockstep else key / 1e9
+
+    # --- input checks -----------------------------------------------------------------------
+    def unpack(
+        self, codec: PlanarCodec, raw: bytes
+    ) -> tuple[int, tuple[float, float, float] | None]:
+        """(stamp [ns], (a, b, c)) of a received message; values None if not finite.
+
+        A message that does not decode at all gives stamp -1 (the caller drops it). Either
+        case logs an error (at most once a second) naming the topic, field and value.
+        """
+        try:
+            ns, a, b, c = codec.unpack(raw)
+        except ValueError as exc:
+            self.bad_inputs += 1
+            self.get_logger().error(
+                f"{codec.spec.name}: dropped a message that does not decode: {exc}",
+                throttle_duration_sec=1.0,
+            )
+            return -1, None
+        if ns < 0:
+            self.bad_inputs += 1
+            self.get_logger().error(
+                f"{codec.spec.name}: dropped a message stamped {ns} ns (< 0)",
+                throttle_duration_sec=1.0,
+            )
+            return -1, None
+        if math.isfinite(a) and math.isfinite(b) and math.isfinite(c):
+            return ns, (a, b, c)
+        self.bad_inputs += 1
+        field = next(
+            f"{name} = {v!r}" for name, v in zip(codec.fields, (a, b, c)) if not math.isfinite(v)
+        )
+        self.get_logger().error(
+            f"{codec.spec.name} at t = {ns / 1e9:.3f} s: {field} is not finite; "
+            f"{self.HOLD_ACTION}",
+            throttle_duration_sec=1.0,
+        )
+        return ns, None
+
+    def report(self, what: str) -> None:
+        """Log a refused step (at most once a second)."""
+        self.bad_inputs += 1
+        self.get_logger().error(what, throttle_duration_sec=1.0)
+
+
+# --- processes -----------------------------------------------------------------------------------
+class ShutdownRequest:
+    """SIGINT / SIGTERM -> a flag the spin loop polls (rclpy's own handlers are not installed).
+
+    A second signal raises KeyboardInterrupt, so a hung shutdown can still be interrupted.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def install(self, signals: Iterable[int] = (signal.SIGINT, signal.SIGTERM)) -> None:
+        for s in signals:
+            signal.signal(s, self._handle)
+
+    def _handle(self, signum: int, _frame: Any) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+
+def spin_until(executor: Any, context: Context, stop: Callable[[], bool]) -> None:
+    """``while rclpy.ok(): executor.spin_once(timeout_sec=0.1)`` until ``stop()``.
+
+    (The EventsExecutor's ``spin()`` does not return on an external shutdown; this loop does.)
+    """
+    while context.ok() and not stop():
+        executor.spin_once(timeout_sec=0.1)
+
+
+def make_executor(context: Context | None = None) -> Any:
+    """The EventsExecutor (the MultiThreadedExecutor of rclpy 7.1.6 must not be used)."""
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor(context=context)
+
+
+def run_node_main(
+    factory: Callable[[], Node], prog: str, args: list[str] | None = None
+) -> int:
+    """Body of a node's ``main()``: init, spin until SIGINT/SIGTERM, shut down.
+
+    Returns the exit code: 0 after a signal, 2 if a parameter or the scenario is invalid (the
+    message names value and limit), 1 on any other error (with its traceback).
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = ShutdownRequest()
+    stop.install()
+    node = None
+    code = 0
+    try:
+        try:
+            node = factory()
+        except ValueError as exc:  # FishConfigError, InfeasibleTrajectoryError, NonFiniteError
+            print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
+            return 2
+        executor = make_executor()
+        executor.add_node(node)
+        spin_until(executor, rclpy.get_default_context(), lambda: stop.requested)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:  # noqa: BLE001 - report, exit non-zero
+        traceback.print_exc()
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
