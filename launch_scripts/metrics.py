@@ -87,7 +87,9 @@ def compute_metrics(data: Any, fish_params: Any | None = None) -> dict[str, Any]
             out["current_rms_error_mps"] = float(np.sqrt(np.mean(err[w] ** 2)))
         else:
             out["current_max_rel_error"] = None
-            out["current_rms_error_mps"] = float(np.sqrt(np.mean(err[w] ** 2))) if np.any(w) else None
+            out["current_rms_error_mps"] = (
+                float(np.sqrt(np.mean(err[w] ** 2))) if np.any(w) else None
+            )
     else:
         out["missing"].append(
             "current error: needs /fish/observer/current and /fish/truth/current"
@@ -138,7 +140,9 @@ def format_summary(m: dict[str, Any]) -> str:
         for axis, v in obs.items():
             r = v.get("rms_error_over_amplitude")
             parts.append(f"{axis} {'n/a' if r is None else f'{100 * r:.1f} %'}")
-        lines.append(f"observer RMS error / amplitude (t >= {OBSERVER_FROM:g} s): " + ", ".join(parts))
+        lines.append(
+            f"observer RMS error / amplitude (t >= {OBSERVER_FROM:g} s): " + ", ".join(parts)
+        )
     if "current_max_rel_error" in m:
         c = m["current_max_rel_error"]
         lines.append("current estimate max error (t >= 5 s): "

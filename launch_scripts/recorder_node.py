@@ -75,6 +75,7 @@ class RecorderNode(FishNode):
         self._pose_order: deque[int] = deque()
         self._last_pose_recv: int | None = None
         self.latency_ms = array("d")
+        self.latency_stamp_ns = array("q")
         self.period_ms = array("d")
         self.states_without_fin = 0
         depth = int(self.param_values["depth"])
@@ -114,6 +115,7 @@ class RecorderNode(FishNode):
                 sent = self._pose_recv.pop(ns, None)
                 if sent is not None:
                     self.latency_ms.append((recv - sent) * 1e-6)
+                    self.latency_stamp_ns.append(ns)
 
         return on_message
 
@@ -167,12 +169,19 @@ class RecorderNode(FishNode):
         dt_ms = self.dt * 1e3
         pending = max(0, len(self._pose_recv) - 1)  # the last state's command may be in flight
         late = int(np.sum(lat > dt_ms)) if lat is not None else 0
+        worst = int(np.argmax(lat)) if lat is not None else None
+        late_at = (
+            [round(self.latency_stamp_ns[i] / 1e9, 3) for i in np.flatnonzero(lat > dt_ms)[:20]]
+            if lat is not None else []
+        )
         return {
             "states": self.state_count,
             "commands_matched": 0 if lat is None else int(lat.size),
             "latency_p50_ms": None if lat is None else float(np.percentile(lat, 50)),
             "latency_p99_ms": None if lat is None else float(np.percentile(lat, 99)),
             "latency_max_ms": None if lat is None else float(np.max(lat)),
+            "latency_max_at_s": None if worst is None else self.latency_stamp_ns[worst] / 1e9,
+            "late_commands_at_s": late_at,
             "missed_deadlines": late + self.states_without_fin + pending,
             "deadline_ms": dt_ms,
             "state_period_p01_ms": None if per is None else float(np.percentile(per, 1)),

@@ -37,7 +37,7 @@ class GuidanceGains:
     lookahead: float = 0.35  # m, if > 0 replaces k_y by k_psi / (lookahead u_d) (LOS form);
     # 0.35 m (0.8 body lengths) = lateral bandwidth u_d / lookahead ~ 0.2 1/s, below the
     # ~0.3 1/s where the fin's side force moves the fish the wrong way first (docs/design.md)
-    sigma_y: float = 0.0  # 1/s, ILOS integral gain (tried: destabilises the slow lateral loop)
+    sigma_y: float = 0.0  # 1/s, ILOS gain: 0.2 cut the tuning RMS 17 % but tripled its final error
     c1: float = 1.25  # 1/s, Eq 27/35 (Section 4)
     gamma: float = 0.85  # 1/s, Eq 35 (Section 4)
     v_f_max: float = 0.1  # m/s, Assumption 1 bound: about the fish's cruise speed
@@ -55,7 +55,8 @@ class GuidanceGains:
             raise FishConfigError(
                 f"current_law={self.current_law!r} must be 'kinematic' or 'paper'"
             )
-        for name in ("k_x", "k_psi", "k_y", "lookahead", "sigma_y", "c1", "gamma", "v_f_max", "u_max", "r_max"):
+        for name in ("k_x", "k_psi", "k_y", "lookahead", "sigma_y", "c1", "gamma", "v_f_max",
+                     "u_max", "r_max"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
                 raise FishConfigError(f"guidance gain {name}={value!r} must be finite and >= 0")
@@ -190,7 +191,7 @@ class Guidance:
             ye_i = y_e + g.sigma_y * y_int
             los = math.atan(ye_i / g.lookahead)
             if g.sigma_y > 0.0:
-                y_int += dt * u_d * y_e * g.lookahead / (ye_i * ye_i + g.lookahead**2) / g.lookahead
+                y_int += dt * u_d * y_e / math.sqrt(ye_i * ye_i + g.lookahead**2)
         else:
             los = math.atan(g.k_y * u_d * y_e / g.k_psi) if g.k_psi > 0.0 else 0.0
         r_r = r_d - g.k_psi * math.sin(psi_e + los)

@@ -123,7 +123,9 @@ class ExactPlant:
         p = self.params
         freq_cmd, bias_cmd = float(fin_cmd[0]), float(fin_cmd[1])
         if not (math.isfinite(freq_cmd) and math.isfinite(bias_cmd)):
-            raise NonFiniteError(f"fin command freq={freq_cmd} Hz, bias={bias_cmd} rad is not finite")
+            raise NonFiniteError(
+                f"fin command freq={freq_cmd} Hz, bias={bias_cmd} rad is not finite"
+            )
         # the servo saturates: a command beyond the limits is clipped, never applied
         freq_cmd = min(max(freq_cmd, p.f_min), p.f_max)
         bias_cmd = min(max(bias_cmd, -p.bias_max), p.bias_max)
