@@ -31,6 +31,21 @@ def write_step(bag: BagRecorder, r: StepRecord) -> None:
     bag.write_twist(T.CURRENT_TRUE, t, r.v_f_true[0], r.v_f_true[1], 0.0)
 
 
+def timing_metrics(compute_times: Any, solve_times: Any) -> dict[str, Any]:
+    """Controller compute time per step (every law) and optimiser time per solve (the MPC)
+    [ms], measured with time.perf_counter in the loop (ClosedLoop.step)."""
+    out: dict[str, Any] = {}
+    c = np.asarray(compute_times, dtype=float)
+    if c.size:
+        out["controller_time_mean_ms"] = float(1e3 * np.mean(c))
+        out["controller_time_max_ms"] = float(1e3 * np.max(c))
+    s = np.asarray(solve_times, dtype=float)
+    out["solve_time_mean_ms"] = float(1e3 * np.mean(s)) if s.size else None
+    out["solve_time_max_ms"] = float(1e3 * np.max(s)) if s.size else None
+    out["solves"] = int(s.size)
+    return out
+
+
 def run_core(
     scenario: Any, out: Path, progress: bool = True, stream: Any = None
 ) -> dict[str, Any]:
@@ -41,12 +56,17 @@ def run_core(
     t_wall = time.perf_counter()
     tick = max(1, n // 10)
     residuals = []
+    compute_times = np.empty(n)
+    solve_times: list[float] = []
     with BagRecorder(out) as bag:
         for k in range(n):
             rec = loop.step()
             write_step(bag, rec)
             if rec.residual is not None:
                 residuals.append(rec.residual)
+            compute_times[k] = rec.compute_time
+            if rec.solve_time is not None:
+                solve_times.append(rec.solve_time)
             if progress and (k + 1) % tick == 0:
                 print(f"  sim t = {rec.t + loop.dt:6.2f} s / {scenario.duration:g} s",
                       file=stream, flush=True)
@@ -62,6 +82,7 @@ def run_core(
             "fy_N": float(np.sqrt(np.mean(res[:, 1] ** 2))),
             "tz_Nm": float(np.sqrt(np.mean(res[:, 2] ** 2))),
         }
+    metrics.update(timing_metrics(compute_times, solve_times))
     metrics["wall_time_s"] = wall
     metrics["real_time_factor"] = scenario.duration / wall if wall > 0 else None
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))

@@ -74,6 +74,19 @@ class GraphParams:
         )
 
 
+def controller_uses_pose(kind: str) -> bool:
+    """Whether the controller block of ``kind`` reads eta and ref_pose in ``step``.
+
+    The sliding-mode ``ControllerBlock`` ignores both (its docstring); every block built by a
+    ``CONTROLLER_FACTORIES`` entry (the baselines) acts on position errors. The controller node
+    joins /fish/state/pose and /fish/reference/pose only in that case, so the paper's graph
+    carries no message it does not need.
+    """
+    from fish_controller.blocks import CONTROLLER_FACTORIES
+
+    return kind in CONTROLLER_FACTORIES
+
+
 def build_node_system(scenario: Scenario) -> System:
     """All blocks of the scenario; a node keeps the one it wraps (``System.plant`` ...)."""
     return build_system(scenario)

@@ -12,11 +12,11 @@
   grace period (real time), every child gets SIGINT, then SIGKILL after ``stop_timeout``.
 - Failures: a child that exits before the end, a graph that does not start within
   ``start_timeout`` or stops making progress for ``stall_timeout`` raise
-  :class:`GraphRunError` naming the node (exit code 3). SIGINT / SIGTERM of this process stop
+  :class:`GraphRunError` naming the node (exit code 1). SIGINT / SIGTERM of this process stop
   the run early (exit code 130 / 143); the bag is closed and complete up to that point.
 
-Exit codes of ``fish-run`` (see ``launch_scripts.run``): 0 done, 1 done but the bag misses
-messages, 2 bad scenario or option, 3 a node failed, 130 SIGINT, 143 SIGTERM.
+Exit codes of ``fish-run`` (see ``launch_scripts.run``): 0 done; 1 a node failed (or the bag
+misses messages); 2 bad scenario or option; 130 SIGINT; 143 SIGTERM.
 """
 
 from __future__ import annotations
@@ -41,8 +41,7 @@ from fish_plant.errors import FishConfigError
 from launch_scripts.graph_config import GraphParams
 from launch_scripts.metrics import compute_metrics
 
-EXIT_INCOMPLETE = 1
-EXIT_NODE_FAILED = 3
+EXIT_NODE_FAILED = 1
 EXIT_SIGNAL_BASE = 128
 
 #: ROS_DOMAIN_IDs that map onto valid, unprivileged UDP ports on Linux (ROS 2 docs).
@@ -155,13 +154,22 @@ def plant_env(values: dict[str, Any]) -> dict[str, str]:
 
 
 # --- children ------------------------------------------------------------------------------------
-def _die_with_parent() -> None:  # runs in the child between fork and exec
+def _load_prctl() -> Any:
     try:
         import ctypes
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        return ctypes.CDLL(None, use_errno=True).prctl  # resolved here, not after fork
     except (OSError, AttributeError):
-        pass
+        return None
+
+
+_PRCTL = _load_prctl()
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec: no imports here
+    if _PRCTL is not None:
+        _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 @dataclass
@@ -245,9 +253,12 @@ class _Run:
         self._last_total = -1
         self._last_change = time.monotonic()
         self._realtime_end: float | None = None
+        self._may_exit: set[str] = set()  # children stopped on purpose before the end
 
     # --- start ------------------------------------------------------------------------------
     def start(self) -> None:
+        """Spawn the node processes (before this process starts any DDS thread), then create
+        the recorder (and, inprocess, the nodes) in a private Context."""
         import rclpy
         from rclpy.signals import SignalHandlerOptions
 
@@ -257,25 +268,10 @@ class _Run:
             self.opt.domain_id if self.opt.domain_id is not None else pick_domain_id()
         )
         env = graph_env(self.domain_id)
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        os.environ["ROS_DOMAIN_ID"] = str(self.domain_id)
+        values = node_parameters(self.params, lockstep=self.lockstep)
+        members = self._members()
         self.stop_request = ShutdownRequest()
         self.stop_request.install()
-        self.context = rclpy.Context()
-        init_args = None if self.opt.verbose else ["--ros-args", "--log-level", "warn"]
-        rclpy.init(args=init_args, context=self.context, domain_id=self.domain_id,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        self.executor = make_executor(self.context)
-        values = node_parameters(self.params, lockstep=self.lockstep)
-        from launch_scripts.recorder_node import RecorderNode
-
-        self.recorder = self._make_node(RecorderNode, {**values, "out": str(self.out)})
-        members = self._members()
-        if self.opt.engine == "inprocess":
-            for spec in members:
-                if spec is graph.PLANT and self.opt.plant_cmd:
-                    continue
-                self.nodes.append(self._make_node(_node_class(spec), values))
         child_args = [] if self.opt.verbose else ["--log-level", "warn"]
         for spec in members:
             if spec is graph.PLANT and self.opt.plant_cmd:
@@ -290,6 +286,21 @@ class _Run:
             f"fish-run: {self.opt.engine} engine, {mode}, ROS_DOMAIN_ID={self.domain_id}; "
             f"node processes: {pids}"
         )
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        os.environ["ROS_DOMAIN_ID"] = str(self.domain_id)
+        self.context = rclpy.Context()
+        init_args = None if self.opt.verbose else ["--ros-args", "--log-level", "warn"]
+        rclpy.init(args=init_args, context=self.context, domain_id=self.domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.executor = make_executor(self.context)
+        from launch_scripts.recorder_node import RecorderNode
+
+        self.recorder = self._make_node(RecorderNode, {**values, "out": str(self.out)})
+        if self.opt.engine == "inprocess":
+            for spec in members:
+                if spec is graph.PLANT and self.opt.plant_cmd:
+                    continue
+                self.nodes.append(self._make_node(_node_class(spec), values))
 
     def _members(self) -> list[Any]:
         with_disturbance = not self.opt.plant_cmd  # the real fish has real disturbances
@@ -330,12 +341,14 @@ class _Run:
         for c in self.children:
             c.pump(self.stream)
             rc = c.proc.poll()
-            if rc is not None:
+            if rc is not None and c.name not in self._may_exit:
                 c.pump(self.stream)
                 tail = "\n".join(f"    {line}" for line in list(c.tail)[-8:] if line)
+                how = (f"was killed by {signal.Signals(-rc).name}" if rc < 0
+                       else f"exited with code {rc}")
                 raise GraphRunError(
-                    f"node '{c.name}' (pid {c.pid}, {shlex.join(c.argv[:3])}) exited with "
-                    f"code {rc} at sim t = {rec.sim_time:.2f} s, before the end of the run"
+                    f"node '{c.name}' (pid {c.pid}, {shlex.join(c.argv[:3])}) {how} at sim "
+                    f"t = {rec.sim_time:.2f} s, before the end of the run"
                     + (f"; its last output:\n{tail}" if tail else "")
                 )
         total = sum(rec.counts)
@@ -363,6 +376,10 @@ class _Run:
             span = (rec.last_state_ns - rec.first_state_ns) / 1e9
             if self._realtime_end is None and span >= (self.n_steps - 1.5) / self.rate:
                 self._realtime_end = now
+                for c in self.children:  # a foreign plant runs on: stop it first
+                    if c.name == graph.PLANT.name and c.proc.poll() is None:
+                        self._may_exit.add(c.name)
+                        c.proc.send_signal(signal.SIGINT)
             if self._realtime_end is not None and now - self._realtime_end >= \
                     self.opt.realtime_grace:
                 self.t_done = self._realtime_end
@@ -380,42 +397,65 @@ class _Run:
 
     # --- stop -------------------------------------------------------------------------------
     def stop(self) -> list[str]:
-        """SIGINT every child (plant first), spin the recorder meanwhile, SIGKILL stragglers.
+        """Stop the children in two stages, recording meanwhile; SIGKILL what does not stop.
 
-        Returns warnings (children that had to be killed or exited non-zero after SIGINT).
+        First the plant (no new state), then, once the recorder has been quiet for a moment
+        (the answers to the last state are in), every other node. Returns warnings (children
+        that had to be killed or exited non-zero after SIGINT).
         """
         self.stopping = True
         notes: list[str] = []
-        for c in self.children:
-            if c.proc.poll() is None:
-                try:
-                    c.proc.send_signal(signal.SIGINT)
-                except ProcessLookupError:
-                    pass
+        plant = [c for c in self.children if c.name == graph.PLANT.name]
+        others = [c for c in self.children if c.name != graph.PLANT.name]
         deadline = time.monotonic() + self.opt.stop_timeout
-        while time.monotonic() < deadline and any(c.proc.poll() is None for c in self.children):
-            if self.executor is not None:
-                try:
-                    self.executor.spin_once(timeout_sec=0.02)
-                except Exception:  # noqa: BLE001 - stopping anyway
-                    time.sleep(0.02)
-            else:
-                time.sleep(0.02)
-            for c in self.children:
-                c.pump(self.stream, forward=self.opt.verbose)
+        for node in self.nodes:  # inprocess: the plant node publishes no further state
+            if hasattr(node, "halt"):
+                node.halt()
+        for stage in (plant, others):
+            for c in stage:
+                if c.proc.poll() is None:
+                    try:
+                        c.proc.send_signal(signal.SIGINT)
+                    except ProcessLookupError:
+                        pass
+            while time.monotonic() < deadline and any(c.proc.poll() is None for c in stage):
+                self._spin_briefly()
+            self._drain(until=min(deadline, time.monotonic() + 1.0))
         for c in self.children:
             if c.proc.poll() is None:
                 c.proc.kill()
                 c.proc.wait()
                 notes.append(f"node '{c.name}' (pid {c.pid}) did not stop within "
                              f"{self.opt.stop_timeout:g} s of SIGINT: killed")
-            elif c.proc.returncode not in (0, -signal.SIGINT):
+            elif c.proc.returncode not in (0, -signal.SIGINT) and c.name not in self._may_exit:
                 notes.append(f"node '{c.name}' (pid {c.pid}) exited with code "
                              f"{c.proc.returncode} when stopped")
             c.pump(self.stream, forward=self.opt.verbose)
             if c.proc.stdout:
                 c.proc.stdout.close()
         return notes
+
+    def _spin_briefly(self, timeout: float = 0.02) -> None:
+        if self.executor is not None:
+            try:
+                self.executor.spin_once(timeout_sec=timeout)
+            except Exception:  # noqa: BLE001 - stopping anyway
+                time.sleep(timeout)
+        else:
+            time.sleep(timeout)
+        for c in self.children:
+            c.pump(self.stream, forward=self.opt.verbose)
+
+    def _drain(self, until: float, quiet: float = 0.1) -> None:
+        """Spin until the recorder got nothing new for ``quiet`` seconds (or ``until``)."""
+        if self.recorder is None:
+            return
+        last, since = sum(self.recorder.counts), time.monotonic()
+        while time.monotonic() < until and time.monotonic() - since < quiet:
+            self._spin_briefly()
+            total = sum(self.recorder.counts)
+            if total != last:
+                last, since = total, time.monotonic()
 
     def close(self) -> None:
         """Close the bag, destroy the nodes, shut the context down (idempotent)."""
@@ -489,6 +529,8 @@ def run_graph(params: GraphParams, out: Path, options: GraphOptions | None = Non
         run.stop()
         run.close()
         raise
+    if outcome == "done":
+        run._progress(run.scenario.duration)
     notes = run.stop()
     rec = run.recorder
     counts = rec.topic_counts()

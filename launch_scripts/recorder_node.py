@@ -63,6 +63,7 @@ class RecorderNode(FishNode):
         self.out = Path(out)
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.bag = BagRecorder(self.out)
+        _warm_up_typestore()
         self.counts = [0] * len(ALL_TOPICS)
         self.rejected = 0
         self.complete = self.n_steps == 0  # lockstep: every topic has n_steps messages
@@ -197,6 +198,21 @@ class RecorderNode(FishNode):
     def destroy_node(self) -> None:
         self.close()
         super().destroy_node()
+
+
+def _warm_up_typestore() -> None:
+    """Make rosbags generate its CDR (de)serializers now, not on a run's first messages.
+
+    rosbags builds the code for a type on first use (tens of ms); done inside the first
+    callback it would delay the recorder's receive times of step 0 and so its latency figures.
+    """
+    from fish_msgs_py.bag import typestore
+    from fish_msgs_py.cdr import PlanarCodec
+
+    store = typestore()
+    for spec in ALL_TOPICS:
+        raw = PlanarCodec(spec).pack(0, 0.0, 0.0, 0.0)
+        store.serialize_cdr(store.deserialize_cdr(raw, spec.msg_type), spec.msg_type)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -4,9 +4,10 @@
            [--controller NAME] [--trajectory CSV] [--duration S] [--seed N]
            [--realtime] [--plant-cmd "CMD"] [--domain-id N] [--quiet] [--verbose]
 
-Exit codes: 0 done; 1 done but the bag misses messages; 2 bad scenario or option; 3 a node
-failed (died, did not start, stalled); 130 stopped by SIGINT (Ctrl-C), 143 by SIGTERM (the
-bag is closed and holds the run up to there, the summary covers that part).
+Exit codes: 0 done; 1 a node failed (died, did not start, stalled; the message names it) or
+the bag misses messages; 2 bad scenario or option (the message names value and limit); 130
+stopped by SIGINT (Ctrl-C), 143 by SIGTERM (the bag is closed and holds the run up to there,
+the summary covers that part).
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ def _print_graph_lines(metrics: dict) -> None:
         print(f"recorded {sum(counts.values())} messages on "
               f"{sum(1 for c in counts.values() if c)} topics"
               + (f" ({metrics['expected_count']} per topic expected)"
-                 if metrics.get("expected_count") else ""))
+                 if metrics.get("expected_count") and not metrics.get("interrupted") else ""))
 
 
 def main(argv: list[str] | None = None) -> int:

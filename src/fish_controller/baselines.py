@@ -416,7 +416,10 @@ DEFAULT_GAINS: dict[str, Any] = {
     "pid": PidGains(),
     "dob_pid": PidGains(),
     "smc": SmcGains(),
-    "dob_smc": SmcGains(),
+    "dob_smc": SmcGains(
+        lambda_x=1.25, h_x=1.875, k_x=0.1325, lambda_psi=0.625, h_psi=7.5, k_psi=0.033125,
+        lookahead=0.35, crab_feedforward=False,
+    ),
 }
 
 

@@ -30,9 +30,9 @@ after Nc. Constraints: the fin's reachable set as hard constraints on every w_j 
 F_max circle on each side), and the fish's speed envelope 0 <= u_k <= U_cruise,
 |r_k| <= r_max softened by one slack eps >= 0 penalised by rho (the "relaxation factor").
 
-Sparse QP in (xi_1..xi_Np, w_0..w_{Nc-1}, eps), set up once; every solve updates only the
-values of the time-varying blocks (same sparsity pattern), q, l and u, and OSQP warm-starts
-from the last solution.
+The QP is condensed (states eliminated, decision variables w_0..w_{Nc-1} and eps), set up
+once; every solve updates only the values of P, q, A, l, u (one sparsity pattern) and OSQP
+warm-starts from the last solution.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import osqp
@@ -61,6 +62,10 @@ NU = 2  # input size: w_x, w_psi
 CAP_ANGLES = (math.pi / 8.0, math.pi / 4.0)
 #: OSQP settings (engineering choices, measured in docs/baselines.md: with these the solution
 #: matches a tight SLSQP solve to 1e-4 of the authority, tests/unit/test_baselines.py).
+#: The softened envelope is imposed on every ENVELOPE_EVERY-th prediction step (0.2 s at the
+#: default h = 0.1 s: below the yaw time constant m33 / N_r = 0.35 s); on all 60 it triples
+#: the solve time and in the tuning runs it was never active (docs/baselines.md).
+ENVELOPE_EVERY = 2
 OSQP_SETTINGS = {
     "eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 4000, "polishing": False, "verbose": False,
     "warm_starting": True,
@@ -69,19 +74,25 @@ OSQP_SETTINGS = {
 
 @dataclass(frozen=True)
 class MpcGains:
-    """Weights, horizons and timing of the MPC (paper's values in Section 4 where given)."""
+    """Weights, horizons and timing of the MPC.
+
+    Defaults: the best of the sweep on the ``tuning`` scenario (launch_scripts/
+    tune_baselines.py, docs/baselines.md), started from the paper's K0 = diag(2, 2, 2),
+    Kk = diag(10, 0, 10), Nc = 30, Np = 60, rho = 10 (Section 4). Weights are on errors in m
+    and rad and on inputs as fractions of the fin's authority (module docstring).
+    """
 
     q_x: float = 2.0  # 1/m^2, K0 (paper 2)
     q_y: float = 2.0  # 1/m^2, K0 (paper 2)
-    q_psi: float = 2.0  # 1/rad^2, K0 (paper 2)
-    r_x: float = 10.0  # -, Kk on the surge-input increment (paper 10)
-    r_psi: float = 10.0  # -, Kk on the yaw-input increment (paper 10)
+    q_psi: float = 0.2  # 1/rad^2, K0 (paper 2; sweep)
+    r_x: float = 0.001  # -, Kk on the surge-input increment (paper 10; sweep)
+    r_psi: float = 0.01  # -, Kk on the yaw-input increment (paper 10; sweep)
     rho: float = 10.0  # s^2/m^2, slack penalty of the softened envelope (paper 10)
     n_c: int = 30  # control horizon (paper 30)
     n_p: int = 60  # prediction horizon (paper 60)
-    dt_pred: float = 0.1  # s, prediction step: 6 s horizon (surge time constant ~4.6 s)
+    dt_pred: float = 0.05  # s, prediction step: 3 s horizon (sweep over 0.05, 0.1, 0.2 s)
     solve_every: int = 1  # control steps per QP solve (1: every step at 100 Hz)
-    crab_feedforward: bool = True  # heading target -b_k (the model's steady crab angle)
+    crab_feedforward: bool = False  # heading target -b_k, the model's crab angle (sweep)
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -125,7 +136,6 @@ class Linearisation:
 @dataclass(frozen=True)
 class MpcSolution:
     w: np.ndarray  # (Nc, 2) planned normalised inputs
-    xi: np.ndarray  # (Np, 6) predicted states xi_1..xi_Np
     slack: float
     status: str
     iterations: int
@@ -134,7 +144,15 @@ class MpcSolution:
 
 
 class LtvMpc:
-    """The QP of the module docstring: ``linearise`` then ``solve`` once per MPC step."""
+    """The QP of the module docstring: ``linearise`` then ``solve`` once per MPC step.
+
+    Condensed form: the states are eliminated with the affine model,
+      xi_{k+1} = f_k + G_k W,   W = (w_0 .. w_{Nc-1}),
+    so the decision variables are z = (W, eps), 2 Nc + 1 of them. (A sparse form with the
+    states as variables was tried first: OSQP needed 400-4000 iterations on its chain of 60
+    equality blocks and missed 100 Hz by a factor 3; condensed it needs tens to a few hundred.)
+    P, q, A, l, u keep one sparsity pattern (set up once); every solve updates their values.
+    """
 
     def __init__(
         self, params: FishParams, gains: MpcGains, settings: dict[str, object] | None = None
@@ -150,134 +168,109 @@ class LtvMpc:
         self.u_hi = env.cruise_speed  # m/s, soft bound on u (the fish's top speed)
         self.r_hi = env.max_yaw_rate  # rad/s, soft bound on |r| (tightest turn)
         self.n_p, self.n_c = gains.n_p, gains.n_c
-        self.n_var = NX * self.n_p + NU * self.n_c + 1
+        self.n_w = NU * self.n_c
+        self.n_var = self.n_w + 1
+        #: prediction steps k (1..Np) whose u_k, r_k carry the softened envelope
+        self.env_steps = np.arange(ENVELOPE_EVERY, self.n_p + 1, ENVELOPE_EVERY)
         self._build_pattern()
         self.settings = dict(OSQP_SETTINGS)
         if settings:
             self.settings.update(settings)
         self._solver: osqp.OSQP | None = None
 
-    # --- indices ------------------------------------------------------------------------
-    def ix(self, k: int) -> int:
-        """Column of xi_k (k = 1..Np)."""
-        return NX * (k - 1)
-
-    def iw(self, j: int) -> int:
-        """Column of w_j (j = 0..Nc-1)."""
-        return NX * self.n_p + NU * j
-
     @property
     def i_eps(self) -> int:
         return self.n_var - 1
 
     def input_index(self, k: int) -> int:
-        """Input acting over prediction interval k (held after Nc)."""
+        """Input acting over prediction interval k = 0..Np-1 (held after Nc)."""
         return min(k, self.n_c - 1)
 
     # --- fixed structure ----------------------------------------------------------------
     def _build_pattern(self) -> None:
-        n_p, n_c = self.n_p, self.n_c
+        n_c, nw = self.n_c, self.n_w
         rows: list[np.ndarray] = []
         cols: list[np.ndarray] = []
         vals: list[np.ndarray] = []
-        var_slots: list[tuple[int, int]] = []  # (start, length) in the entry list: A then B
         count = 0
 
-        def add(r: np.ndarray, c: np.ndarray, v: np.ndarray) -> int:
+        def add(r: Any, c: Any, v: Any) -> int:
             nonlocal count
-            rows.append(r.ravel())
-            cols.append(c.ravel())
-            vals.append(v.ravel().astype(float))
+            r, c = np.asarray(r).ravel(), np.asarray(c).ravel()
+            rows.append(r)
+            cols.append(c)
+            vals.append(np.asarray(v, dtype=float).ravel())
             start = count
             count += r.size
             return start
 
-        ii, jj = np.meshgrid(np.arange(NX), np.arange(NX), indexing="ij")
-        bi, bj = np.meshgrid(np.arange(NX), np.arange(NU), indexing="ij")
-        # dynamics: xi_{k+1} - A_k xi_k - B_k w_j(k) = c_k  (row block k)
-        for k in range(n_p):
-            r0 = NX * k
-            add(r0 + np.arange(NX), self.ix(k + 1) + np.arange(NX), np.ones(NX))
-            if k >= 1:
-                var_slots.append((add(r0 + ii, self.ix(k) + jj, np.ones((NX, NX))), NX * NX))
-            else:
-                var_slots.append((-1, 0))
-            var_slots.append((
-                add(r0 + bi, self.iw(self.input_index(k)) + bj, np.ones((NX, NU))), NX * NU
-            ))
-        row = NX * n_p
-        self.n_eq = row
         lo: list[float] = []
         hi: list[float] = []
         b = self.params.bias_max
         sb = math.sin(b)
-        for j in range(n_c):  # the fin's set on every input
-            c0 = self.iw(j)
-            add(np.array([row, row + 1]), np.array([c0, c0 + 1]), np.ones(2))  # box
+        row = 0
+        for j in range(n_c):  # the fin's set on every input (constant rows)
+            c0 = NU * j
+            add([row, row + 1], [c0, c0 + 1], [1.0, 1.0])  # box
             lo += [0.0, -1.0]
             hi += [1.0, 1.0]
             row += 2
             for sgn in (1.0, -1.0):  # cone: w_x / cos b + sgn w_psi >= 0
-                add(np.array([row, row]), np.array([c0, c0 + 1]), np.array([1.0 / math.cos(b),
-                                                                               sgn]))
+                add([row, row], [c0, c0 + 1], [1.0 / math.cos(b), sgn])
                 lo.append(0.0)
                 hi.append(math.inf)
                 row += 1
             for th in CAP_ANGLES:  # circle tangents: w_x cos th +- sin b sin th w_psi <= 1
                 for sgn in (1.0, -1.0):
-                    add(np.array([row, row]), np.array([c0, c0 + 1]),
-                        np.array([math.cos(th), sgn * sb * math.sin(th)]))
+                    add([row, row], [c0, c0 + 1], [math.cos(th), sgn * sb * math.sin(th)])
                     lo.append(-math.inf)
                     hi.append(1.0)
                     row += 1
-        for k in range(1, n_p + 1):  # softened envelope on u_k and r_k
-            for state, bound_lo, bound_hi in ((3, 0.0, self.u_hi), (5, -self.r_hi, self.r_hi)):
-                col = self.ix(k) + state
-                add(np.array([row, row]), np.array([col, self.i_eps]), np.array([1.0, -1.0]))
-                lo.append(-math.inf)
-                hi.append(bound_hi)
-                row += 1
-                add(np.array([row, row]), np.array([col, self.i_eps]), np.array([1.0, 1.0]))
-                lo.append(bound_lo)
-                hi.append(math.inf)
-                row += 1
-        add(np.array([row]), np.array([self.i_eps]), np.ones(1))  # eps >= 0
-        lo.append(0.0)
-        hi.append(math.inf)
+        self._n_input_rows = row
+        # softened envelope on u_k, r_k: rows [G_k W -+ eps] within the bounds minus f_k;
+        # where each G entry goes (entry number <- (k - 1, state, column)) and each row's bound
+        pos: list[np.ndarray] = []
+        src: list[np.ndarray] = []
+        env_rows: list[tuple[int, int, float, float]] = []  # (k - 1, state, lo, hi)
+        for k in self.env_steps:
+            ncol = NU * (self.input_index(int(k) - 1) + 1)  # inputs that reach xi_k
+            for state, b_lo, b_hi in ((3, 0.0, self.u_hi), (5, -self.r_hi, self.r_hi)):
+                for sgn, lo_, hi_ in ((-1.0, -math.inf, b_hi), (1.0, b_lo, math.inf)):
+                    start = add(np.full(ncol + 1, row), np.r_[np.arange(ncol), self.i_eps],
+                                np.r_[np.ones(ncol), sgn])
+                    pos.append(start + np.arange(ncol))
+                    src.append(np.column_stack([np.full(ncol, k - 1), np.full(ncol, state),
+                                                np.arange(ncol)]))
+                    env_rows.append((int(k) - 1, state, lo_, hi_))
+                    row += 1
+        self._env_pos = np.concatenate(pos)
+        self._env_src = tuple(np.concatenate(src).T)
+        er = np.array(env_rows, dtype=float)
+        self._env_k, self._env_state = er[:, 0].astype(int), er[:, 1].astype(int)
+        self._env_lo, self._env_hi = er[:, 2], er[:, 3]
+        add([row], [self.i_eps], [1.0])  # eps >= 0
         row += 1
         self.n_con = row
-        r_all = np.concatenate(rows)
-        c_all = np.concatenate(cols)
         self._entry_vals = np.concatenate(vals)
-        # CSC position of every entry: build with data = entry number + 1, then read it back
-        tag = sp.coo_matrix(
-            (np.arange(1, count + 1, dtype=float), (r_all, c_all)), shape=(row, self.n_var)
-        ).tocsc()
-        tag.sort_indices()
-        order = tag.data.astype(np.int64) - 1  # csc slot -> entry number
-        if len(order) != count:
-            raise AssertionError("MPC constraint pattern has duplicate entries")
-        self._csc_order = order
-        self._A_csc = sp.csc_matrix((self._entry_vals[order], tag.indices.copy(),
-                                     tag.indptr.copy()), shape=(row, self.n_var))
-        self._var_slots = var_slots
-        self._l_ineq = np.array(lo)
-        self._u_ineq = np.array(hi)
-        # cost: K0 on the errors, R on input increments, rho on the slack
+        self._A_order, self._A_csc = _tagged_csc(
+            np.concatenate(rows), np.concatenate(cols), self._entry_vals, (row, self.n_var)
+        )
+        self._l_in = np.array(lo)
+        self._u_in = np.array(hi)
+        # cost: the W block of P is dense (upper triangle), then rho on eps
+        iu, ju = np.triu_indices(nw)
+        self._P_iu, self._P_ju = iu, ju
+        p_rows = np.r_[iu, self.i_eps]
+        p_cols = np.r_[ju, self.i_eps]
+        self._P_vals = np.zeros(len(p_rows))
+        self._P_order, self._P_csc = _tagged_csc(
+            p_rows, p_cols, np.ones(len(p_rows)), (self.n_var, self.n_var)
+        )
         g = self.gains
-        diag = np.zeros(self.n_var)
-        qdiag = np.array([g.q_x, g.q_y, g.q_psi, 0.0, 0.0, 0.0])
-        for k in range(1, n_p + 1):
-            diag[self.ix(k):self.ix(k) + NX] = 2.0 * qdiag
-        diag[self.i_eps] = 2.0 * g.rho
-        P = sp.diags(diag).tolil()
-        R = np.array([g.r_x, g.r_psi])
-        D = sp.eye(n_c) - sp.eye(n_c, k=-1)  # (D w)_j = w_j - w_{j-1}, (D w)_0 = w_0
-        Pw = 2.0 * sp.kron(D.T @ D, sp.diags(R))
-        s0 = self.iw(0)
-        P[s0:s0 + NU * n_c, s0:s0 + NU * n_c] = Pw
-        self.P = sp.triu(P.tocsc(), format="csc")
-        self.R = R
+        self.R = np.array([g.r_x, g.r_psi])
+        D = np.eye(n_c) - np.eye(n_c, k=-1)  # (D w)_j = w_j - w_{j-1}, (D w)_0 = w_0
+        self._P_inputs = 2.0 * np.kron(D.T @ D, np.diag(self.R))
+        self._q_err = np.array([g.q_x, g.q_y, g.q_psi])
 
     # --- per-step data --------------------------------------------------------------------
     def linearise(
@@ -312,7 +305,7 @@ class LtvMpc:
         A[:, 1, 4] = cps
         A[:, 2, 5] = 1.0
         m11, m22 = p.m11, p.m22
-        JB = np.zeros((n, 3, 3))
+        JB = np.zeros((n, 3, 3))  # Jacobian of B(nu) nu (agent_model.b_times_v)
         JB[:, 0, 0] = p.x_u + 2.0 * p.x_uu * np.abs(ub)
         JB[:, 0, 1] = -m22 * rb
         JB[:, 0, 2] = -m22 * vb
@@ -335,54 +328,76 @@ class LtvMpc:
         f = np.zeros((n, NX))
         f[:, 0] = ub * cps - vb * sps - u_d[:n]
         f[:, 1] = ub * sps + vb * cps
-        f[:, 2] = 0.0
         f[:, 3:] = (np.asarray(d_hat, float)[None, :] - bv) * Minv[None, :]
         xb = np.zeros((n, NX))
         xb[:, 2], xb[:, 3], xb[:, 4], xb[:, 5] = psib, ub, vb, rb
         c_cont = f - np.einsum("kij,kj->ki", A, xb)
         eye = np.eye(NX)[None]
-        A2 = np.einsum("kij,kjl->kil", A, A)
         Gam = h * eye + 0.5 * h * h * A
-        Ad = eye + h * A + 0.5 * h * h * A2
+        Ad = eye + h * A + 0.5 * h * h * np.einsum("kij,kjl->kil", A, A)
         Bd = np.einsum("kij,jl->kil", Gam, Bc)
         cd = np.einsum("kij,kj->ki", Gam, c_cont)
         return Linearisation(A=Ad, B=Bd, c=cd, psi_target=-beta)
 
+    def predict(self, lin: Linearisation, xi0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(f, G) with xi_{k+1} = f[k] + G[k] W for k = 0..Np-1 (shapes (Np, 6), (Np, 6, 2Nc))."""
+        f = np.zeros((self.n_p, NX))
+        G = np.zeros((self.n_p, NX, self.n_w))
+        x = np.asarray(xi0, dtype=float)
+        Gk = np.zeros((NX, self.n_w))
+        for k in range(self.n_p):
+            j = NU * self.input_index(k)
+            Gk = lin.A[k] @ Gk
+            Gk[:, j:j + NU] += lin.B[k]
+            x = lin.A[k] @ x + lin.c[k]
+            f[k] = x
+            G[k] = Gk
+        return f, G
+
     def qp_data(
         self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray
     ) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray]:
-        """(P, q, A, l, u) of the QP for the measured state xi0 and the last input w_prev."""
-        vals = self._entry_vals.copy()
-        for k in range(self.n_p):
-            a_start, a_len = self._var_slots[2 * k]
-            b_start, b_len = self._var_slots[2 * k + 1]
-            if a_len:
-                vals[a_start:a_start + a_len] = -lin.A[k].ravel()
-            vals[b_start:b_start + b_len] = -lin.B[k].ravel()
+        """(P, q, A, l, u) of the condensed QP (OSQP form: min 1/2 z'Pz + q'z, l <= Az <= u)."""
+        Px, q, Ax, l, u = self.qp_values(lin, xi0, w_prev)
+        P = self._P_csc.copy()
+        P.data = Px
         A = self._A_csc.copy()
-        A.data = vals[self._csc_order]
-        beq = lin.c.copy()
-        beq[0] += lin.A[0] @ np.asarray(xi0, float)
-        l = np.concatenate([beq.ravel(), self._l_ineq])
-        u = np.concatenate([beq.ravel(), self._u_ineq])
-        g = self.gains
+        A.data = Ax
+        return P, q, A, l, u
+
+    def qp_values(
+        self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(P.data, q, A.data, l, u) in the fixed CSC patterns of the first setup."""
+        f, G = self.predict(lin, xi0)
+        n_p = self.n_p
+        Ge = G[:, :3, :].reshape(3 * n_p, self.n_w)
+        target = np.zeros((n_p, 3))
+        target[:, 2] = lin.psi_target[1:]
+        qv = np.tile(self._q_err, n_p)
+        resid = (f[:, :3] - target).ravel()
+        Pw = 2.0 * Ge.T @ (qv[:, None] * Ge) + self._P_inputs
         q = np.zeros(self.n_var)
-        qw = np.array([g.q_x, g.q_y, g.q_psi])
-        for k in range(1, self.n_p + 1):
-            target = np.array([0.0, 0.0, lin.psi_target[k]])
-            q[self.ix(k):self.ix(k) + 3] = -2.0 * qw * target
-        q[self.iw(0):self.iw(0) + NU] = -2.0 * self.R * np.asarray(w_prev, float)
-        return self.P, q, A, l, u
+        q[:self.n_w] = 2.0 * Ge.T @ (qv * resid)
+        q[:NU] -= 2.0 * self.R * np.asarray(w_prev, float)
+        Px = np.r_[Pw[self._P_iu, self._P_ju], 2.0 * self.gains.rho][self._P_order]
+        vals = self._entry_vals.copy()
+        vals[self._env_pos] = G[self._env_src]
+        free = f[self._env_k, self._env_state]
+        l = np.r_[self._l_in, self._env_lo - free, 0.0]  # -inf stays -inf
+        u = np.r_[self._u_in, self._env_hi - free, math.inf]
+        return Px, q, vals[self._A_order], l, u
 
     def solve(self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray) -> MpcSolution:
         """Solve the QP with OSQP (set up on the first call, then updated and warm-started)."""
-        P, q, A, l, u = self.qp_data(lin, xi0, w_prev)
         if self._solver is None:
+            P, q, A, l, u = self.qp_data(lin, xi0, w_prev)
             self._solver = osqp.OSQP()
             self._solver.setup(P, q, A, l, u, **self.settings)
         else:
-            self._solver.update(q=q, l=l, u=u, Ax=A.data)
-        res = self._solver.solve()
+            Px, q, Ax, l, u = self.qp_values(lin, xi0, w_prev)
+            self._solver.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
+        res = self._solver.solve(raise_error=False)
         status = str(res.info.status)
         x = res.x
         ok = x is not None and bool(np.all(np.isfinite(x))) and status in (
@@ -390,12 +405,27 @@ class LtvMpc:
         )
         if not ok:
             x = np.full(self.n_var, np.nan)
-        n_w = NX * self.n_p
         return MpcSolution(
-            w=x[n_w:n_w + NU * self.n_c].reshape(self.n_c, NU),
-            xi=x[:n_w].reshape(self.n_p, NX), slack=float(x[self.i_eps]), status=status,
+            w=x[:self.n_w].reshape(self.n_c, NU), slack=float(x[self.i_eps]), status=status,
             iterations=int(res.info.iter), solve_time=float(res.info.solve_time), ok=ok,
         )
+
+
+def _tagged_csc(
+    rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, shape: tuple[int, int]
+) -> tuple[np.ndarray, sp.csc_matrix]:
+    """(order, M): CSC matrix M of the entries, explicit zeros kept, and the entry number of
+    every CSC slot, so that new values v (in entry order) go in as ``M.data = v[order]``."""
+    tag = sp.coo_matrix(
+        (np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=shape
+    ).tocsc()
+    tag.sort_indices()
+    order = tag.data.astype(np.int64) - 1
+    if len(order) != len(rows):
+        raise AssertionError("MPC QP pattern has duplicate entries")
+    M = sp.csc_matrix((np.asarray(vals, float)[order], tag.indices.copy(), tag.indptr.copy()),
+                      shape=shape)
+    return order, M
 
 
 class MpcBlock(BaselineBlock):

@@ -44,6 +44,8 @@ class NodeSpec:
         publishes: topics it writes.
         subscribes: topics it reads.
         simulation_only: not part of a graph around the real fish.
+        pose_inputs: topics it also reads when its law acts on the pose (the controller of a
+            baseline law: issue-4 PID/SMC/MPC use position errors; the sliding mode does not).
     """
 
     name: str
@@ -52,6 +54,7 @@ class NodeSpec:
     publishes: tuple[TopicSpec, ...]
     subscribes: tuple[TopicSpec, ...]
     simulation_only: bool = False
+    pose_inputs: tuple[TopicSpec, ...] = ()
 
 
 PLANT = NodeSpec(
@@ -73,6 +76,7 @@ GUIDANCE = NodeSpec(
 CONTROLLER = NodeSpec(
     "controller", "fish-controller", "fish_controller.controller_node",
     publishes=(WRENCH, FIN), subscribes=(TWIST, REF_TWIST, DIST_HAT),
+    pose_inputs=(POSE, REF_POSE),
 )
 RECORDER = NodeSpec(
     "recorder", "fish-record", "launch_scripts.recorder_node",
@@ -93,19 +97,27 @@ def members(*, recorder: bool, disturbance: bool) -> tuple[NodeSpec, ...]:
     return tuple(out)
 
 
-def readers(topic: TopicSpec, *, recorder: bool, disturbance: bool) -> int:
+def reads(node: NodeSpec, topic: TopicSpec, *, pose_controller: bool = False) -> bool:
+    """Whether ``node`` subscribes ``topic`` (``pose_controller``: a baseline law runs)."""
+    return topic in node.subscribes or (pose_controller and topic in node.pose_inputs)
+
+
+def readers(
+    topic: TopicSpec, *, recorder: bool, disturbance: bool, pose_controller: bool = False
+) -> int:
     """How many subscriptions a writer of ``topic`` waits for before it publishes step 0."""
-    return sum(
-        1 for n in members(recorder=recorder, disturbance=disturbance) if topic in n.subscribes
-    )
+    return len(reader_names(topic, recorder=recorder, disturbance=disturbance,
+                            pose_controller=pose_controller))
 
 
-def reader_names(topic: TopicSpec, *, recorder: bool, disturbance: bool) -> list[str]:
-    """Names of the nodes that subscribe ``topic`` (for messages)."""
+def reader_names(
+    topic: TopicSpec, *, recorder: bool, disturbance: bool, pose_controller: bool = False
+) -> list[str]:
+    """Names of the nodes that subscribe ``topic``."""
     return [
         n.name
         for n in members(recorder=recorder, disturbance=disturbance)
-        if topic in n.subscribes
+        if reads(n, topic, pose_controller=pose_controller)
     ]
 
 

@@ -242,7 +242,8 @@ class ParamSpec:
         else:
             d.type = ParameterType.PARAMETER_STRING
         if self.lo is not None and self.hi is not None:
-            d.additional_constraints = f"{self.lo:g} .. {self.hi:g}{' ' + self.unit if self.unit else ''}"
+            unit_text = f" {self.unit}" if self.unit else ""
+            d.additional_constraints = f"{self.lo:g} .. {self.hi:g}{unit_text}"
         return d
 
 
@@ -344,7 +345,7 @@ class FishNode(Node):
         super().__init__(node_name or self.SPEC.name, namespace=namespace, **kwargs)
         values = {s.name: declare(self, s) for s in (*COMMON_PARAMS, *self.EXTRA_PARAMS)}
         self.param_values = values
-        from launch_scripts.graph_config import GraphParams  # pure, no rclpy
+        from launch_scripts.graph_config import GraphParams, controller_uses_pose  # no rclpy
 
         self.graph_params = GraphParams(
             scenario=values["scenario"], controller=values["controller"],
@@ -355,6 +356,8 @@ class FishNode(Node):
         self.scenario = self.graph_params.resolve()
         self.lockstep: bool = bool(values["lockstep"])
         self.expect_recorder: bool = bool(values["expect_recorder"])
+        #: a baseline law runs: the controller also reads pose and reference pose
+        self.pose_controller = controller_uses_pose(self.scenario.controller)
         self.rate = float(self.scenario.control_rate)
         self.grid = StepGrid(self.rate)
         self.dt = self.grid.dt
@@ -388,7 +391,8 @@ class FishNode(Node):
             MSG_TYPES[spec.msg_type], relative_name(spec), qos_profile(spec.qos)
         )
         if wait:
-            n = readers(spec, recorder=self.expect_recorder, disturbance=self.lockstep)
+            n = readers(spec, recorder=self.expect_recorder, disturbance=self.lockstep,
+                        pose_controller=self.pose_controller)
             self._gate_pubs.append((pub, n, spec))
         return Output(pub, spec)
 

@@ -64,6 +64,7 @@ class PlantNode(FishNode):
         self._join = StampJoin(("fin", "disturbance", "current"), ordered=True)
         self.k = 0  # the step whose state was published last (or is next, before start)
         self.finished = False
+        self.halted = False  # halt(): no further state (an orderly stop of the whole graph)
         self.started_at: float | None = None
         self.missed_ticks = 0  # real time: ticks whose fin command was not the latest state's
         self._latest_fin_ns = -1
@@ -92,8 +93,14 @@ class PlantNode(FishNode):
             )
         self.get_logger().info("all peers matched: step 0")
 
+    def halt(self) -> None:
+        """Publish no further state (what SIGINT does to the process, for in-process graphs)."""
+        self.halted = True
+
     def _publish_state(self) -> None:
         """Publish the state of step self.k (stamp t_k)."""
+        if self.halted:
+            return
         ns = self.grid.ns(self.k)
         x = self.block.state.x
         self._pose.send(ns, float(x[0]), float(x[1]), float(x[2]))

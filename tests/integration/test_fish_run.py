@@ -1,0 +1,186 @@
+"""`fish-run --engine processes`: real processes over real DDS, Ctrl-C, failures, exit codes."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader
+
+from fish_msgs_py import topics as tp
+from fish_msgs_py.bag import read_bag
+from launch_scripts.core_runner import run_core
+from launch_scripts.scenario import load_scenario
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+
+def _pids(text: str) -> dict[str, int]:
+    """Node name -> pid from fish-run's start line."""
+    return {name: int(pid) for name, pid in re.findall(r"(\w+) pid (\d+)", text)}
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def _wait_gone(pids: list[int], timeout: float = 5.0) -> list[int]:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        alive = [p for p in pids if not _gone(p)]
+        if not alive:
+            return []
+        time.sleep(0.05)
+    return [p for p in pids if not _gone(p)]
+
+
+def test_processes_lockstep_equals_core(
+    tmp_path: Path, fish_env: dict, domain_id: int, fish_run: Callable
+) -> None:
+    out = tmp_path / "graph"
+    r = fish_run(["--duration", "4", "--out", str(out), "--domain-id", str(domain_id),
+                  "--quiet"], fish_env)
+    assert r.returncode == 0, r.stderr
+    pids = _pids(r.stderr)
+    assert set(pids) == {"plant", "disturbance", "observer", "guidance", "controller"}
+    assert _wait_gone(list(pids.values())) == []
+    assert "tracking error" in r.stdout and "x real time" in r.stdout
+    core = tmp_path / "core"
+    run_core(load_scenario("sine").with_overrides(duration=4.0), core, progress=False)
+    g, c = read_bag(out), read_bag(core)
+    assert g.metadata.topic_counts == {spec.name: 400 for spec in tp.ALL_TOPICS}
+    for topic, cols in c.topics.items():
+        for name, col in cols.items():
+            np.testing.assert_allclose(g[topic][name], col, rtol=0.0, atol=1e-9,
+                                       err_msg=f"{topic}.{name}")
+
+
+def _start(out: Path, env: dict, domain_id: int, duration: float = 60.0
+           ) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "launch_scripts.run", "--duration", repr(duration), "--out",
+         str(out), "--domain-id", str(domain_id)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+
+
+def _read_until(proc: subprocess.Popen[str], pattern: str) -> tuple[list[str], re.Match]:
+    assert proc.stderr is not None
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        m = re.search(pattern, line)
+        if m:
+            return lines, m
+    raise AssertionError("fish-run ended before " + pattern + ":\n" + "".join(lines))
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
+                         ids=["SIGINT", "SIGTERM"])
+def test_signal_mid_run_stops_every_node_and_closes_the_bag(
+    tmp_path: Path, fish_env: dict, domain_id: int, sig: int, code: int
+) -> None:
+    """Ctrl-C (or SIGTERM) to fish-run in the middle: exit code 128 + signal, no child left,
+    a bag rosbags opens, complete up to the last step."""
+    out = tmp_path / "bag"
+    proc = _start(out, fish_env, domain_id)
+    try:
+        lines, _ = _read_until(proc, r"sim t =\s+6\.00 s")
+        proc.send_signal(sig)
+        stdout, rest = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    stderr = "".join(lines) + rest
+    assert proc.returncode == code, stderr
+    assert f"stopped by {signal.Signals(sig).name}" in stderr
+    pids = _pids(stderr)
+    assert len(pids) == 5
+    assert _wait_gone(list(pids.values()), timeout=1.0) == [], "a node outlived fish-run"
+    with Reader(out) as reader:  # rosbags opens it: metadata.yaml and summary are there
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert set(counts) == {spec.name for spec in tp.ALL_TOPICS}
+    n = counts[tp.POSE.name]
+    assert 600 <= n < 6000
+    assert all(n - 1 <= c <= n for c in counts.values()), counts  # up to the last step
+    assert "tracking error" in stdout
+
+
+def test_killed_recorder_loses_at_most_the_last_flush(
+    tmp_path: Path, fish_env: dict, domain_id: int
+) -> None:
+    """SIGKILL of fish-run (the recorder's process): the nodes follow (SIGTERM from the
+    kernel), and recover_bag gets back everything up to the last 0.1 s flush."""
+    from fish_msgs_py.bag import recover_bag
+
+    out = tmp_path / "bag"
+    proc = _start(out, fish_env, domain_id)
+    try:
+        lines, m = _read_until(proc, r"sim t =\s+(6\.00) s")
+        proc.kill()
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    pids = _pids("".join(lines))
+    assert _wait_gone(list(pids.values()), timeout=5.0) == [], "nodes outlived a killed fish-run"
+    assert not (out / "metadata.yaml").exists()
+    n = recover_bag(out, tmp_path / "recovered")
+    data = read_bag(tmp_path / "recovered")
+    assert data.metadata.message_count == n
+    last = data[tp.POSE.name]["t"][-1]
+    # 6 s of sim time had been recorded when the line was printed; a flush every 0.1 s of wall
+    # time at < 10x real time loses < 1 s of sim time
+    assert last >= float(m.group(1)) - 1.0, f"recovered up to {last} s only"
+
+
+def test_a_dying_node_is_named_and_fails_the_run(
+    tmp_path: Path, fish_env: dict, domain_id: int
+) -> None:
+    out = tmp_path / "bag"
+    proc = _start(out, fish_env, domain_id)
+    try:
+        lines, _ = _read_until(proc, r"sim t =")
+        pids = _pids("".join(lines))
+        os.kill(pids["controller"], signal.SIGKILL)
+        _, rest = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    stderr = "".join(lines) + rest
+    assert proc.returncode == 1, stderr
+    assert re.search(r"node 'controller' \(pid \d+.*was killed by SIGKILL at sim t", stderr), \
+        stderr
+    assert _wait_gone(list(pids.values()), timeout=1.0) == []
+    assert read_bag(out).metadata.message_count > 0  # the bag was closed
+
+
+def test_node_process_refuses_out_of_range_parameter(fish_env: dict) -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "fish_plant.plant_node", "--ros-args", "-p",
+         "control_rate:=5000.0"],
+        env=fish_env, capture_output=True, text=True, timeout=60,
+    )
+    assert r.returncode == 2
+    assert "fish-plant: error: /fish/plant: parameter control_rate = 5000.0 Hz is outside " \
+           "its range: must be within [0, 1000] Hz" in r.stderr
+
+
+def test_bad_option_exit_code(tmp_path: Path, fish_env: dict, fish_run: Callable) -> None:
+    r = fish_run(["--realtime", "--engine", "core", "--out", str(tmp_path / "x")], fish_env)
+    assert r.returncode == 2 and "need a graph engine" in r.stderr

@@ -1,0 +1,133 @@
+"""Real time with a plant that is not fish-plant (``fish-run --realtime --plant-cmd``).
+
+This file is also that plant: run as a script it is a small, independent ROS 2 node, as the
+real fish's bridge will be. It integrates the control-oriented agent model (tail-beat averaged
+fin wrench, Euler steps) rather than the exact plant, uses typed geometry_msgs messages and
+rclpy's own spin and signal handling, and stamps its states with its own clock (time since it
+started publishing, so the stamps are not on the control grid). It knows nothing of the
+lockstep protocol: it publishes at the control rate and applies the latest fin command.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fish_msgs_py import topics as tp
+from fish_msgs_py.bag import read_bag
+
+
+# --- the test plant (runs in its own process) ----------------------------------------------------
+def plant_main() -> None:
+    import rclpy
+    from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.node import Node
+
+    from fish_msgs_py.ros_node import qos_profile, to_pose_stamped, to_twist_stamped
+    from fish_plant.agent_model import AgentModel
+    from launch_scripts.closed_loop import initial_pose
+    from launch_scripts.graph_config import GraphParams
+
+    class AveragedFishPlant(Node):
+        def __init__(self) -> None:
+            super().__init__("plant", namespace="fish")
+            scenario = GraphParams(
+                scenario=self.declare_parameter("scenario", "sine").value,
+                control_rate=self.declare_parameter("control_rate", 100.0).value,
+            ).resolve()
+            self.dt = 1.0 / scenario.control_rate
+            self.params = scenario.fish_params()
+            self.model = AgentModel(self.params)
+            eta, nu = initial_pose(scenario, scenario.build_trajectory())
+            self.x = np.concatenate([eta, nu])
+            self.fin = (0.0, 0.0)
+            self.pose_pub = self.create_publisher(PoseStamped, "state/pose",
+                                                  qos_profile(tp.POSE.qos))
+            self.twist_pub = self.create_publisher(TwistStamped, "state/twist",
+                                                   qos_profile(tp.TWIST.qos))
+            self.create_subscription(Vector3Stamped, "fin/command", self.on_fin,
+                                     qos_profile(tp.FIN.qos))
+            self.t0: float | None = None
+            self.create_timer(self.dt, self.tick)
+
+        def on_fin(self, msg: Vector3Stamped) -> None:
+            f, b = msg.vector.x, msg.vector.y
+            if math.isfinite(f) and math.isfinite(b):
+                self.fin = (min(max(f, 0.0), self.params.f_max),
+                            min(max(b, -self.params.bias_max), self.params.bias_max))
+
+        def tick(self) -> None:
+            if self.t0 is None:  # start the clock once the graph listens (docs: bridge rules)
+                if (self.twist_pub.get_subscription_count() < 4
+                        or self.pose_pub.get_subscription_count() < 2):
+                    return
+                self.t0 = time.monotonic()
+            else:
+                tau = self.model.fin_wrench(*self.fin)
+                h = self.dt / 10
+                for _ in range(10):
+                    psi, nu = self.x[2], self.x[3:]
+                    c, s = math.cos(psi), math.sin(psi)
+                    eta_dot = [c * nu[0] - s * nu[1], s * nu[0] + c * nu[1], nu[2]]
+                    self.x = self.x + h * np.concatenate(
+                        [eta_dot, self.model.acceleration(nu, tau, np.zeros(3))])
+            t = time.monotonic() - self.t0
+            self.pose_pub.publish(to_pose_stamped(t, self.x[:3]))
+            self.twist_pub.publish(to_twist_stamped(t, self.x[3:]))
+
+    rclpy.init()
+    node = AveragedFishPlant()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+# --- the test ------------------------------------------------------------------------------------
+@pytest.mark.integration
+@pytest.mark.slow
+def test_realtime_graph_drives_a_foreign_plant(
+    tmp_path: Path, fish_env: dict, domain_id: int, fish_run: Callable
+) -> None:
+    out = tmp_path / "bag"
+    r = fish_run(["--realtime", "--plant-cmd", f"{sys.executable} {Path(__file__).resolve()}",
+                  "--duration", "4", "--out", str(out), "--domain-id", str(domain_id),
+                  "--quiet"], fish_env)
+    assert r.returncode == 0, r.stderr
+    assert "disturbance pid" not in r.stderr  # no injector next to a real plant
+    data = read_bag(out)
+    # the truth topics are absent, everything else is there
+    assert set(data.topics) == {s.name for s in tp.ALL_TOPICS} - {tp.DIST_TRUE.name,
+                                                                 tp.CURRENT_TRUE.name}
+    assert "missing: observer error" in r.stdout
+    pose = data[tp.POSE.name]
+    assert 370 <= len(pose["t"]) <= 460  # 4 s at 100 Hz, and the stop takes a moment
+    # the stamps are the foreign plant's clock (not the control grid) ...
+    assert np.any(np.abs(np.diff(pose["t"]) - 0.01) > 1e-6)
+    # ... and every command carries the stamp of the state it was computed from
+    fin = data[tp.FIN.name]
+    assert len(fin["t"]) >= 0.95 * len(pose["t"])
+    assert np.isin(np.round(fin["t"] * 1e9), np.round(pose["t"] * 1e9)).all()
+    assert np.all((fin["x"] >= 0.0) & (fin["x"] <= 3.3 + 1e-9))
+    assert np.all(np.abs(fin["y"]) <= math.pi / 4 + 1e-9)
+    # the fish follows the reference
+    ref = data[tp.REF_POSE.name]
+    common, ia, ib = np.intersect1d(np.round(pose["t"] * 1e9), np.round(ref["t"] * 1e9),
+                                    return_indices=True)
+    assert len(common) >= 0.95 * len(pose["t"])
+    err = np.hypot(pose["x"][ia] - ref["x"][ib], pose["y"][ia] - ref["y"][ib])
+    assert err.max() < 0.1, f"max tracking error {err.max():.3f} m"  # start transient ~50 mm
+
+
+if __name__ == "__main__":
+    sys.exit(plant_main())

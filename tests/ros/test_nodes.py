@@ -1,0 +1,212 @@
+"""The nodes one by one in a private Context: parameters, QoS, conversions, NaN handling."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import TwistStamped, Vector3Stamped, WrenchStamped
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+
+from fish_controller.controller_node import ControllerNode
+from fish_controller.guidance_node import GuidanceNode
+from fish_msgs_py import topics as tp
+from fish_msgs_py.cdr import PlanarCodec
+from fish_msgs_py.ros_node import (
+    COMMON_PARAMS,
+    MSG_TYPES,
+    from_msg,
+    make_executor,
+    qos_profile,
+    to_msg,
+)
+from fish_observer.observer_node import ObserverNode
+from fish_plant.disturbance_node import DisturbanceNode
+from fish_plant.errors import FishConfigError
+from fish_plant.plant_node import PlantNode
+from launch_scripts.recorder_node import RecorderNode
+
+pytestmark = pytest.mark.ros
+
+NODE_CLASSES = (PlantNode, DisturbanceNode, ObserverNode, GuidanceNode, ControllerNode)
+
+
+def test_qos_profile_of_the_contract() -> None:
+    p = qos_profile(tp.POSE.qos)
+    assert p.reliability == ReliabilityPolicy.RELIABLE
+    assert p.durability == DurabilityPolicy.VOLATILE
+    assert p.history == HistoryPolicy.KEEP_LAST and p.depth == 10
+    best = qos_profile(tp.QosSpec(reliability="best_effort", depth=3, deadline_s=0.1), depth=50)
+    assert best.reliability == ReliabilityPolicy.BEST_EFFORT and best.depth == 50
+    assert best.deadline.nanoseconds == 100_000_000
+
+
+@pytest.mark.parametrize("spec", tp.ALL_TOPICS, ids=lambda s: s.name)
+def test_codec_matches_rclpy_serialization(spec: tp.TopicSpec) -> None:
+    values = (0.5, -1.25, 0.3)
+    msg = to_msg(spec, 2.37, values)
+    assert msg.header.frame_id == spec.frame_id
+    # rclpy's bytes (its padding bytes are not zeroed) decode with the node codec ...
+    ns, a, b, c = PlanarCodec(spec).unpack(serialize_message(msg))
+    assert ns == 2_370_000_000 and (a, b) == values[:2] and c == pytest.approx(values[2])
+    # ... and the node codec's bytes deserialize in rclpy to the same message
+    back = deserialize_message(PlanarCodec(spec).pack(ns, *values), MSG_TYPES[spec.msg_type])
+    t, arr = from_msg(spec, back)
+    assert t == 2.37
+    np.testing.assert_allclose(arr, values, atol=1e-15)
+    assert back.header.frame_id == spec.frame_id
+
+
+def test_conversions_refuse_nan() -> None:
+    with pytest.raises(ValueError, match="not finite"):
+        to_msg(tp.FIN, 0.0, (math.nan, 0.0, 0.7))
+
+
+@pytest.mark.parametrize(
+    ("cls", "name", "value", "expect"),
+    [
+        (PlantNode, "control_rate", 5000.0, r"control_rate = 5000\.0 Hz is outside its range: "
+         r"must be within \[0, 1000\] Hz"),
+        (DisturbanceNode, "duration", -1.0, r"duration = -1\.0 s is outside its range: must be "
+         r"within \[0, 3600\] s"),
+        (ObserverNode, "observer_gain", 2000.0, r"observer_gain = 2000\.0 1/s is outside"),
+        (GuidanceNode, "seed", -5, r"seed = -5 is outside its range: must be within \[-1, "),
+        (ControllerNode, "duration", 5, r"duration = 5 has the wrong type: must be a double"),
+        (PlantNode, "stall_warning", 0.0, r"stall_warning = 0\.0 s is outside"),
+        (RecorderNode, "flush_period", 60.0, r"flush_period = 60\.0 s is outside"),
+    ],
+)
+def test_bad_parameter_fails_at_start(
+    ros_context: rclpy.Context, cls: type, name: str, value: object, expect: str
+) -> None:
+    with pytest.raises(FishConfigError, match=expect):
+        cls(context=ros_context, parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_bad_scenario_value_fails_at_start(ros_context: rclpy.Context) -> None:
+    with pytest.raises(FishConfigError, match=r"control_rate=5\.0 is outside its limits"):
+        PlantNode(context=ros_context, parameter_overrides=[Parameter("control_rate", value=5.0)])
+    with pytest.raises(FishConfigError, match="not found"):
+        PlantNode(context=ros_context, parameter_overrides=[Parameter("scenario", value="nope")])
+
+
+@pytest.mark.parametrize("cls", NODE_CLASSES, ids=lambda c: c.__name__)
+def test_every_parameter_is_typed_with_units_and_range(
+    ros_context: rclpy.Context, cls: type
+) -> None:
+    node = cls(context=ros_context)
+    try:
+        assert node.get_namespace() == "/fish"
+        names = [s.name for s in (*COMMON_PARAMS, *cls.EXTRA_PARAMS)]
+        for name, d in zip(names, node.describe_parameters(names)):
+            assert d.description, name
+            assert d.read_only, name
+            value = node.get_parameter(name).value
+            if isinstance(value, float):
+                assert d.floating_point_range, name
+                assert "[" in d.description, f"{name}: no unit in {d.description!r}"
+            if isinstance(value, int) and not isinstance(value, bool):
+                assert d.integer_range, name
+        assert node.get_parameter("duration").value == 0.0  # typed default, not 0
+        assert node.n_steps == 3000 and node.rate == 100.0
+    finally:
+        node.destroy_node()
+
+
+def _spin(executor: object, until: Callable[[], bool], timeout: float = 10.0) -> None:
+    end = time.monotonic() + timeout
+    while not until() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)  # type: ignore[attr-defined]
+    assert until(), "timed out"
+
+
+def test_controller_holds_the_last_valid_command_on_nan(ros_context: rclpy.Context) -> None:
+    ctl = ControllerNode(
+        context=ros_context, parameter_overrides=[Parameter("lockstep", value=False)]
+    )
+    peer = rclpy.create_node("peer", namespace="fish", context=ros_context)
+    fins: list[Vector3Stamped] = []
+    # the controller's start gate waits for every reader of its fin command (plant, observer,
+    # guidance): this peer stands in for all three
+    for i in range(3):
+        peer.create_subscription(
+            Vector3Stamped, "fin/command", fins.append if i == 0 else (lambda m: None),
+            qos_profile(tp.FIN.qos),
+        )
+    pub = {
+        spec.name: peer.create_publisher(MSG_TYPES[spec.msg_type], spec.name,
+                                         qos_profile(spec.qos))
+        for spec in (tp.TWIST, tp.REF_TWIST, tp.DIST_HAT)
+    }
+    executor = make_executor(ros_context)
+    executor.add_node(ctl)
+    executor.add_node(peer)
+    try:
+        _spin(executor, lambda: ctl.ready and pub[tp.TWIST.name].get_subscription_count() > 0)
+
+        def step(t: float, nu: tuple[float, float, float]) -> None:
+            pub[tp.REF_TWIST.name].publish(to_msg(tp.REF_TWIST, t, (0.08, 0.0, 0.0)))
+            pub[tp.DIST_HAT.name].publish(to_msg(tp.DIST_HAT, t, (0.0, 0.0, 0.0)))
+            msg = TwistStamped()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 0, round(t * 1e9)
+            msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z = nu
+            pub[tp.TWIST.name].publish(msg)  # to_msg would refuse the NaN
+
+        step(0.01, (math.nan, 0.0, 0.0))
+        _spin(executor, lambda: len(fins) >= 1)
+        held = fins[0].vector
+        c0 = ctl.block.initial_command
+        assert (held.x, held.y, held.z) == (c0.freq, c0.bias, c0.amplitude)
+        assert fins[0].header.stamp.nanosec == 10_000_000
+        assert ctl.bad_inputs == 1
+        step(0.02, (0.05, 0.01, 0.01))
+        _spin(executor, lambda: len(fins) >= 2)
+        v = fins[1].vector
+        assert all(math.isfinite(x) for x in (v.x, v.y, v.z))
+        assert fins[1].header.stamp.nanosec == 20_000_000
+    finally:
+        executor.remove_node(ctl)
+        executor.remove_node(peer)
+        ctl.destroy_node()
+        peer.destroy_node()
+
+
+def test_recorder_refuses_nan_and_records_raw(
+    ros_context: rclpy.Context, tmp_path: object
+) -> None:
+    from fish_msgs_py.bag import read_bag
+
+    out = tmp_path / "bag"  # type: ignore[operator]
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("out", value=str(out)), Parameter("duration", value=1.0)])
+    peer = rclpy.create_node("peer", namespace="fish", context=ros_context)
+    fin_pub = peer.create_publisher(Vector3Stamped, "fin/command", qos_profile(tp.FIN.qos))
+    w_pub = peer.create_publisher(WrenchStamped, "control/wrench", qos_profile(tp.WRENCH.qos))
+    executor = make_executor(ros_context)
+    executor.add_node(rec)
+    executor.add_node(peer)
+    try:
+        _spin(executor, lambda: fin_pub.get_subscription_count() > 0
+              and w_pub.get_subscription_count() > 0)
+        fin_pub.publish(to_msg(tp.FIN, 0.01, (2.0, 0.1, 0.78)))
+        bad = Vector3Stamped()
+        bad.vector.x = math.nan
+        fin_pub.publish(bad)
+        w_pub.publish(to_msg(tp.WRENCH, 0.02, (0.01, 0.0, -0.001)))
+        _spin(executor, lambda: sum(rec.counts) + rec.rejected >= 3)
+        assert rec.rejected == 1
+    finally:
+        executor.remove_node(rec)
+        executor.remove_node(peer)
+        rec.destroy_node()  # closes the bag
+        peer.destroy_node()
+    data = read_bag(out)
+    assert data.metadata.topic_counts[tp.FIN.name] == 1
+    assert data[tp.FIN.name]["x"][0] == 2.0 and data[tp.FIN.name]["t"][0] == 0.01
+    assert data[tp.WRENCH.name]["tz"][0] == -0.001
