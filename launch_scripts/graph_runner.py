@@ -301,6 +301,9 @@ class _Run:
                 if spec is graph.PLANT and self.opt.plant_cmd:
                     continue
                 self.nodes.append(self._make_node(_node_class(spec), values))
+        from fish_msgs_py.ros_node import freeze_heap
+
+        freeze_heap()
 
     def _members(self) -> list[Any]:
         with_disturbance = not self.opt.plant_cmd  # the real fish has real disturbances

@@ -22,9 +22,14 @@ the printed table is the one in docs/baselines.md.
    keeping the best candidate if it lowers the cost; up to ``--passes`` passes (6), stopping
    early after a pass without improvement.
 
-Cost: the steady-state RMS tracking error (t >= 5 s, metrics.STEADY_FROM) of the 40 s tuning
-run; a run that raises (NaN, refused input) costs inf. Runs are deterministic (seeded), so a
-gain is kept for any strict improvement.
+Cost: the steady-state RMS tracking error (t >= 5 s, metrics.STEADY_FROM) of the tuning
+scenario run for TUNING_DURATION = 150 s instead of its 40 s; a run that raises (NaN, refused
+input) costs inf. Runs are deterministic (seeded), so a gain is kept for any strict
+improvement. Why 150 s: in 40 s the tuning path never bends more than 0.30 1/m and a lateral
+loop slower than ~40 s cannot show its drift under the cross current. A first sweep on the
+40 s run chose a 3 s MPC horizon and a 2.8 m SMC lookahead, both of which drift off the path
+when run longer (tuning scenario, 150 s: MPC 1128 mm, SMC 180 mm RMS) and on all three scored
+paths (docs/baselines.md). At 150 s the tuning path passes its crest (0.385 1/m).
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ from fish_controller.baselines import BASELINES, PAPER_PID, default_gains
 from launch_scripts.metrics import STEADY_FROM
 
 TUNING_SCENARIO = "tuning"
+TUNING_DURATION = 150.0  # s, see the module docstring
 TIME_SCALES = (1.0, 2.0, 4.0, 8.0, 15.0, 30.0)
 MPC_INPUT_SCALES = (1.0, 0.1, 0.01, 1e-3, 1e-4, 1e-5)
 
@@ -115,7 +121,8 @@ def evaluate(kind: str, gains: Mapping[str, Any], duration: float | None = None
 
     t0 = time.perf_counter()
     scenario = load_scenario(TUNING_SCENARIO).with_overrides(
-        duration=duration, controller=kind, gains=dict(gains)
+        duration=TUNING_DURATION if duration is None else duration, controller=kind,
+        gains=dict(gains),
     )
     out: dict[str, Any] = {"kind": kind, "gains": dict(gains)}
     try:
@@ -251,7 +258,8 @@ def main(argv: list[str] | None = None) -> int:
                    help=f"comma-separated baselines (default {','.join(BASELINES)})")
     p.add_argument("--passes", type=int, default=6, help="coordinate-descent passes")
     p.add_argument("--workers", type=int, default=2, help="parallel runs (processes)")
-    p.add_argument("--duration", type=float, default=None, help="shorter runs (testing only)")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"tuning run length [s] (default {TUNING_DURATION:g})")
     p.add_argument("--out", default=None, help="write the tables as Markdown here")
     args = p.parse_args(argv)
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]

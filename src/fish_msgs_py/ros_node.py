@@ -558,6 +558,20 @@ def make_executor(context: Context | None = None) -> Any:
     return EventsExecutor(context=context)
 
 
+def freeze_heap() -> None:
+    """Collect once, then move every object alive to the GC's permanent generation.
+
+    With numpy, scipy and rclpy loaded a full (generation 2) collection takes about 14 ms;
+    Python starts one now and then on its own, which in real time shows up as a missed
+    control deadline. After start-up nothing of that heap is garbage: freezing it leaves the
+    collector only the young objects of the control loop (microseconds).
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def run_node_main(
     factory: Callable[[], Node], prog: str, args: list[str] | None = None
 ) -> int:
@@ -579,6 +593,7 @@ def run_node_main(
             return 2
         executor = make_executor()
         executor.add_node(node)
+        freeze_heap()
         spin_until(executor, rclpy.get_default_context(), lambda: stop.requested)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
