@@ -55,7 +55,7 @@ MPC_INPUT_SCALES = (1.0, 0.1, 0.01, 1e-3, 1e-4, 1e-5)
 
 #: Gains that may be switched off (0 is on their grid). The SMC's switching gains are not among
 #: them: without the switching term it would no longer be a sliding-mode controller.
-OPTIONAL = {"ki_x", "ki_psi", "kd_x", "k_iy"}
+OPTIONAL = {"ki_x", "ki_psi", "kd_x", "k_iy", "q_int"}
 #: Grid factors of the MPC's weights (they act through ratios, so a coarser, wider grid).
 MPC_FACTORS = (0.1, 0.3, 3.0, 10.0)
 #: Gains swept per family, in order (the others keep their defaults).
@@ -64,11 +64,12 @@ SWEPT = {
             "crab_feedforward", "model_feedforward"),
     "smc": ("lambda_x", "h_x", "k_x", "lambda_psi", "h_psi", "k_psi", "lookahead",
             "crab_feedforward"),
-    "mpc": ("r_x", "r_psi", "q_psi", "dt_pred", "crab_feedforward"),
+    "mpc": ("q_int", "r_x", "r_psi", "q_psi", "dt_pred", "crab_feedforward"),
 }
 #: Absolute grid for a gain whose current value is 0.
 ZERO_START = {"k_iy": (0.02, 0.05, 0.1, 0.2), "ki_x": (0.001, 0.003, 0.01, 0.03),
-              "ki_psi": (0.01, 0.03, 0.1, 0.3), "kd_x": (0.1, 0.3, 1.0)}
+              "ki_psi": (0.01, 0.03, 0.1, 0.3), "kd_x": (0.1, 0.3, 1.0),
+              "q_int": (0.003, 0.01, 0.03, 0.1, 0.3)}
 #: Grid of the MPC's prediction step [s] (Np = 60 of them: 3 s .. 12 s of horizon).
 DT_PRED_GRID = (0.05, 0.1, 0.2)
 
@@ -90,7 +91,7 @@ def paper_start(kind: str) -> dict[str, Any]:
         return {"lambda_x": c1, "h_x": h, "k_x": c2, "lambda_psi": c1, "h_psi": h,
                 "k_psi": c2, "lookahead": 0.35, "crab_feedforward": False}
     return {"q_x": 2.0, "q_y": 2.0, "q_psi": 2.0, "r_x": 10.0, "r_psi": 10.0, "rho": 10.0,
-            "n_c": 30, "n_p": 60, "dt_pred": 0.1, "crab_feedforward": False}
+            "n_c": 30, "n_p": 60, "dt_pred": 0.1, "crab_feedforward": False, "q_int": 0.0}
 
 
 def time_scaled(kind: str, start: Mapping[str, Any], lam: float) -> dict[str, Any]:
@@ -165,8 +166,8 @@ def grid(name: str, value: Any) -> list[Any]:
         return [v for v in DT_PRED_GRID if not math.isclose(v, value)]
     if value == 0.0:
         return list(ZERO_START.get(name, ()))
-    if name in ("r_x", "r_psi", "q_psi"):
-        return [value * f for f in MPC_FACTORS]
+    if name in ("r_x", "r_psi", "q_psi", "q_int"):
+        return [value * f for f in ((0.0, *MPC_FACTORS) if name in OPTIONAL else MPC_FACTORS)]
     factors = (0.125, 0.25, 0.5, 2.0, 4.0, 8.0)
     if name in OPTIONAL:
         factors = (0.0, *factors)

@@ -95,16 +95,16 @@ class PidGains:
     table in docs/baselines.md), started from the paper's Kp 19.08, Ki 1.02, Kd 0.1.
     """
 
-    kp_x: float = 0.298125  # 1/s^2, along-track P (paper 19.08; sweep)
+    kp_x: float = 1.1925  # 1/s^2, along-track P (paper 19.08; sweep)
     ki_x: float = 0.06375  # 1/s^3, along-track I (paper 1.02; sweep)
-    kd_x: float = 0.4  # 1/s, along-track D on x_e' (paper 0.1; sweep)
-    kp_psi: float = 9.54  # 1/s^2, heading P (paper 19.08; sweep)
-    ki_psi: float = 0.0019921875  # 1/s^3, heading I (paper 1.02; sweep)
-    kd_psi: float = 0.2  # 1/s, heading D on psi_e' (paper 0.1; sweep)
+    kd_x: float = 0.1  # 1/s, along-track D on x_e' (paper 0.1; sweep)
+    kp_psi: float = 19.08  # 1/s^2, heading P (paper 19.08; sweep)
+    ki_psi: float = 1.02  # 1/s^3, heading I (paper 1.02; sweep)
+    kd_psi: float = 0.4  # 1/s, heading D on psi_e' (paper 0.1; sweep)
     lookahead: float = 0.35  # m, LOS Delta (start: the guidance's 0.35 m; sweep)
-    k_iy: float = 0.0  # 1/s, ILOS integral of the cross-track error (sweep: 0 is best)
-    crab_feedforward: bool = False  # steady-turn crab angle in psi_los (sweep)
-    model_feedforward: bool = True  # yaw part of tau_ff = B(nu_d) nu_d (sweep)
+    k_iy: float = 0.1  # 1/s, ILOS integral of the cross-track error (sweep)
+    crab_feedforward: bool = True  # steady-turn crab angle in psi_los (sweep)
+    model_feedforward: bool = False  # yaw part of tau_ff = B(nu_d) nu_d (sweep)
     i_limit: float = 0.5  # -, |integral term| <= i_limit x the fin's authority (anti-windup)
 
     def __post_init__(self) -> None:
@@ -123,14 +123,14 @@ class SmcGains:
     """
 
     lambda_x: float = 2.5  # 1/s, along-track surface slope (paper c1 1.25; sweep)
-    h_x: float = 0.234375  # 1/s, along-track reaching bandwidth (paper h 15; sweep)
-    k_x: float = 0.265  # m/s^2, along-track switching gain (paper c2 1.06; sweep)
+    h_x: float = 1.875  # 1/s, along-track reaching bandwidth (paper h 15; sweep)
+    k_x: float = 0.033125  # m/s^2, along-track switching gain (paper c2 1.06; sweep)
     phi_x: float = 0.01  # m/s, along-track boundary layer (the DOB-ASMC's phi_u)
-    lambda_psi: float = 0.625  # 1/s, heading surface slope (paper c1 1.25; sweep)
-    h_psi: float = 7.5  # 1/s, heading reaching bandwidth (paper h 15; sweep)
-    k_psi: float = 0.1325  # rad/s^2, heading switching gain (paper c2 1.06; sweep)
+    lambda_psi: float = 2.5  # 1/s, heading surface slope (paper c1 1.25; sweep)
+    h_psi: float = 3.75  # 1/s, heading reaching bandwidth (paper h 15; sweep)
+    k_psi: float = 0.00828125  # rad/s^2, heading switching gain (paper c2 1.06; sweep)
     phi_psi: float = 0.02  # rad/s, heading boundary layer (the DOB-ASMC's phi_r)
-    lookahead: float = 2.8  # m, LOS Delta (start: the guidance's 0.35 m; sweep)
+    lookahead: float = 0.35  # m, LOS Delta (start: the guidance's 0.35 m; sweep)
     crab_feedforward: bool = True  # steady-turn crab angle in psi_los (sweep)
 
     def __post_init__(self) -> None:
@@ -415,13 +415,13 @@ class SmcBlock(BaselineBlock):
 DEFAULT_GAINS: dict[str, Any] = {
     "pid": PidGains(),
     "dob_pid": PidGains(
-        kp_x=0.298125, ki_x=0.031875, kd_x=0.0, kp_psi=9.54, ki_psi=0.0159375, kd_psi=3.2,
-        lookahead=0.35, k_iy=0.0, crab_feedforward=False, model_feedforward=False,
+        kp_x=0.59625, ki_x=0.1275, kd_x=0.2, kp_psi=19.08, ki_psi=1.02, kd_psi=0.025,
+        lookahead=0.35, k_iy=0.1, crab_feedforward=True, model_feedforward=False,
     ),
     "smc": SmcGains(),
     "dob_smc": SmcGains(
-        lambda_x=1.25, h_x=1.875, k_x=0.1325, lambda_psi=0.625, h_psi=7.5, k_psi=0.033125,
-        lookahead=0.35, crab_feedforward=False,
+        lambda_x=5.0, h_x=0.9375, k_x=0.06625, lambda_psi=2.5, h_psi=3.75, k_psi=0.0165625,
+        lookahead=0.35, crab_feedforward=True,
     ),
 }
 

@@ -55,7 +55,8 @@ from fish_plant.envelope import fish_envelope
 from fish_plant.errors import FishConfigError
 from fish_plant.params import FishParams
 
-NX = 6  # state size: x_e, y_e, psi_e, u, v, r
+NX = 6  # state size of the model: x_e, y_e, psi_e, u, v, r
+NZ = 2  # integral states zeta = (int x_e, int y_e), appended in the prediction
 NU = 2  # input size: w_x, w_psi
 #: Tangent directions (rad) of the F_max circle that bound the fin's set in the force plane;
 #: with the box (0 rad) they cut at most 1 - cos(pi/16) = 2 % beyond the circle.
@@ -93,6 +94,8 @@ class MpcGains:
     dt_pred: float = 0.05  # s, prediction step: 3 s horizon (sweep over 0.05, 0.1, 0.2 s)
     solve_every: int = 1  # control steps per QP solve (1: every step at 100 Hz)
     crab_feedforward: bool = False  # heading target -b_k, the model's crab angle (sweep)
+    q_int: float = 0.0  # 1/(m s)^2, weight on the integral of x_e, y_e (not in the paper)
+    int_limit: float = 1.0  # m s, clamp of that integral (anti-windup; 50 mm held for 20 s)
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -270,7 +273,10 @@ class LtvMpc:
         self.R = np.array([g.r_x, g.r_psi])
         D = np.eye(n_c) - np.eye(n_c, k=-1)  # (D w)_j = w_j - w_{j-1}, (D w)_0 = w_0
         self._P_inputs = 2.0 * np.kron(D.T @ D, np.diag(self.R))
-        self._q_err = np.array([g.q_x, g.q_y, g.q_psi])
+        # weighted states: x_e, y_e, psi_e (K0) and, if q_int > 0, the error integrals
+        self._cost_states = [0, 1, 2] + ([NX, NX + 1] if g.q_int > 0.0 else [])
+        self._q_err = np.array([g.q_x, g.q_y, g.q_psi] + [g.q_int] * (len(self._cost_states)
+                                                                        - 3))
 
     # --- per-step data --------------------------------------------------------------------
     def linearise(
@@ -339,26 +345,36 @@ class LtvMpc:
         cd = np.einsum("kij,kj->ki", Gam, c_cont)
         return Linearisation(A=Ad, B=Bd, c=cd, psi_target=-beta)
 
-    def predict(self, lin: Linearisation, xi0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(f, G) with xi_{k+1} = f[k] + G[k] W for k = 0..Np-1 (shapes (Np, 6), (Np, 6, 2Nc))."""
-        f = np.zeros((self.n_p, NX))
-        G = np.zeros((self.n_p, NX, self.n_w))
+    def predict(
+        self, lin: Linearisation, xi0: np.ndarray, zeta0: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(f, G) with [xi, zeta]_{k+1} = f[k] + G[k] W for k = 0..Np-1, shapes (Np, 8) and
+        (Np, 8, 2Nc); zeta_{k+1} = zeta_k + h (x_e, y_e)_k is the integral of the position
+        error (zeta0: its measured value, default 0)."""
+        h = self.gains.dt_pred
+        f = np.zeros((self.n_p, NX + NZ))
+        G = np.zeros((self.n_p, NX + NZ, self.n_w))
         x = np.asarray(xi0, dtype=float)
+        z = np.zeros(NZ) if zeta0 is None else np.asarray(zeta0, dtype=float)
         Gk = np.zeros((NX, self.n_w))
+        Gz = np.zeros((NZ, self.n_w))
         for k in range(self.n_p):
             j = NU * self.input_index(k)
+            z = z + h * x[:NZ]
+            Gz = Gz + h * Gk[:NZ]
             Gk = lin.A[k] @ Gk
             Gk[:, j:j + NU] += lin.B[k]
             x = lin.A[k] @ x + lin.c[k]
-            f[k] = x
-            G[k] = Gk
+            f[k, :NX], f[k, NX:] = x, z
+            G[k, :NX], G[k, NX:] = Gk, Gz
         return f, G
 
     def qp_data(
-        self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray
+        self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray,
+        zeta0: np.ndarray | None = None,
     ) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray]:
         """(P, q, A, l, u) of the condensed QP (OSQP form: min 1/2 z'Pz + q'z, l <= Az <= u)."""
-        Px, q, Ax, l, u = self.qp_values(lin, xi0, w_prev)
+        Px, q, Ax, l, u = self.qp_values(lin, xi0, w_prev, zeta0)
         P = self._P_csc.copy()
         P.data = Px
         A = self._A_csc.copy()
@@ -366,16 +382,19 @@ class LtvMpc:
         return P, q, A, l, u
 
     def qp_values(
-        self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray
+        self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray,
+        zeta0: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(P.data, q, A.data, l, u) in the fixed CSC patterns of the first setup."""
-        f, G = self.predict(lin, xi0)
+        f, G = self.predict(lin, xi0, zeta0)
         n_p = self.n_p
-        Ge = G[:, :3, :].reshape(3 * n_p, self.n_w)
-        target = np.zeros((n_p, 3))
+        cost_states = self._cost_states
+        ne = len(cost_states)
+        Ge = G[:, cost_states, :].reshape(ne * n_p, self.n_w)
+        target = np.zeros((n_p, ne))
         target[:, 2] = lin.psi_target[1:]
         qv = np.tile(self._q_err, n_p)
-        resid = (f[:, :3] - target).ravel()
+        resid = (f[:, cost_states] - target).ravel()
         Pw = 2.0 * Ge.T @ (qv[:, None] * Ge) + self._P_inputs
         q = np.zeros(self.n_var)
         q[:self.n_w] = 2.0 * Ge.T @ (qv * resid)
@@ -388,14 +407,17 @@ class LtvMpc:
         u = np.r_[self._u_in, self._env_hi - free, math.inf]
         return Px, q, vals[self._A_order], l, u
 
-    def solve(self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray) -> MpcSolution:
+    def solve(
+        self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray,
+        zeta0: np.ndarray | None = None,
+    ) -> MpcSolution:
         """Solve the QP with OSQP (set up on the first call, then updated and warm-started)."""
         if self._solver is None:
-            P, q, A, l, u = self.qp_data(lin, xi0, w_prev)
+            P, q, A, l, u = self.qp_data(lin, xi0, w_prev, zeta0)
             self._solver = osqp.OSQP()
             self._solver.setup(P, q, A, l, u, **self.settings)
         else:
-            Px, q, Ax, l, u = self.qp_values(lin, xi0, w_prev)
+            Px, q, Ax, l, u = self.qp_values(lin, xi0, w_prev, zeta0)
             self._solver.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
         res = self._solver.solve(raise_error=False)
         status = str(res.info.status)
@@ -446,6 +468,7 @@ class MpcBlock(BaselineBlock):
         self._plan: np.ndarray | None = None  # (Nc, 2)
         self._plan_t = 0.0
         self._w_prev = np.zeros(NU)
+        self._zeta = np.zeros(NZ)  # m s, integral of (x_e, y_e) (used if q_int > 0)
         self._k = 0
         self.stats: dict[str, list[float]] = {"solve_time": [], "wall_time": [],
                                               "iterations": [], "failures": []}
@@ -455,13 +478,13 @@ class MpcBlock(BaselineBlock):
     ) -> tuple[float, float, float | None]:
         g = self.gains
         solve_time: float | None = None
+        e = path_errors(ref, eta, nu)
         if self._plan is None or self._k % g.solve_every == 0:
             t0 = time.perf_counter()
-            e = path_errors(ref, eta, nu)
             xi0 = np.array([e.x_e, e.y_e, e.psi_e, nu[0], nu[1], nu[2]])
             d = d_hat if self.use_observer else np.zeros(3)
             lin = self.mpc.linearise(self.trajectory, t, d)
-            sol = self.mpc.solve(lin, xi0, self._w_prev)
+            sol = self.mpc.solve(lin, xi0, self._w_prev, self._zeta)
             if sol.ok:
                 self._plan = sol.w.copy()
                 self._plan_t = t
@@ -474,6 +497,9 @@ class MpcBlock(BaselineBlock):
             self.stats["iterations"].append(sol.iterations)
             self.stats["failures"].append(0.0 if sol.ok else 1.0)
         self._k += 1
+        if g.q_int > 0.0:  # integral of the measured position error, clamped (anti-windup)
+            self._zeta = np.clip(self._zeta + self.dt * np.array([e.x_e, e.y_e]),
+                                 -g.int_limit, g.int_limit)
         assert self._plan is not None
         j = min(int((t - self._plan_t + 1e-9) / g.dt_pred), self.mpc.n_c - 1)
         w = self._plan[j]

@@ -166,7 +166,13 @@ def test_linearisation_predicts_the_agent_model(params):
         got = x_lin[k]
         assert_allclose(got[:2], [ee.x_e, ee.y_e], atol=2e-3)  # m over up to 3 s
         assert_allclose(got[2], ee.psi_e, atol=5e-3)
-        assert_allclose(got[3:], v, atol=2e-3)
+        assert_allclose(got[3:6], v, atol=2e-3)
+    # the appended integral states: zeta_{k+1} = zeta_k + h (x_e, y_e)_k from zeta0
+    zeta0 = np.array([0.1, -0.2])
+    fz, Gz = mpc.predict(lin, xi0, zeta0)
+    xz = fz + Gz @ w.ravel()
+    starts = np.vstack([xi0[:2], xz[:-1, :2]])
+    assert_allclose(xz[:, 6:], zeta0 + gains.dt_pred * np.cumsum(starts, axis=0), atol=1e-12)
 
 
 def test_qp_matches_slsqp_with_active_constraints(params):
