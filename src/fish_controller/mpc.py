@@ -180,6 +180,10 @@ class LtvMpc:
         if settings:
             self.settings.update(settings)
         self._solver: osqp.OSQP | None = None
+        #: The cost is scaled by 1 / max diag(P) of the first QP: with the tuned weights it is
+        #: O(1e-4), and OSQP's eps_abs acts on unscaled residuals, so unscaled a "solved" QP
+        #: could be 10 % off its optimum (seen as 0 <-> 3.3 Hz chatter of the fin command).
+        self._cost_scale: float | None = None
 
     @property
     def i_eps(self) -> int:
@@ -399,7 +403,11 @@ class LtvMpc:
         q = np.zeros(self.n_var)
         q[:self.n_w] = 2.0 * Ge.T @ (qv * resid)
         q[:NU] -= 2.0 * self.R * np.asarray(w_prev, float)
-        Px = np.r_[Pw[self._P_iu, self._P_ju], 2.0 * self.gains.rho][self._P_order]
+        if self._cost_scale is None:  # fixed from the first QP on (warm starts stay valid)
+            self._cost_scale = 1.0 / max(float(np.max(np.diag(Pw))), 1e-12)
+        c = self._cost_scale
+        q *= c
+        Px = c * np.r_[Pw[self._P_iu, self._P_ju], 2.0 * self.gains.rho][self._P_order]
         vals = self._entry_vals.copy()
         vals[self._env_pos] = G[self._env_src]
         free = f[self._env_k, self._env_state]
