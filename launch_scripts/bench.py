@@ -30,13 +30,15 @@ TARGETS = {"processes": 5.0, "inprocess": 12.0}  # x real time
 LATENCY_P99_TARGET_MS = 5.0
 
 
-def _run(engine: str, out: Path, duration: float, realtime: bool = False) -> dict[str, Any]:
+def _run(engine: str, out: Path, duration: float, realtime: bool = False,
+         extra: list[str] | None = None) -> dict[str, Any]:
     from launch_scripts.graph_runner import pick_domain_id
 
     cmd = [sys.executable, "-m", "launch_scripts.run", "--engine", engine, "--out", str(out),
            "--duration", repr(duration), "--quiet"]
     if realtime:
         cmd.append("--realtime")
+    cmd += extra or []
     if engine != "core":
         cmd += ["--domain-id", str(pick_domain_id())]
     t0 = time.perf_counter()
@@ -55,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realtime-duration", type=float, default=60.0, help="real-time run [s]")
     p.add_argument("--engines", default="core,inprocess,processes")
     p.add_argument("--keep", type=Path, default=None, help="keep the bags in this directory")
+    p.add_argument("--rt-priority", type=int, default=None,
+                   help="also pass --rt-priority N to the real-time run")
     args = p.parse_args(argv)
 
     load = os.getloadavg()
@@ -67,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nlockstep, scenario sine, {args.duration:g} s at 100 Hz, recording on")
         print(f"{'engine':<10} {'x real time':>12} {'loop wall':>10} {'startup':>9} "
               f"{'process':>9}  target")
-        for engine in args.engines.split(","):
+        for engine in [e for e in args.engines.split(",") if e]:
             m = _run(engine, root / f"{stamp}_{engine}", args.duration)
             rtf = m["real_time_factor"]
             target = TARGETS.get(engine)
@@ -77,8 +81,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{engine:<10} {rtf:>11.1f}x {m['wall_time_s']:>9.2f}s "
                   f"{'' if startup is None else f'{startup:.2f}s':>9} "
                   f"{m['process_wall_s']:>8.2f}s  {verdict}")
-        print(f"\nreal time, processes engine, {args.realtime_duration:g} s at 100 Hz")
-        m = _run("processes", root / f"{stamp}_realtime", args.realtime_duration, realtime=True)
+        print(f"\nreal time, processes engine, {args.realtime_duration:g} s at 100 Hz"
+              + ("" if args.rt_priority is None else f", SCHED_FIFO {args.rt_priority}"))
+        extra = [] if args.rt_priority is None else ["--rt-priority", str(args.rt_priority)]
+        m = _run("processes", root / f"{stamp}_realtime", args.realtime_duration, realtime=True,
+                 extra=extra)
         rt = m["realtime"]
         print(f"  states {rt['states']}, commands matched {rt['commands_matched']}")
         print(f"  state-to-fin-command latency: p50 {rt['latency_p50_ms']:.2f} ms, "

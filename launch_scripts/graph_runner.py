@@ -70,6 +70,7 @@ class GraphOptions:
     stall_timeout: float = 15.0  # s without any new message
     stop_timeout: float = 5.0  # s between SIGINT and SIGKILL
     realtime_grace: float = 0.3  # s after the last state (real time) before stopping
+    rt_priority: int | None = None  # real time: SCHED_FIFO priority of every node process
     stream: Any = None  # progress and node output (default stderr)
 
 
@@ -273,6 +274,8 @@ class _Run:
         self.stop_request = ShutdownRequest()
         self.stop_request.install()
         child_args = [] if self.opt.verbose else ["--log-level", "warn"]
+        if self.opt.rt_priority is not None and not self.lockstep:
+            self._set_rt_priority(self.opt.rt_priority)  # inherited by the children
         for spec in members:
             if spec is graph.PLANT and self.opt.plant_cmd:
                 argv = [*shlex.split(self.opt.plant_cmd), *ros_args(values)]
@@ -304,6 +307,17 @@ class _Run:
         from fish_msgs_py.ros_node import freeze_heap
 
         freeze_heap()
+
+    def _set_rt_priority(self, priority: int) -> None:
+        """SCHED_FIFO for this process and the node processes it starts (needs CAP_SYS_NICE);
+        the nodes sleep in their executors between steps, so they cannot starve the host."""
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError, ValueError) as exc:
+            self._say(f"fish-run: warning: --rt-priority {priority} not applied ({exc}); "
+                      f"running with normal scheduling")
+        else:
+            self._say(f"fish-run: real-time scheduling SCHED_FIFO priority {priority}")
 
     def _members(self) -> list[Any]:
         with_disturbance = not self.opt.plant_cmd  # the real fish has real disturbances

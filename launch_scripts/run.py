@@ -2,7 +2,8 @@
 
   fish-run [--engine processes|inprocess|core] [--scenario NAME|FILE] [--out BAG_DIR]
            [--controller NAME] [--trajectory CSV] [--duration S] [--seed N]
-           [--realtime] [--plant-cmd "CMD"] [--domain-id N] [--quiet] [--verbose]
+           [--realtime [--rt-priority N]] [--plant-cmd "CMD"] [--domain-id N]
+           [--quiet] [--verbose]
 
 Exit codes: 0 done; 1 a node failed (died, did not start, stalled; the message names it) or
 the bag misses messages; 2 bad scenario or option (the message names value and limit); 130
@@ -53,6 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant-cmd", default=None, metavar="CMD",
                    help="start CMD instead of fish-plant (gets the parameters as "
                    "'--ros-args -p name:=value' and FISH_<NAME> variables)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="with --realtime: run the nodes with SCHED_FIFO priority N (1..99, "
+                   "needs CAP_SYS_NICE); shields the control loop from other load")
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID of the run (default: a free one in 1..101)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -83,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.engine == "core" and (args.realtime or args.plant_cmd):
             raise FishConfigError("--realtime and --plant-cmd need a graph engine "
                                   "(processes or inprocess), not core")
+        if args.rt_priority is not None and not (args.realtime and 1 <= args.rt_priority <= 99):
+            raise FishConfigError(f"--rt-priority {args.rt_priority} needs --realtime and a "
+                                  f"value within 1..99")
         if args.domain_id is not None and not 0 <= args.domain_id <= 232:
             raise FishConfigError(f"--domain-id {args.domain_id} must be within 0..232")
         scenario = load_scenario(args.scenario)
@@ -114,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
             options = GraphOptions(
                 engine=args.engine, realtime=args.realtime, plant_cmd=args.plant_cmd,
                 domain_id=args.domain_id, progress=not args.quiet, verbose=args.verbose,
+                rt_priority=args.rt_priority,
             )
             try:
                 metrics = run_graph(params, out, options)

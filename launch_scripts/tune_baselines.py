@@ -18,7 +18,8 @@ the printed table is the one in docs/baselines.md.
    weights Kk are scaled by 10^-m instead (m = 0..5).
 3. ``pass N``: coordinate descent, one gain at a time over a grid around its current value
    (x 1/8, 1/4, 1/2, 2, 4, 8, and x 0 for the gains that may vanish; the MPC's weights
-   x 0.1, 0.3, 3, 10; the MPC's step h in {0.05, 0.1, 0.2} s; both values of a switch),
+   x 0, 0.1, 0.3, 3, 10 (0 only for the integral weight q_int); the MPC's step h in
+   {0.05, 0.1, 0.2, 0.3} s; both values of a switch),
    keeping the best candidate if it lowers the cost; up to ``--passes`` passes (6), stopping
    early after a pass without improvement.
 
@@ -70,8 +71,8 @@ SWEPT = {
 ZERO_START = {"k_iy": (0.02, 0.05, 0.1, 0.2), "ki_x": (0.001, 0.003, 0.01, 0.03),
               "ki_psi": (0.01, 0.03, 0.1, 0.3), "kd_x": (0.1, 0.3, 1.0),
               "q_int": (0.003, 0.01, 0.03, 0.1, 0.3)}
-#: Grid of the MPC's prediction step [s] (Np = 60 of them: 3 s .. 12 s of horizon).
-DT_PRED_GRID = (0.05, 0.1, 0.2)
+#: Grid of the MPC's prediction step [s] (Np = 60 of them: 3 s .. 18 s of horizon).
+DT_PRED_GRID = (0.05, 0.1, 0.2, 0.3)
 
 
 def family(kind: str) -> str:

@@ -18,8 +18,8 @@ disturbance held over the horizon (zero for a run without observer):
 It is linearised along the reference at each prediction step k (t_k = t + k h): at zero
 position error and the agent model's steady motion on the path, nu_k = u_d (cos b, sin b, .)
 with r = r_d and heading psi_e = -b, b the steady-turn crab angle; discretised with the
-second-order Taylor expansion of the zero-order hold (A_d = I + hA + h^2/2 A^2,
-B_d = (h + h^2/2 A) B), kept affine (first-order Taylor plus the model's drift c_k).
+zero-order hold (second-order Taylor expansion on h/4, squared twice), kept affine
+(first-order Taylor plus the model's drift c_k).
 
 Cost (OSQP's 1/2 z'Pz + q'z, here written without the 1/2):
   sum_{k=1..Np} (e_k - e*_k)' K0 (e_k - e*_k) + sum_{j=0..Nc-1} dw_j' R dw_j + rho eps^2
@@ -63,12 +63,15 @@ NU = 2  # input size: w_x, w_psi
 CAP_ANGLES = (math.pi / 8.0, math.pi / 4.0)
 #: OSQP settings (engineering choices, measured in docs/baselines.md: with these the solution
 #: matches a tight SLSQP solve to 1e-4 of the authority, tests/unit/test_baselines.py).
+#: Sub-steps 2^m of the discretisation (m halvings): with h = 0.3 s and the yaw pole at
+#: 3 1/s one sub-step is h / 4 * 3 = 0.23, whose Taylor error is 2e-3 of the step.
+DISCRETE_HALVINGS = 2
 #: The softened envelope is imposed on every ENVELOPE_EVERY-th prediction step (0.2 s at the
 #: default h = 0.1 s: below the yaw time constant m33 / N_r = 0.35 s); on all 60 it triples
 #: the solve time and in the tuning runs it was never active (docs/baselines.md).
 ENVELOPE_EVERY = 2
 OSQP_SETTINGS = {
-    "eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 4000, "polishing": False, "verbose": False,
+    "eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 4000, "polishing": False, "verbose": False,
     "warm_starting": True,
 }
 
@@ -342,12 +345,18 @@ class LtvMpc:
         xb = np.zeros((n, NX))
         xb[:, 2], xb[:, 3], xb[:, 4], xb[:, 5] = psib, ub, vb, rb
         c_cont = f - np.einsum("kij,kj->ki", A, xb)
+        # zero-order hold over h: second-order Taylor on h / 2^m, then m squarings
+        # (Phi, Gam) -> (Phi^2, (I + Phi) Gam); exact to O((h / 2^m)^3) per sub-step
         eye = np.eye(NX)[None]
-        Gam = h * eye + 0.5 * h * h * A
-        Ad = eye + h * A + 0.5 * h * h * np.einsum("kij,kjl->kil", A, A)
+        hs = h / 2**DISCRETE_HALVINGS
+        Phi = eye + hs * A + 0.5 * hs * hs * np.einsum("kij,kjl->kil", A, A)
+        Gam = hs * eye + 0.5 * hs * hs * A
+        for _ in range(DISCRETE_HALVINGS):
+            Gam = Gam + np.einsum("kij,kjl->kil", Phi, Gam)
+            Phi = np.einsum("kij,kjl->kil", Phi, Phi)
         Bd = np.einsum("kij,jl->kil", Gam, Bc)
         cd = np.einsum("kij,kj->ki", Gam, c_cont)
-        return Linearisation(A=Ad, B=Bd, c=cd, psi_target=-beta)
+        return Linearisation(A=Phi, B=Bd, c=cd, psi_target=-beta)
 
     def predict(
         self, lin: Linearisation, xi0: np.ndarray, zeta0: np.ndarray | None = None
