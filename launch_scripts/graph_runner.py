@@ -437,7 +437,7 @@ class _Run:
                         pass
             while time.monotonic() < deadline and any(c.proc.poll() is None for c in stage):
                 self._spin_briefly()
-            self._drain(until=min(deadline, time.monotonic() + 1.0))
+            self._drain(until=min(deadline, time.monotonic() + 3.0))
         for c in self.children:
             if c.proc.poll() is None:
                 c.proc.kill()
@@ -463,7 +463,7 @@ class _Run:
         for c in self.children:
             c.pump(self.stream, forward=self.opt.verbose)
 
-    def _drain(self, until: float, quiet: float = 0.1) -> None:
+    def _drain(self, until: float, quiet: float = 0.5) -> None:
         """Spin until the recorder got nothing new for ``quiet`` seconds (or ``until``)."""
         if self.recorder is None:
             return
