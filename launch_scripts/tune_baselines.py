@@ -19,7 +19,8 @@ the printed table is the one in docs/baselines.md.
 3. ``pass N``: coordinate descent, one gain at a time over a grid around its current value
    (x 1/8, 1/4, 1/2, 2, 4, 8, and x 0 for the gains that may vanish; the MPC's weights
    x 0, 0.1, 0.3, 3, 10 (0 only for the integral weight q_int); the MPC's step h in
-   {0.05, 0.1, 0.2, 0.3} s; both values of a switch),
+   {0.05, 0.1, 0.2, 0.3, 0.5} s; its drift-estimate bandwidth current_gamma on the common
+   grid, 0 included; both values of a switch),
    keeping the best candidate if it lowers the cost; up to ``--passes`` passes (6), stopping
    early after a pass without improvement.
 
@@ -56,7 +57,7 @@ MPC_INPUT_SCALES = (1.0, 0.1, 0.01, 1e-3, 1e-4, 1e-5)
 
 #: Gains that may be switched off (0 is on their grid). The SMC's switching gains are not among
 #: them: without the switching term it would no longer be a sliding-mode controller.
-OPTIONAL = {"ki_x", "ki_psi", "kd_x", "k_iy", "q_int"}
+OPTIONAL = {"ki_x", "ki_psi", "kd_x", "k_iy", "q_int", "current_gamma"}
 #: Grid factors of the MPC's weights (they act through ratios, so a coarser, wider grid).
 MPC_FACTORS = (0.1, 0.3, 3.0, 10.0)
 #: Gains swept per family, in order (the others keep their defaults).
@@ -65,14 +66,14 @@ SWEPT = {
             "crab_feedforward", "model_feedforward"),
     "smc": ("lambda_x", "h_x", "k_x", "lambda_psi", "h_psi", "k_psi", "lookahead",
             "crab_feedforward"),
-    "mpc": ("q_int", "r_x", "r_psi", "q_psi", "dt_pred", "crab_feedforward"),
+    "mpc": ("dt_pred", "current_gamma", "r_x", "r_psi", "q_psi", "q_int", "crab_feedforward"),
 }
 #: Absolute grid for a gain whose current value is 0.
 ZERO_START = {"k_iy": (0.02, 0.05, 0.1, 0.2), "ki_x": (0.001, 0.003, 0.01, 0.03),
               "ki_psi": (0.01, 0.03, 0.1, 0.3), "kd_x": (0.1, 0.3, 1.0),
               "q_int": (0.003, 0.01, 0.03, 0.1, 0.3)}
-#: Grid of the MPC's prediction step [s] (Np = 60 of them: 3 s .. 18 s of horizon).
-DT_PRED_GRID = (0.05, 0.1, 0.2, 0.3)
+#: Grid of the MPC's prediction step [s] (Np = 60 of them: 3 s .. 30 s of horizon).
+DT_PRED_GRID = (0.05, 0.1, 0.2, 0.3, 0.5)
 
 
 def family(kind: str) -> str:
@@ -92,7 +93,8 @@ def paper_start(kind: str) -> dict[str, Any]:
         return {"lambda_x": c1, "h_x": h, "k_x": c2, "lambda_psi": c1, "h_psi": h,
                 "k_psi": c2, "lookahead": 0.35, "crab_feedforward": False}
     return {"q_x": 2.0, "q_y": 2.0, "q_psi": 2.0, "r_x": 10.0, "r_psi": 10.0, "rho": 10.0,
-            "n_c": 30, "n_p": 60, "dt_pred": 0.1, "crab_feedforward": False, "q_int": 0.0}
+            "n_c": 30, "n_p": 60, "dt_pred": 0.1, "crab_feedforward": False, "q_int": 0.0,
+            "current_gamma": 0.85}  # offset-free drift estimate at the paper's gamma (Eq 35)
 
 
 def time_scaled(kind: str, start: Mapping[str, Any], lam: float) -> dict[str, Any]:

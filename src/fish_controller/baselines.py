@@ -253,6 +253,7 @@ class BaselineBlock:
         self.initial_command = FinCommand(freq=0.0, bias=0.0, amplitude=params.delta_a)
         self._last = self.initial_command
         self._last_fin: FinInverseResult | None = None
+        self.nu_raw = np.zeros(3)
 
     def law(
         self, t: float, eta: np.ndarray, nu: np.ndarray, d_hat: np.ndarray, ref: RefSample
@@ -277,6 +278,7 @@ class BaselineBlock:
                 f"controller input not finite: eta={eta.tolist()}, nu={nu.tolist()}, "
                 f"d_hat={d_hat.tolist()}"
             )
+        self.nu_raw = nu  # the un-averaged velocity of this sample (the MPC's drift estimate)
         nu_avg = self.filter.step(nu, self._last.freq)
         ref = self.trajectory.sample(t)
         tau_x, tau_psi, solve_time = self.law(t, eta, nu_avg, d_hat, ref)

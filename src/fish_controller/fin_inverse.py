@@ -8,7 +8,8 @@ Fy* = -tau_psi / c_t that makes the yaw torque, and solves for the point of the 
 reachable set {F (cos d, sin d): F in [a0 f_min^2, a0 f_max^2], |d| <= bias_max} closest to
 (tau_x, Fy*) in the force plane, the side-force error weighted by ``yaw_weight``. This is
 closed form (no fsolve), never NaN, and exact whenever the request is reachable. Then the
-servo rate limits are applied relative to the previous command. The residual tau - F(f, delta_0) is returned, in all three axes.
+servo rate limits are applied relative to the previous command. The residual
+tau - F(f, delta_0) is returned, in all three axes.
 """
 
 from __future__ import annotations

@@ -110,6 +110,29 @@ def steady_turn_sway(params: FishParams, u: float, r: float) -> float:
     return math.copysign(mag, b)
 
 
+def water_velocity_world(psi: float, nu: np.ndarray) -> np.ndarray:
+    """J(psi) (u, v): the velocity through the water in the world frame (Eq 1)."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([c * float(nu[0]) - s * float(nu[1]), s * float(nu[0]) + c * float(nu[1])])
+
+
+def kinematic_current_step(
+    v_f_hat: np.ndarray, p_now: np.ndarray, p_last: np.ndarray, water_now: np.ndarray,
+    water_last: np.ndarray | None, dt: float, gamma: float,
+) -> np.ndarray:
+    """One step of the kinematic current estimate (docs/design.md, "current estimate").
+
+    The measurable current error is the ground velocity from the pose minus the velocity
+    through the water rotated to the world frame, J(psi) v (Eq 1), both un-averaged (the beat
+    ripple is in both and cancels), the latter by the trapezoid rule over the sample interval:
+      v_f_hat <- v_f_hat + dt gamma ((p_k - p_{k-1}) / dt - J v (trapezoid) - v_f_hat).
+    A first-order low-pass of time constant 1 / gamma; no projection (the caller bounds it).
+    """
+    ground = (np.asarray(p_now, float) - np.asarray(p_last, float)) / dt
+    water = water_now if water_last is None else 0.5 * (water_now + water_last)
+    return v_f_hat + dt * gamma * (ground - water - v_f_hat)
+
+
 class Guidance:
     """Velocity correction and current adaptation; ``step`` is one control period."""
 
@@ -146,7 +169,6 @@ class Guidance:
         psi_d = math.atan2(w[1], w[0])  # Eq 17
         r_d = (w[0] * w_dot[1] - w[1] * w_dot[0]) / (u_d * u_d)  # corrected r_d below Eq 19
         x, y, psi = float(eta[0]), float(eta[1]), float(eta[2])
-        c0, s0 = math.cos(psi), math.sin(psi)
         # sideslip: the fin's side force makes the fish crab (v ~ 0.3 u in the tightest turn),
         # so the errors are taken in the frame of the course chi = psi + beta, the direction
         # the fish actually moves through the water (Eq 16-22 with psi -> chi).
@@ -199,18 +221,14 @@ class Guidance:
         z1 = np.array([ex, ey])  # Eq 24
         p_now = np.array([x, y])
         nr = nu if nu_raw is None else np.asarray(nu_raw, dtype=float)
-        water_now = np.array([c0 * nr[0] - s0 * nr[1], s0 * nr[0] + c0 * nr[1]])
+        water_now = water_velocity_world(psi, nr)
         v_new = v_f_hat
         if g.adapt_current and adapt and state.last_p is not None:
             if g.current_law == "kinematic":
-                # measurable current error (docs/design.md): ground velocity from the pose
-                # minus the velocity through the water rotated to the world frame, J(psi) v,
-                # both un-averaged (the beat ripple is in both and cancels), the latter by the
-                # trapezoid rule over the sample interval
-                ground = (p_now - state.last_p) / dt
-                water = 0.5 * (water_now + state.last_water) if state.last_water is not None \
-                    else water_now
-                v_new = v_f_hat + dt * g.gamma * (ground - water - v_f_hat)
+                # the measurable current error (kinematic_current_step, docs/design.md)
+                v_new = kinematic_current_step(
+                    v_f_hat, p_now, state.last_p, water_now, state.last_water, dt, g.gamma
+                )
             else:  # "paper": Eq 35 with z2 = z1' + c1 z1 measured from the pose
                 assert state.last_z1 is not None
                 z2 = (z1 - state.last_z1) / dt + g.c1 * z1

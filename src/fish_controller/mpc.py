@@ -12,18 +12,28 @@ the surge force and yaw torque as fractions of the fin's authority,
 acting through the fin's coupling as the wrench [tau_x, -tau_psi / c_t, tau_psi] (Section 3.4).
 
 Model. Eq 1 in the rotating path frame plus Eq 3 with the NDO estimate d_hat as a measured
-disturbance held over the horizon (zero for a run without observer):
-  x_e' = u cos psi_e - v sin psi_e - u_d + r_d y_e,   y_e' = u sin psi_e + v cos psi_e - r_d x_e
+disturbance held over the horizon (zero for a run without observer), and the offset-free
+drift v_c (world frame, rotated into the path frame as (v_cx, v_cy)):
+  x_e' = u cos psi_e - v sin psi_e - u_d + r_d y_e + v_cx
+  y_e' = u sin psi_e + v cos psi_e - r_d x_e + v_cy
   psi_e' = r - r_d,   M nu' = G w + d_hat - B(nu) nu.
+The drift is offset-free MPC's disturbance model (Pannocchia & Rawlings 2003, the standard
+remedy for a constant disturbance the model lacks): a position drift estimated from what the
+kinematics fail to predict, i.e. ground velocity minus velocity through the water
+(guidance.kinematic_current_step, bandwidth ``current_gamma``). Without it the MPC, which has
+no integral action, drifts with the current at up to 20 mm/s (docs/baselines.md).
 It is linearised along the reference at each prediction step k (t_k = t + k h): at zero
-position error and the agent model's steady motion on the path, nu_k = u_d (cos b, sin b, .)
-with r = r_d and heading psi_e = -b, b the steady-turn crab angle; discretised with the
-zero-order hold (second-order Taylor expansion on h/4, squared twice), kept affine
-(first-order Taylor plus the model's drift c_k).
+position error and the agent model's steady motion that keeps the fish on the path through
+the drift, velocity through the water w_k = p_d'(t_k) - v_c, nu_k = |w_k| (cos b, sin b, .)
+with r = r_w (the turn rate of w) and heading psi_e = atan2(w_k) - psi_d - b, b the
+steady-turn crab angle (if ``crab_feedforward``); discretised with the zero-order hold
+(second-order Taylor expansion on h/4, squared twice), kept affine (first-order Taylor plus
+the model's drift c_k).
 
 Cost (OSQP's 1/2 z'Pz + q'z, here written without the 1/2):
   sum_{k=1..Np} (e_k - e*_k)' K0 (e_k - e*_k) + sum_{j=0..Nc-1} dw_j' R dw_j + rho eps^2
-with e = (x_e, y_e, psi_e), e*_k = (0, 0, -b_k), dw_j = w_j - w_{j-1} (w_{-1} the last input),
+with e = (x_e, y_e, psi_e), e*_k = (0, 0, psi_e of that steady motion),
+dw_j = w_j - w_{j-1} (w_{-1} the last input),
 R = diag(10, 10) (Kk's sway entry 0 says the sway force is no independent input), inputs held
 after Nc. Constraints: the fin's reachable set as hard constraints on every w_j (box
 0 <= w_x <= 1, |w_psi| <= 1, the bias cone |Fy| <= tau_x tan(bias_max) and two tangents of the
@@ -48,7 +58,11 @@ import osqp
 import scipy.sparse as sp
 
 from fish_controller.baselines import BaselineBlock, path_errors
-from fish_controller.guidance import steady_turn_sway
+from fish_controller.guidance import (
+    kinematic_current_step,
+    steady_turn_sway,
+    water_velocity_world,
+)
 from fish_controller.trajectories import RefSample, Trajectory
 from fish_plant.agent_model import AgentModel
 from fish_plant.envelope import fish_envelope
@@ -99,6 +113,12 @@ class MpcGains:
     crab_feedforward: bool = False  # heading target -b_k, the model's crab angle (sweep)
     q_int: float = 0.0  # 1/(m s)^2, weight on the integral of x_e, y_e (not in the paper)
     int_limit: float = 1.0  # m s, clamp of that integral (anti-windup; 50 mm held for 20 s)
+    #: 1/s, bandwidth of the offset-free drift estimate (0: off). Offset-free MPC (Pannocchia &
+    #: Rawlings 2003) augments the model with a constant disturbance estimated from what the
+    #: model fails to predict; here the position kinematics, i.e. the kinematic current
+    #: estimate (guidance.kinematic_current_step). Start: the paper's gamma 0.85 (Eq 35).
+    current_gamma: float = 0.85
+    v_c_max: float = 0.1  # m/s, bound of that estimate (Assumption 1; GuidanceGains.v_f_max)
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -136,7 +156,7 @@ class Linearisation:
     A: np.ndarray  # (Np, 6, 6)
     B: np.ndarray  # (Np, 6, 2)
     c: np.ndarray  # (Np, 6)
-    psi_target: np.ndarray  # (Np + 1,) rad, heading error target -b_k at t + k h
+    psi_target: np.ndarray  # (Np + 1,) rad, psi_e of the steady motion at t + k h
 
 
 @dataclass(frozen=True)
@@ -287,9 +307,17 @@ class LtvMpc:
 
     # --- per-step data --------------------------------------------------------------------
     def linearise(
-        self, trajectory: Trajectory, t: float, d_hat: np.ndarray
+        self, trajectory: Trajectory, t: float, d_hat: np.ndarray,
+        v_c: np.ndarray | None = None,
     ) -> Linearisation:
-        """A_k, B_k, c_k along the reference from t (module docstring)."""
+        """A_k, B_k, c_k along the reference from t (module docstring).
+
+        ``v_c`` (m/s, world frame) is the offset-free drift estimate held over the horizon
+        (None or 0: no current in the model). The linearisation point is the steady motion
+        that keeps the fish on the path through that drift: velocity through the water
+        w_k = p_d'(t_k) - v_c, speed |w_k|, turn rate r_w = (w x w') / |w|^2, heading
+        atan2(w_k) - b_k with b_k the crab angle at (|w_k|, r_w) if ``crab_feedforward``.
+        """
         g, p = self.gains, self.params
         h = g.dt_pred
         ts = t + h * np.arange(self.n_p + 1)
@@ -298,21 +326,38 @@ class LtvMpc:
         if np.any(u_d < 1e-6):
             raise FishConfigError(f"reference speed ~0 within the MPC horizon from t={t:.2f} s")
         r_d = (dp[:, 0] * ddp[:, 1] - dp[:, 1] * ddp[:, 0]) / (u_d * u_d)
+        psi_d = np.arctan2(dp[:, 1], dp[:, 0])
+        vc = np.zeros(2) if v_c is None else np.asarray(v_c, dtype=float)
+        wv = dp - vc[None, :]  # velocity through the water the path asks
+        u_w = np.hypot(wv[:, 0], wv[:, 1])
+        if np.any(u_w < 1e-6):
+            raise FishConfigError(
+                f"reference speed through the water ~0 within the MPC horizon from t={t:.2f} s"
+                f" (drift estimate {vc.tolist()} m/s)"
+            )
+        r_w = (wv[:, 0] * ddp[:, 1] - wv[:, 1] * ddp[:, 0]) / (u_w * u_w)
         if g.crab_feedforward:
-            v_ss = np.array([steady_turn_sway(p, float(a), float(b)) for a, b in zip(u_d, r_d)])
-            beta = np.arctan2(v_ss, u_d)
+            v_ss = np.array([steady_turn_sway(p, float(a), float(b)) for a, b in zip(u_w, r_w)])
+            beta = np.arctan2(v_ss, u_w)
         else:
-            beta = np.zeros_like(u_d)
+            beta = np.zeros_like(u_w)
+        # heading of the steady motion relative to the path frame (the psi_e target)
+        psi_bar = np.remainder(np.arctan2(wv[:, 1], wv[:, 0]) - psi_d - beta + np.pi,
+                               2.0 * np.pi) - np.pi
+        # the drift in the path frame at each step
+        drift_x = np.cos(psi_d) * vc[0] + np.sin(psi_d) * vc[1]
+        drift_y = -np.sin(psi_d) * vc[0] + np.cos(psi_d) * vc[1]
         n = self.n_p
-        ub, vb, rb = u_d[:n] * np.cos(beta[:n]), u_d[:n] * np.sin(beta[:n]), r_d[:n]
-        psib = -beta[:n]
+        ub, vb, rb = u_w[:n] * np.cos(beta[:n]), u_w[:n] * np.sin(beta[:n]), r_w[:n]
+        rp = r_d[:n]  # rotation rate of the path frame
+        psib = psi_bar[:n]
         cps, sps = np.cos(psib), np.sin(psib)
         A = np.zeros((n, NX, NX))
-        A[:, 0, 1] = rb
+        A[:, 0, 1] = rp
         A[:, 0, 2] = -ub * sps - vb * cps
         A[:, 0, 3] = cps
         A[:, 0, 4] = -sps
-        A[:, 1, 0] = -rb
+        A[:, 1, 0] = -rp
         A[:, 1, 2] = ub * cps - vb * sps
         A[:, 1, 3] = sps
         A[:, 1, 4] = cps
@@ -339,8 +384,9 @@ class LtvMpc:
             -(m11 - m22) * ub * vb + p.n_v * vb + (p.n_r + p.n_rr * np.abs(rb)) * rb,
         ], axis=1)
         f = np.zeros((n, NX))
-        f[:, 0] = ub * cps - vb * sps - u_d[:n]
-        f[:, 1] = ub * sps + vb * cps
+        f[:, 0] = ub * cps - vb * sps - u_d[:n] + drift_x[:n]
+        f[:, 1] = ub * sps + vb * cps + drift_y[:n]
+        f[:, 2] = rb - rp
         f[:, 3:] = (np.asarray(d_hat, float)[None, :] - bv) * Minv[None, :]
         xb = np.zeros((n, NX))
         xb[:, 2], xb[:, 3], xb[:, 4], xb[:, 5] = psib, ub, vb, rb
@@ -356,7 +402,7 @@ class LtvMpc:
             Phi = np.einsum("kij,kjl->kil", Phi, Phi)
         Bd = np.einsum("kij,jl->kil", Gam, Bc)
         cd = np.einsum("kij,kj->ki", Gam, c_cont)
-        return Linearisation(A=Phi, B=Bd, c=cd, psi_target=-beta)
+        return Linearisation(A=Phi, B=Bd, c=cd, psi_target=psi_bar)
 
     def predict(
         self, lin: Linearisation, xi0: np.ndarray, zeta0: np.ndarray | None = None
@@ -486,6 +532,9 @@ class MpcBlock(BaselineBlock):
         self._plan_t = 0.0
         self._w_prev = np.zeros(NU)
         self._zeta = np.zeros(NZ)  # m s, integral of (x_e, y_e) (used if q_int > 0)
+        self.v_c_hat = np.zeros(2)  # m/s, offset-free drift estimate (world frame)
+        self._p_last: np.ndarray | None = None
+        self._water_last: np.ndarray | None = None
         self._k = 0
         self.stats: dict[str, list[float]] = {"solve_time": [], "wall_time": [],
                                               "iterations": [], "failures": []}
@@ -496,11 +545,12 @@ class MpcBlock(BaselineBlock):
         g = self.gains
         solve_time: float | None = None
         e = path_errors(ref, eta, nu)
+        self._update_drift(eta)
         if self._plan is None or self._k % g.solve_every == 0:
             t0 = time.perf_counter()
             xi0 = np.array([e.x_e, e.y_e, e.psi_e, nu[0], nu[1], nu[2]])
             d = d_hat if self.use_observer else np.zeros(3)
-            lin = self.mpc.linearise(self.trajectory, t, d)
+            lin = self.mpc.linearise(self.trajectory, t, d, self.v_c_hat)
             sol = self.mpc.solve(lin, xi0, self._w_prev, self._zeta)
             if sol.ok:
                 self._plan = sol.w.copy()
@@ -522,3 +572,17 @@ class MpcBlock(BaselineBlock):
         w = self._plan[j]
         self._w_prev = w.copy()
         return self.mpc.f_max * float(w[0]), self.mpc.t_max * float(w[1]), solve_time
+
+    def _update_drift(self, eta: np.ndarray) -> None:
+        """Offset-free drift estimate from the pose and the un-averaged velocity (MpcGains)."""
+        g = self.gains
+        p_now = np.asarray(eta[:2], dtype=float)
+        water_now = water_velocity_world(float(eta[2]), self.nu_raw)
+        if g.current_gamma > 0.0 and self._p_last is not None:
+            v = kinematic_current_step(self.v_c_hat, p_now, self._p_last, water_now,
+                                       self._water_last, self.dt, g.current_gamma)
+            norm = float(np.hypot(v[0], v[1]))
+            if norm > g.v_c_max:
+                v = v * (g.v_c_max / norm)
+            self.v_c_hat = v
+        self._p_last, self._water_last = p_now, water_now

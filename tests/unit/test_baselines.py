@@ -14,6 +14,7 @@ from fish_controller.baselines import (
     BASELINES,
     PidGains,
     SmcGains,
+    crab_angle,
     path_errors,
     reference_rates,
 )
@@ -138,15 +139,21 @@ def _case(params, gains=SMALL, t0=10.0):
     return traj, mpc, lin, d_hat
 
 
-def test_linearisation_predicts_the_agent_model(params):
-    """Affine LTV prediction vs. the nonlinear agent model (Eq 1, Eq 3) near the reference."""
+@pytest.mark.parametrize("v_c", [None, (0.01, -0.02)], ids=["still", "drift"])
+def test_linearisation_predicts_the_agent_model(params, v_c):
+    """Affine LTV prediction vs. the nonlinear agent model (Eq 1, Eq 3) near the reference,
+    with and without the offset-free drift v_c in the kinematics (eta' = J nu + v_c)."""
     gains = MpcGains(n_p=30, n_c=15, dt_pred=0.1)
-    traj, mpc, lin, d_hat = _case(params, gains)
+    traj, mpc, _, d_hat = _case(params, gains)
     t0 = 10.0
+    lin = mpc.linearise(traj, t0, d_hat, None if v_c is None else np.array(v_c))
+    drift = np.zeros(3) if v_c is None else np.array([*v_c, 0.0])
     ref = traj.sample(t0)
     psi_d = math.atan2(ref.dp[1], ref.dp[0])
-    eta = np.array([ref.p[0] + 0.01, ref.p[1] - 0.02, psi_d + 0.05])
-    nu = np.array([0.07, -0.003, 0.01])
+    # near the linearisation point: its heading crabs into the drift (psi_target)
+    eta = np.array([ref.p[0] + 0.01, ref.p[1] - 0.02, psi_d + lin.psi_target[0] + 0.05])
+    speed = float(np.hypot(*(ref.dp - drift[:2])))  # through the water (0.08 m/s still)
+    nu = np.array([speed - 0.01, -0.003, 0.01])
     e = path_errors(ref, eta, nu)
     xi0 = np.array([e.x_e, e.y_e, e.psi_e, *nu])
     w = np.column_stack([np.linspace(0.3, 0.6, gains.n_c), np.linspace(-0.2, 0.2, gains.n_c)])
@@ -159,7 +166,7 @@ def test_linearisation_predicts_the_agent_model(params):
         tau = np.array([mpc.f_max * wk[0], -mpc.t_max * wk[1] / params.c_t, mpc.t_max * wk[1]])
         for _ in range(sub):  # explicit Euler on fine steps (independent of the MPC's scheme)
             cp, sp = math.cos(x[2]), math.sin(x[2])
-            xdot = np.array([cp * v[0] - sp * v[1], sp * v[0] + cp * v[1], v[2]])
+            xdot = np.array([cp * v[0] - sp * v[1], sp * v[0] + cp * v[1], v[2]]) + drift
             v = v + h / sub * model.acceleration(v, tau, d_hat)
             x = x + h / sub * xdot
         ee = path_errors(traj.sample(t0 + (k + 1) * h), x, v)
@@ -173,6 +180,42 @@ def test_linearisation_predicts_the_agent_model(params):
     xz = fz + Gz @ w.ravel()
     starts = np.vstack([xi0[:2], xz[:-1, :2]])
     assert_allclose(xz[:, 6:], zeta0 + gains.dt_pred * np.cumsum(starts, axis=0), atol=1e-12)
+
+
+def test_linearisation_point_is_the_steady_motion_through_the_drift(params):
+    """At zero position error, the heading target and the velocities of the linearisation
+    point hold the fish on the path through a cross current: x_e' = y_e' = 0 there."""
+    gains = MpcGains(n_p=10, n_c=5, dt_pred=0.2, crab_feedforward=True)
+    traj, mpc, _, _ = _case(params, gains)
+    v_c = np.array([0.0, -0.02])
+    lin = mpc.linearise(traj, 10.0, np.zeros(3), v_c)
+    ref = traj.sample(10.0)
+    psi_d = math.atan2(ref.dp[1], ref.dp[0])
+    w = ref.dp - v_c
+    speed, r_w = float(np.hypot(*w)), float((w[0] * ref.ddp[1] - w[1] * ref.ddp[0]) / (w @ w))
+    beta, v_ss = crab_angle(params, speed, r_w)
+    psi = psi_d + lin.psi_target[0]
+    assert_allclose(psi, math.atan2(w[1], w[0]) - beta, atol=1e-12)
+    nu = np.array([speed * math.cos(beta), speed * math.sin(beta), r_w])
+    assert_allclose(nu[1], v_ss, rtol=1e-3)  # the crab of steady_turn_sway at surge ~ speed
+    cp, sp = math.cos(psi), math.sin(psi)
+    ground = np.array([cp * nu[0] - sp * nu[1], sp * nu[0] + cp * nu[1]]) + v_c
+    assert_allclose(ground, ref.dp, atol=1e-12)  # the fish moves with the reference point
+    assert abs(lin.psi_target[0]) > 0.1  # rad: the 0.02 m/s cross current asks a real crab
+
+
+def test_mpc_drift_estimate_converges_to_the_current(tuning):
+    """The offset-free estimate (kinematic_current_step) finds the tuning scenario's current."""
+    loop = ClosedLoop(tuning.with_overrides(duration=12.0, controller="dob_mpc"))
+    for _ in range(loop.n_steps):
+        r = loop.step()
+    est = loop.system.control.v_c_hat
+    assert_allclose(est, r.v_f_true, atol=0.05 * float(np.hypot(*r.v_f_true)))
+    off = ClosedLoop(tuning.with_overrides(duration=1.0, controller="dob_mpc",
+                                           gains={"current_gamma": 0.0}))
+    for _ in range(off.n_steps):
+        off.step()
+    assert np.all(off.system.control.v_c_hat == 0.0)
 
 
 def test_qp_matches_slsqp_with_active_constraints(params):
