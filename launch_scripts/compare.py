@@ -92,7 +92,9 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("bias_sat_pct", "bias saturated [%]", ".1f"),
     ("chatter_per_s", "bias reversals [1/s]", ".2f"),
     ("ctrl_ms", "control step mean [ms]", ".3f"),
+    ("ctrl_p99_ms", "control step p99 [ms]", ".2f"),
     ("ctrl_max_ms", "control step max [ms]", ".2f"),
+    ("over_period_pct", "steps over one period [%]", ".2f"),
     ("solve_ms", "QP solve mean [ms]", ".3f"),
     ("solve_max_ms", "QP solve max [ms]", ".2f"),
     ("wall_s", "run wall [s]", ".1f"),
@@ -306,7 +308,9 @@ def table_row(m: Mapping[str, Any]) -> dict[str, Any]:
         "bias_sat_pct": pct(m.get("bias_saturated_fraction")),
         "chatter_per_s": m.get("bias_reversals_per_s"),
         "ctrl_ms": m.get("controller_time_mean_ms"),
+        "ctrl_p99_ms": m.get("controller_time_p99_ms"),
         "ctrl_max_ms": m.get("controller_time_max_ms"),
+        "over_period_pct": pct(m.get("controller_over_period_fraction")),
         "solve_ms": m.get("solve_time_mean_ms"), "solve_max_ms": m.get("solve_time_max_ms"),
         "wall_s": m.get("wall_time_s", m.get("job_wall_s")),
         "error": m.get("error"),
@@ -548,8 +552,9 @@ def report_markdown(rows: Sequence[Mapping[str, Any]], ranks: Mapping[str, list[
         f"{info['wall_s']:.1f} s for {info['runs']} runs.", "",
         f"Steady state: t >= {STEADY_FROM:g} s. Effort: integral of Fx^2 + Fy^2 of the "
         "requested wrench. Bias reversals: sign changes of the bias rate per second "
-        "(chattering). Control step: wall time of the controller block per 10 ms step; QP "
-        "solve: the MPC's OSQP update + solve.", "",
+        "(chattering). Control step: wall time of the controller block per control step "
+        "(10 ms at 100 Hz); steps over one period: those that took longer (a late command in "
+        "real time); QP solve: the MPC's linearisation, QP update and OSQP solve.", "",
         "## Table", "",
         *markdown_table(rows), "",
         "## Ranking (steady-state RMS tracking error, best first)", "",

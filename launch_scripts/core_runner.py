@@ -31,14 +31,21 @@ def write_step(bag: BagRecorder, r: StepRecord) -> None:
     bag.write_twist(T.CURRENT_TRUE, t, r.v_f_true[0], r.v_f_true[1], 0.0)
 
 
-def timing_metrics(compute_times: Any, solve_times: Any) -> dict[str, Any]:
+def timing_metrics(
+    compute_times: Any, solve_times: Any, period: float | None = None
+) -> dict[str, Any]:
     """Controller compute time per step (every law) and optimiser time per solve (the MPC)
-    [ms], measured with time.perf_counter in the loop (ClosedLoop.step)."""
+    [ms], measured with time.perf_counter in the loop (ClosedLoop.step); with the control
+    ``period`` [s] also the fraction of steps whose controller took longer than one period
+    (in real time those would be late commands)."""
     out: dict[str, Any] = {}
     c = np.asarray(compute_times, dtype=float)
     if c.size:
         out["controller_time_mean_ms"] = float(1e3 * np.mean(c))
+        out["controller_time_p99_ms"] = float(1e3 * np.percentile(c, 99))
         out["controller_time_max_ms"] = float(1e3 * np.max(c))
+        if period is not None:
+            out["controller_over_period_fraction"] = float(np.mean(c > period))
     s = np.asarray(solve_times, dtype=float)
     out["solve_time_mean_ms"] = float(1e3 * np.mean(s)) if s.size else None
     out["solve_time_max_ms"] = float(1e3 * np.max(s)) if s.size else None
@@ -82,7 +89,8 @@ def run_core(
             "fy_N": float(np.sqrt(np.mean(res[:, 1] ** 2))),
             "tz_Nm": float(np.sqrt(np.mean(res[:, 2] ** 2))),
         }
-    metrics.update(timing_metrics(compute_times, solve_times))
+    metrics.update(timing_metrics(compute_times, solve_times,
+                                  1.0 / float(scenario.control_rate)))
     metrics["wall_time_s"] = wall
     metrics["real_time_factor"] = scenario.duration / wall if wall > 0 else None
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
