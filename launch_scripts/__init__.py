@@ -1,1 +1,3 @@
 """Orchestrator, core runner, scenarios and benchmarks."""
+
+import fish_msgs_py.blas_threads  # noqa: F401  (one BLAS thread, before numpy loads)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from fish_msgs_py import blas_threads  # noqa: F401  (one BLAS thread, before numpy loads)
 from fish_msgs_py.convert import (
     check_finite,
     quaternion_to_yaw,

@@ -1,1 +1,3 @@
 """fish_observer package."""
+
+import fish_msgs_py.blas_threads  # noqa: F401  (one BLAS thread, before numpy loads)
