@@ -50,7 +50,7 @@ import numpy as np
 import yaml
 
 from fish_plant.errors import FishConfigError
-from launch_scripts.metrics import STEADY_FROM
+from launch_scripts.metrics import LATE_FROM, STEADY_FROM
 from launch_scripts.scenario import Scenario, load_scenario, scenario_from_dict
 
 #: All seven controllers, the paper's first (default of --controllers).
@@ -83,6 +83,7 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("controller", "controller", "s"),
     ("rms_mm", "RMS error [mm]", ".2f"),
     ("max_mm", "max error [mm]", ".2f"),
+    ("late_rms_mm", f"RMS t >= {LATE_FROM:g} s [mm]", ".2f"),
     ("settling_s", "settling [s]", ".2f"),
     ("obs_fx_mN", "NDO RMS err Fx [mN]", ".2f"),
     ("obs_fy_mN", "NDO RMS err Fy [mN]", ".2f"),
@@ -301,6 +302,7 @@ def table_row(m: Mapping[str, Any]) -> dict[str, Any]:
     return {
         "scenario": m.get("scenario"), "controller": m.get("controller"),
         "rms_mm": _mm(m.get("tracking_rms_m")), "max_mm": _mm(m.get("tracking_max_m")),
+        "late_rms_mm": _mm(m.get("tracking_rms_late_m")),
         "settling_s": m.get("settling_time_s"),
         "obs_fx_mN": obs_err("fx"), "obs_fy_mN": obs_err("fy"), "obs_tz_mNm": obs_err("tz"),
         "effort_N2s": m.get("control_effort"),
@@ -347,12 +349,13 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     return lines
 
 
-def ranking(rows: Sequence[Mapping[str, Any]]) -> dict[str, list[str]]:
-    """Controllers per scenario, best (lowest steady RMS error) first; failed runs last."""
+def ranking(rows: Sequence[Mapping[str, Any]], key: str = "rms_mm") -> dict[str, list[str]]:
+    """Controllers per scenario, best (lowest ``key``: steady RMS error) first; failed runs
+    last."""
     out: dict[str, list[str]] = {}
     for scen in dict.fromkeys(r["scenario"] for r in rows):
         rs = [r for r in rows if r["scenario"] == scen]
-        rs.sort(key=lambda r: math.inf if r.get("rms_mm") is None else r["rms_mm"])
+        rs.sort(key=lambda r: math.inf if r.get(key) is None else r[key])
         out[scen] = [r["controller"] for r in rs]
     return out
 
@@ -565,6 +568,11 @@ def report_markdown(rows: Sequence[Mapping[str, Any]], ranks: Mapping[str, list[
         lines.append(f"- **{scen}**: " + " < ".join(LABELS.get(c, c) for c in order)
                      + (f" — differs from the paper: {'; '.join(diffs)}" if diffs
                         else " — consistent with the paper's order"))
+    late = ranking(rows, "late_rms_mm")
+    if any(r.get("late_rms_mm") is not None for r in rows):
+        lines += ["", f"Late window only (t >= {LATE_FROM:g} s, after the catch-up):", ""]
+        lines += [f"- {scen}: " + " < ".join(LABELS.get(c, c) for c in order)
+                  for scen, order in late.items()]
     if abl:
         f4, f5 = abl["fig4"], abl["fig5"]
         w = f"t >= {abl['window_from_s']:g} s"

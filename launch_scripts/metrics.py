@@ -17,6 +17,9 @@ from fish_msgs_py import topics as T
 #: Window of the steady-state metrics (issue #2: t >= 5 s) and of the observer error (t >= 3 s).
 STEADY_FROM = 5.0
 OBSERVER_FROM = 3.0
+#: Start of the late window [s]: after the catch-up from the paper's v0 = 0.05 m/s behind a
+#: 0.08 m/s reference (docs/design.md), so its RMS shows the tracking, not the catch-up.
+LATE_FROM = 20.0
 #: A tracking error below this counts as settled (the paper's 2.2 % of 0.45 m).
 SETTLED_ERROR = 0.0099
 
@@ -46,6 +49,9 @@ def compute_metrics(data: Any, fish_params: Any | None = None) -> dict[str, Any]
             out["tracking_max_m"] = float(np.max(err[steady]))
         else:
             out["tracking_rms_m"] = out["tracking_max_m"] = None
+        late = t >= LATE_FROM
+        out["tracking_rms_late_m"] = (float(np.sqrt(np.mean(err[late] ** 2)))
+                                      if np.any(late) else None)
         out["tracking_final_m"] = float(err[-1]) if len(err) else None
         above = np.nonzero(err > SETTLED_ERROR)[0]
         if len(err) == 0:

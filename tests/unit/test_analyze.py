@@ -316,3 +316,17 @@ def test_module_entry_point_exits_2(tmp_path: Path) -> None:
     )
     assert proc.returncode == 2
     assert str(tmp_path / "absent") in proc.stderr
+
+
+def test_late_window_rms(tmp_path: Path) -> None:
+    """The late-window RMS (t >= LATE_FROM) is the offset on a long enough bag, None on a
+    short one."""
+    from fish_msgs_py.bag import read_bag
+    from launch_scripts.metrics import LATE_FROM, compute_metrics
+
+    n = int(round((LATE_FROM + 2.0) / DT))
+    topics = (tp.POSE, tp.REF_POSE)
+    long = compute_metrics(read_bag(make_bag(tmp_path / "long", topics, n=n)))
+    assert_allclose(long["tracking_rms_late_m"], Y_OFFSET, rtol=1e-9)
+    short = compute_metrics(read_bag(make_bag(tmp_path / "short", topics, n=100)))
+    assert short["tracking_rms_late_m"] is None
