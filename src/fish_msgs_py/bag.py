@@ -99,7 +99,7 @@ def _qos_profile(qos: QosSpec) -> Qos:
         deadline = QosTime(sec=sec, nsec=nsec)
     return Qos(
         history=QosHistory.KEEP_LAST,
-        depth=qos.depth,
+        depth=qos.writer_depth,  # offered: the publisher's side of the contract
         reliability=(
             QosReliability.RELIABLE
             if qos.reliability == "reliable"

@@ -388,7 +388,8 @@ class FishNode(Node):
     def add_output(self, spec: TopicSpec, *, wait: bool = True) -> Output:
         """A raw publisher of ``spec``; with ``wait`` the start gate counts its readers."""
         pub = self.create_publisher(
-            MSG_TYPES[spec.msg_type], relative_name(spec), qos_profile(spec.qos)
+            MSG_TYPES[spec.msg_type], relative_name(spec),
+            qos_profile(spec.qos, spec.qos.writer_depth)
         )
         if wait:
             n = readers(spec, recorder=self.expect_recorder, disturbance=self.lockstep,

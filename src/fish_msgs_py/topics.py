@@ -8,8 +8,9 @@ Conventions shared by all topics:
 
 - Every header stamp is the time since the start of the run (simulated time), not wall time.
 - All messages of one control step carry the same stamp, so consumers join on stamps.
-- All topics are reliable, volatile, keep-last depth 10, also the sensor-style state topics:
-  a lockstep simulation must not drop a sample.
+- All topics are reliable, volatile, keep-last depth 10 for readers and 1000 for writers, also
+  the sensor-style state topics: a lockstep simulation and its recording must not drop a
+  sample.
 """
 
 from __future__ import annotations
@@ -42,14 +43,19 @@ class QosSpec:
     Attributes:
         reliability: ``"reliable"`` or ``"best_effort"``.
         durability: only ``"volatile"`` is used in this project.
-        depth: keep-last history depth, >= 1.
+        depth: keep-last history depth of the subscribers, >= 1.
         deadline_s: expected maximum period between messages [s], or ``None`` for no deadline.
+        writer_depth: keep-last history depth of the publishers, >= 1. A reliable keep-last
+            writer drops its oldest sample when its history is full, acknowledged or not, so
+            this bounds how far a reader that falls behind (the recorder, off the control loop)
+            can catch up without losing a sample (see ``DEFAULT_QOS``).
     """
 
     reliability: Reliability = "reliable"
     durability: Durability = "volatile"
     depth: int = 10
     deadline_s: float | None = None
+    writer_depth: int = 1000
 
     def __post_init__(self) -> None:
         """Reject values no ROS QoS profile can hold."""
@@ -59,9 +65,11 @@ class QosSpec:
         if self.durability != "volatile":
             msg = f"durability {self.durability!r} must be 'volatile'"
             raise ValueError(msg)
-        if isinstance(self.depth, bool) or not isinstance(self.depth, int) or self.depth < 1:
-            msg = f"depth {self.depth!r} must be an integer >= 1"
-            raise ValueError(msg)
+        for name in ("depth", "writer_depth"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                msg = f"{name} {value!r} must be an integer >= 1"
+                raise ValueError(msg)
         if self.deadline_s is not None and not (0.0 < self.deadline_s < float("inf")):
             msg = f"deadline_s {self.deadline_s!r} must be None or a finite value > 0 s"
             raise ValueError(msg)
@@ -97,8 +105,14 @@ class TopicSpec:
             raise ValueError(msg)
 
 
-#: QoS of every topic of the fish graph: reliable, volatile, keep last 10.
-DEFAULT_QOS = QosSpec(reliability="reliable", durability="volatile", depth=10, deadline_s=None)
+#: QoS of every topic of the fish graph: reliable, volatile, readers keep the last 10,
+#: writers the last 1000. With writers at 10, a lockstep run on the 2-core machine under load
+#: (two busy-loop processes beside the graph) lost 11 % of every topic in the bag and then
+#: stalled: the recorder fell more than 10 samples behind, and Fast DDS's keep-last writer
+#: overwrote the samples it had not acknowledged yet. 1000 samples are 1.7 s of a lockstep run
+#: at 6x real time and 10 s in real time; the history is allocated as it fills.
+DEFAULT_QOS = QosSpec(reliability="reliable", durability="volatile", depth=10,
+                      writer_depth=1000, deadline_s=None)
 
 POSE = TopicSpec(
     name="/fish/state/pose",

@@ -126,6 +126,21 @@ def _spin(executor: object, until: Callable[[], bool], timeout: float = 10.0) ->
     assert until(), "timed out"
 
 
+def test_publishers_keep_the_writer_depth(ros_context: rclpy.Context) -> None:
+    """Writers keep 1000 samples (a slow recorder catches up), readers the contract's 10."""
+    ctl = ControllerNode(
+        context=ros_context, parameter_overrides=[Parameter("lockstep", value=False)]
+    )
+    try:
+        pubs = {p.topic_name: p.qos_profile.depth for p in ctl.publishers
+                if p.topic_name.startswith("/fish/")}
+        subs = {s.topic_name: s.qos_profile.depth for s in ctl.subscriptions}
+    finally:
+        ctl.destroy_node()
+    assert pubs and set(pubs.values()) == {tp.FIN.qos.writer_depth} == {1000}, pubs
+    assert subs and set(subs.values()) == {10}, subs
+
+
 def test_controller_holds_the_last_valid_command_on_nan(ros_context: rclpy.Context) -> None:
     ctl = ControllerNode(
         context=ros_context, parameter_overrides=[Parameter("lockstep", value=False)]

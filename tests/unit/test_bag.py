@@ -116,7 +116,7 @@ def test_metadata(tmp_path: Path) -> None:
         assert (qos["reliability"], qos["durability"], qos["depth"]) == (
             "reliable",
             "volatile",
-            10,
+            1000,  # offered: the publisher's writer_depth
         )
     data = read_bag(path)
     assert data.metadata.message_count == N_STEPS * len(tp.ALL_TOPICS)

@@ -63,9 +63,11 @@ def test_frames() -> None:
     )
 
 
-def test_all_qos_reliable_volatile_depth_10() -> None:
+def test_all_qos_reliable_volatile_depth_10_writers_1000() -> None:
     for spec in (*ALL_TOPICS, CLOCK):
-        assert spec.qos == QosSpec("reliable", "volatile", 10, None), spec.name
+        assert spec.qos == QosSpec("reliable", "volatile", 10, None, 1000), spec.name
+    with pytest.raises(ValueError, match="writer_depth 0 must be an integer >= 1"):
+        QosSpec(writer_depth=0)
 
 
 def test_topic_by_name() -> None:
