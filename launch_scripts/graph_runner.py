@@ -464,15 +464,22 @@ class _Run:
             c.pump(self.stream, forward=self.opt.verbose)
 
     def _drain(self, until: float, quiet: float = 0.5) -> None:
-        """Spin until the recorder got nothing new for ``quiet`` seconds (or ``until``)."""
+        """Spin until the recorder got nothing new for ``quiet`` seconds (or ``until``); once
+        every topic has reached the state's count (the last step is complete), a fifth of
+        that is enough."""
         if self.recorder is None:
             return
-        last, since = sum(self.recorder.counts), time.monotonic()
-        while time.monotonic() < until and time.monotonic() - since < quiet:
+        rec = self.recorder
+        last, since = sum(rec.counts), time.monotonic()
+        while time.monotonic() < until:
             self._spin_briefly()
-            total = sum(self.recorder.counts)
+            total = sum(rec.counts)
             if total != last:
                 last, since = total, time.monotonic()
+            n = rec.state_count
+            complete = all(n - 1 <= c <= n for c in rec.counts)
+            if time.monotonic() - since >= (0.2 * quiet if complete else quiet):
+                break
 
     def close(self) -> None:
         """Close the bag, destroy the nodes, shut the context down (idempotent)."""

@@ -79,6 +79,8 @@ class RecorderNode(FishNode):
         self.latency_stamp_ns = array("q")
         self.period_ms = array("d")
         self.states_without_fin = 0
+        self._flush_ns = int(float(self.param_values["flush_period"]) * 1e9)
+        self._last_flush_ns = time.perf_counter_ns()
         depth = int(self.param_values["depth"])
         for i, spec in enumerate(ALL_TOPICS):
             self.add_input(
@@ -106,6 +108,8 @@ class RecorderNode(FishNode):
                                         throttle_duration_sec=1.0)
                 return
             c = counts[i] = counts[i] + 1
+            if recv - self._last_flush_ns >= self._flush_ns:  # also when timers starve
+                self._flush()
             if c == n:
                 self._remaining -= 1
                 if self._remaining == 0:
@@ -136,6 +140,9 @@ class RecorderNode(FishNode):
                 self.states_without_fin += 1
 
     def _flush(self) -> None:
+        """Flush the bag; from the timer and from the message callback, whichever comes
+        first after ``flush_period`` (a backlog of messages can starve the timer)."""
+        self._last_flush_ns = time.perf_counter_ns()
         if not self.bag.closed:
             self.bag.flush()
 

@@ -603,6 +603,31 @@ def run_node_main(
         code = 1
     finally:
         if node is not None:
+            flush_publishers(node)
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+#: Longest wait for the readers' acknowledgements when a node stops [s] (below the
+#: orchestrator's 5 s between SIGINT and SIGKILL, GraphOptions.stop_timeout).
+FLUSH_TIMEOUT_S = 2.0
+
+
+def flush_publishers(node: Node, timeout_s: float = FLUSH_TIMEOUT_S) -> bool:
+    """Wait until every reliable reader acknowledged what ``node`` published (or timeout).
+
+    A publisher destroyed with samples not yet acknowledged drops them: a recorder that is
+    behind would lose the last steps of the run. True if everything was acknowledged.
+    """
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout_s
+    done = True
+    for pub in list(node.publishers):
+        left = deadline - time.monotonic()
+        try:
+            done = pub.wait_for_all_acked(Duration(seconds=max(left, 0.0))) and done
+        except Exception:  # noqa: BLE001 - stopping anyway (context gone, publisher destroyed)
+            return False
+    return done
