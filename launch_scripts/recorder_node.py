@@ -34,7 +34,7 @@ from fish_msgs_py import graph
 from fish_msgs_py.bag import BagRecorder
 from fish_msgs_py.cdr import stamp_ns
 from fish_msgs_py.ros_node import FishNode, ParamSpec, run_node_main
-from fish_msgs_py.topics import ALL_TOPICS, FIN, POSE
+from fish_msgs_py.topics import ALL_TOPICS, FIN, POSE, RECORD_PROGRESS, RECORD_PROGRESS_EVERY
 
 _POSE_I = ALL_TOPICS.index(POSE)
 _FIN_I = ALL_TOPICS.index(FIN)
@@ -79,6 +79,8 @@ class RecorderNode(FishNode):
         self.latency_stamp_ns = array("q")
         self.period_ms = array("d")
         self.states_without_fin = 0
+        self._progress_pub, self._progress_codec = self.add_time_output(RECORD_PROGRESS)
+        self._next_progress = RECORD_PROGRESS_EVERY  # complete steps at the next message
         self._flush_ns = int(float(self.param_values["flush_period"]) * 1e9)
         self._last_flush_ns = time.perf_counter_ns()
         depth = int(self.param_values["depth"])
@@ -108,6 +110,8 @@ class RecorderNode(FishNode):
                                         throttle_duration_sec=1.0)
                 return
             c = counts[i] = counts[i] + 1
+            if c >= self._next_progress and min(counts) >= self._next_progress:
+                self._publish_progress()
             if recv - self._last_flush_ns >= self._flush_ns:  # also when timers starve
                 self._flush()
             if c == n:
@@ -138,6 +142,12 @@ class RecorderNode(FishNode):
             old = self._pose_order.popleft()
             if self._pose_recv.pop(old, None) is not None:
                 self.states_without_fin += 1
+
+    def _publish_progress(self) -> None:
+        """Stamp of the last step recorded on every topic (RECORD_PROGRESS, flow control)."""
+        m = min(self.counts)  # steps 0 .. m-1 are on every topic (each arrives in order)
+        self._progress_pub.publish(self._progress_codec.pack(self.grid.ns(m - 1)))
+        self._next_progress = (m // RECORD_PROGRESS_EVERY + 1) * RECORD_PROGRESS_EVERY
 
     def _flush(self) -> None:
         """Flush the bag; from the timer and from the message callback, whichever comes

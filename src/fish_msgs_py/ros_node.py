@@ -397,6 +397,14 @@ class FishNode(Node):
             self._gate_pubs.append((pub, n, spec))
         return Output(pub, spec)
 
+    def add_time_output(self, spec: TopicSpec) -> tuple[Publisher, ClockCodec]:
+        """A publisher of a ``rosgraph_msgs/Clock``-typed topic (no start gate)."""
+        pub = self.create_publisher(
+            MSG_TYPES[spec.msg_type], relative_name(spec),
+            qos_profile(spec.qos, spec.qos.writer_depth),
+        )
+        return pub, ClockCodec()
+
     def add_clock_output(self) -> tuple[Publisher, ClockCodec]:
         """The /clock publisher (nobody waits for it: nodes join on stamps, not on /clock)."""
         from fish_msgs_py.topics import CLOCK
@@ -603,7 +611,8 @@ def run_node_main(
         code = 1
     finally:
         if node is not None:
-            flush_publishers(node)
+            if stop.signum == signal.SIGINT:  # an orderly stop (fish-run's); SIGTERM, also
+                flush_publishers(node)  # the parent-death signal, ends at once
             node.destroy_node()
         rclpy.try_shutdown()
     return code

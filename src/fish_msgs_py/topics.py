@@ -206,6 +206,25 @@ CLOCK = TopicSpec(
     units="s",
 )
 
+#: Flow control of a lockstep run with a recorder (not recorded itself): the recorder
+#: publishes the stamp of the last control step it has written on every topic, every
+#: ``RECORD_PROGRESS_EVERY`` steps, and the lockstep plant does not run more than
+#: ``RECORD_MAX_AHEAD`` steps ahead of it. Without it the recorder, off the control loop, fell
+#: more than the writers' 1000 samples behind on a loaded 2-core machine and the bag lost steps.
+RECORD_PROGRESS = TopicSpec(
+    name="/fish/record/progress",
+    msg_type=CLOCK_MSG,
+    frame_id="",
+    qos=DEFAULT_QOS,
+    content="clock = stamp of the last control step recorded on every topic (no header)",
+    units="s",
+)
+#: Steps between two progress messages of the recorder.
+RECORD_PROGRESS_EVERY = 20
+#: Steps the lockstep plant may run ahead of the recorder's progress: half the writers' history
+#: (DEFAULT_QOS.writer_depth), so no sample is overwritten before the recorder has it.
+RECORD_MAX_AHEAD = 500
+
 #: Every topic of the fish graph, in contract order (CLOCK excluded).
 ALL_TOPICS: tuple[TopicSpec, ...] = (
     POSE,
@@ -220,7 +239,9 @@ ALL_TOPICS: tuple[TopicSpec, ...] = (
     CURRENT_TRUE,
 )
 
-_BY_NAME: dict[str, TopicSpec] = {spec.name: spec for spec in (*ALL_TOPICS, CLOCK)}
+_BY_NAME: dict[str, TopicSpec] = {
+    spec.name: spec for spec in (*ALL_TOPICS, CLOCK, RECORD_PROGRESS)
+}
 
 
 def topic_by_name(name: str) -> TopicSpec:

@@ -27,12 +27,26 @@ from rclpy.clock import Clock as RclClock
 from rclpy.clock import ClockType
 
 from fish_msgs_py import graph
-from fish_msgs_py.cdr import PlanarCodec
+from fish_msgs_py.cdr import ClockCodec, PlanarCodec
 from fish_msgs_py.lockstep import StampJoin
 from fish_msgs_py.ros_node import FishNode, ParamSpec, run_node_main
-from fish_msgs_py.topics import CURRENT_TRUE, DIST_TRUE, FIN, POSE, TWIST
+from fish_msgs_py.topics import (
+    CURRENT_TRUE,
+    DIST_TRUE,
+    FIN,
+    POSE,
+    RECORD_MAX_AHEAD,
+    RECORD_PROGRESS,
+    TWIST,
+)
 
 _FIN, _DIST, _CUR = 0, 1, 2
+
+
+def may_step(k: int, recorded_k: int, gated: bool, max_ahead: int = RECORD_MAX_AHEAD) -> bool:
+    """May the lockstep plant publish state k, the recorder having every topic up to step
+    recorded_k? (Flow control, fish_msgs_py.topics.RECORD_PROGRESS.)"""
+    return not gated or k - recorded_k <= max_ahead
 
 
 class PlantNode(FishNode):
@@ -71,6 +85,13 @@ class PlantNode(FishNode):
         self._last_state_ns = -1
         self._stalled_since = 0.0
         self.add_input(FIN, self._on_fin)
+        # lockstep with a recorder: run at most RECORD_MAX_AHEAD steps ahead of what it wrote
+        self._gated = self.lockstep and self.expect_recorder
+        self._recorded_k = -1  # last step the recorder has on every topic
+        self._held = False  # a state is due but waits for the recorder
+        if self._gated:
+            self._progress_codec = ClockCodec()
+            self.add_input(RECORD_PROGRESS, self._on_progress, wait=False, defer=False)
         self.add_input(DIST_TRUE, self._on_dist, wait=self.lockstep)
         self.add_input(CURRENT_TRUE, self._on_current, wait=self.lockstep)
         mode = "lockstep" if self.lockstep else "real time"
@@ -153,10 +174,23 @@ class PlantNode(FishNode):
             self._fin, self._d, self._vf = fin, d, vf
             self.block.step(fin, d, vf, self.dt)  # 6. integrate [t_k, t_k+1]
             self.k += 1
-            if self.k < self.n_steps:
+            if self.k >= self.n_steps:
+                self._finish()
+            elif may_step(self.k, self._recorded_k, self._gated):
                 self._publish_state()
             else:
-                self._finish()
+                self._held = True
+
+    def _on_progress(self, raw: bytes) -> None:
+        try:
+            self._recorded_k = max(self._recorded_k,
+                                   self.grid.k(self._progress_codec.unpack(raw)))
+        except ValueError as exc:
+            self.report(f"{RECORD_PROGRESS.name} refused: {exc}")
+            return
+        if self._held and may_step(self.k, self._recorded_k, self._gated):
+            self._held = False
+            self._publish_state()
 
     def _check_stall(self) -> None:
         if self.finished:

@@ -225,3 +225,15 @@ def test_recorder_refuses_nan_and_records_raw(
     assert data.metadata.topic_counts[tp.FIN.name] == 1
     assert data[tp.FIN.name]["x"][0] == 2.0 and data[tp.FIN.name]["t"][0] == 0.01
     assert data[tp.WRENCH.name]["tz"][0] == -0.001
+
+
+def test_lockstep_plant_waits_for_the_recorder() -> None:
+    """Flow control (fish_msgs_py.topics.RECORD_PROGRESS): at most RECORD_MAX_AHEAD steps
+    ahead of the recorder in lockstep with a recorder, never gated otherwise."""
+    from fish_plant.plant_node import may_step
+
+    assert may_step(tp.RECORD_MAX_AHEAD - 1, -1, gated=True)
+    assert not may_step(tp.RECORD_MAX_AHEAD, -1, gated=True)
+    assert may_step(1000, 500, gated=True) and not may_step(1001, 500, gated=True)
+    assert may_step(10**6, -1, gated=False)
+    assert tp.RECORD_MAX_AHEAD + tp.RECORD_PROGRESS_EVERY < tp.DEFAULT_QOS.writer_depth
