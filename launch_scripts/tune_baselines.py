@@ -187,9 +187,11 @@ def _fmt(v: Any) -> str:
 
 def tune(
     kind: str, passes: int = 6, workers: int = 2, duration: float | None = None,
-    stream: Any = None,
+    stream: Any = None, from_defaults: bool = False,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Run the sweep for one kind; return (best gains, table rows)."""
+    """Run the sweep for one kind; return (best gains, table rows). ``from_defaults``
+    resumes a sweep: it starts from the kind's current defaults (the last sweep's result) and
+    skips the paper and time-scale stages."""
     stream = stream or sys.stdout
     rows: list[dict[str, Any]] = []
     pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
@@ -205,11 +207,17 @@ def tune(
 
     try:
         start = paper_start(kind)
+        if from_defaults:
+            defaults = dataclasses.asdict(default_gains(kind))
+            start = {k: defaults[k] for k in start}
         best = evaluate(kind, start, duration) if pool is None else _run_many(
             pool, kind, [start], duration)[0]
-        log("paper", "paper's gains (Section 4)", best, True)
+        log("defaults" if from_defaults else "paper",
+            "current defaults" if from_defaults else "paper's gains (Section 4)", best, True)
         best_gains = dict(start)
         scales = MPC_INPUT_SCALES if family(kind) == "mpc" else TIME_SCALES
+        if from_defaults:
+            scales = scales[:1]
         cands = [time_scaled(kind, start, s) for s in scales[1:]]
         for s, res in zip(scales[1:], _run_many(pool, kind, cands, duration)):
             kept = res["rms"] < best["rms"]
@@ -265,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=None,
                    help=f"tuning run length [s] (default {TUNING_DURATION:g})")
     p.add_argument("--out", default=None, help="write the tables as Markdown here")
+    p.add_argument("--from-defaults", action="store_true",
+                   help="resume: start from the current defaults, skip the paper/scale stages")
     args = p.parse_args(argv)
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     bad = [k for k in kinds if k not in BASELINES]
@@ -273,7 +283,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    results = {k: tune(k, args.passes, args.workers, args.duration) for k in kinds}
+    results = {k: tune(k, args.passes, args.workers, args.duration,
+                       from_defaults=args.from_defaults) for k in kinds}
     print(f"sweep wall time {time.perf_counter() - t0:.0f} s")
     if args.out:
         with open(args.out, "w") as fh:
