@@ -103,21 +103,21 @@ class MpcGains:
     q_x: float = 2.0  # 1/m^2, K0 (paper 2)
     q_y: float = 2.0  # 1/m^2, K0 (paper 2)
     q_psi: float = 0.6  # 1/rad^2, K0 (paper 2; sweep)
-    r_x: float = 0.001  # -, Kk on the surge-input increment (paper 10; sweep)
-    r_psi: float = 0.01  # -, Kk on the yaw-input increment (paper 10; sweep)
+    r_x: float = 0.01  # -, Kk on the surge-input increment (paper 10; sweep)
+    r_psi: float = 0.003  # -, Kk on the yaw-input increment (paper 10; sweep)
     rho: float = 10.0  # s^2/m^2, slack penalty of the softened envelope (paper 10)
     n_c: int = 30  # control horizon (paper 30)
     n_p: int = 60  # prediction horizon (paper 60)
     dt_pred: float = 0.2  # s, prediction step: 12 s horizon (sweep over 0.05 .. 0.5 s)
     solve_every: int = 1  # control steps per QP solve (1: every step at 100 Hz)
     crab_feedforward: bool = True  # linearise about the model's steady-turn crab (sweep)
-    q_int: float = 0.01  # 1/(m s)^2, weight on the integral of x_e, y_e (not in the paper)
+    q_int: float = 0.003  # 1/(m s)^2, weight on the integral of x_e, y_e (not in the paper)
     int_limit: float = 1.0  # m s, clamp of that integral (anti-windup; 50 mm held for 20 s)
     #: 1/s, bandwidth of the offset-free drift estimate (0: off). Offset-free MPC (Pannocchia &
     #: Rawlings 2003) augments the model with a constant disturbance estimated from what the
     #: model fails to predict; here the position kinematics, i.e. the kinematic current
     #: estimate (guidance.kinematic_current_step). Start: the paper's gamma 0.85 (Eq 35).
-    current_gamma: float = 1.7  # (sweep)
+    current_gamma: float = 3.4  # (sweep)
     v_c_max: float = 0.1  # m/s, bound of that estimate (Assumption 1; GuidanceGains.v_f_max)
 
     def __post_init__(self) -> None:
