@@ -215,11 +215,10 @@ def tune(
         log("defaults" if from_defaults else "paper",
             "current defaults" if from_defaults else "paper's gains (Section 4)", best, True)
         best_gains = dict(start)
-        scales = MPC_INPUT_SCALES if family(kind) == "mpc" else TIME_SCALES
-        if from_defaults:
-            scales = scales[:1]
-        cands = [time_scaled(kind, start, s) for s in scales[1:]]
-        for s, res in zip(scales[1:], _run_many(pool, kind, cands, duration)):
+        scales = () if from_defaults else (
+            MPC_INPUT_SCALES if family(kind) == "mpc" else TIME_SCALES)[1:]
+        cands = [time_scaled(kind, start, s) for s in scales]
+        for s, res in zip(scales, _run_many(pool, kind, cands, duration)):
             kept = res["rms"] < best["rms"]
             label = (f"Kk x {s:g}" if family(kind) == "mpc" else f"time scale lambda = {s:g}")
             if kept:

@@ -116,6 +116,12 @@ def water_velocity_world(psi: float, nu: np.ndarray) -> np.ndarray:
     return np.array([c * float(nu[0]) - s * float(nu[1]), s * float(nu[0]) + c * float(nu[1])])
 
 
+def clip_norm(v: np.ndarray, bound: float) -> np.ndarray:
+    """v projected onto the disc |v| <= bound (Assumption 1's bound on the current)."""
+    norm = float(np.hypot(v[0], v[1]))
+    return v * (bound / norm) if norm > bound else v
+
+
 def kinematic_current_step(
     v_f_hat: np.ndarray, p_now: np.ndarray, p_last: np.ndarray, water_now: np.ndarray,
     water_last: np.ndarray | None, dt: float, gamma: float,
@@ -233,9 +239,7 @@ class Guidance:
                 assert state.last_z1 is not None
                 z2 = (z1 - state.last_z1) / dt + g.c1 * z1
                 v_new = v_f_hat + dt * g.gamma * (z1 + g.c1 * z2)
-            norm = float(np.hypot(v_new[0], v_new[1]))
-            if norm > g.v_f_max:  # projection onto Assumption 1's bound
-                v_new = v_new * (g.v_f_max / norm)
+            v_new = clip_norm(v_new, g.v_f_max)  # projection onto Assumption 1's bound
         out = GuidanceOutput(
             psi_d=psi_d, u_d=u_d, r_d=r_d, x_e=x_e, y_e=y_e, psi_e=psi_e, u_r=u_r, r_r=r_r,
             z1=z1, v_f_hat=v_new,

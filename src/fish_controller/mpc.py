@@ -59,6 +59,7 @@ import scipy.sparse as sp
 
 from fish_controller.baselines import BaselineBlock, path_errors
 from fish_controller.guidance import (
+    clip_norm,
     kinematic_current_step,
     steady_turn_sway,
     water_velocity_world,
@@ -518,7 +519,7 @@ class MpcBlock(BaselineBlock):
 
     Between solves the plan's input for the elapsed time is applied (piecewise constant over
     the prediction steps). A failed solve (OSQP status other than solved / inaccurate /
-    max-iter, or NaN) falls back to the rest of the last plan and is counted in ``stats``.
+    max-iter, or NaN) falls back to the rest of the last plan and is counted in ``failures``.
     """
 
     def __init__(
@@ -536,8 +537,8 @@ class MpcBlock(BaselineBlock):
         self._p_last: np.ndarray | None = None
         self._water_last: np.ndarray | None = None
         self._k = 0
-        self.stats: dict[str, list[float]] = {"solve_time": [], "wall_time": [],
-                                              "iterations": [], "failures": []}
+        self.solves = 0  # QPs solved; their times go out as ControlStep.solve_time
+        self.failures = 0  # of those, failed (the rest of the last plan was applied)
 
     def law(
         self, t: float, eta: np.ndarray, nu: np.ndarray, d_hat: np.ndarray, ref: RefSample
@@ -559,10 +560,8 @@ class MpcBlock(BaselineBlock):
                 self._plan = np.tile(self._w_prev, (g.n_c, 1))
                 self._plan_t = t
             solve_time = time.perf_counter() - t0
-            self.stats["solve_time"].append(sol.solve_time)
-            self.stats["wall_time"].append(solve_time)
-            self.stats["iterations"].append(sol.iterations)
-            self.stats["failures"].append(0.0 if sol.ok else 1.0)
+            self.solves += 1
+            self.failures += 0 if sol.ok else 1
         self._k += 1
         if g.q_int > 0.0:  # integral of the measured position error, clamped (anti-windup)
             self._zeta = np.clip(self._zeta + self.dt * np.array([e.x_e, e.y_e]),
@@ -581,8 +580,5 @@ class MpcBlock(BaselineBlock):
         if g.current_gamma > 0.0 and self._p_last is not None:
             v = kinematic_current_step(self.v_c_hat, p_now, self._p_last, water_now,
                                        self._water_last, self.dt, g.current_gamma)
-            norm = float(np.hypot(v[0], v[1]))
-            if norm > g.v_c_max:
-                v = v * (g.v_c_max / norm)
-            self.v_c_hat = v
+            self.v_c_hat = clip_norm(v, g.v_c_max)
         self._p_last, self._water_last = p_now, water_now

@@ -387,30 +387,29 @@ class FishNode(Node):
     # --- endpoints --------------------------------------------------------------------------
     def add_output(self, spec: TopicSpec, *, wait: bool = True) -> Output:
         """A raw publisher of ``spec``; with ``wait`` the start gate counts its readers."""
-        pub = self.create_publisher(
-            MSG_TYPES[spec.msg_type], relative_name(spec),
-            qos_profile(spec.qos, spec.qos.writer_depth)
-        )
+        pub = self._create_writer(spec)
         if wait:
             n = readers(spec, recorder=self.expect_recorder, disturbance=self.lockstep,
                         pose_controller=self.pose_controller)
             self._gate_pubs.append((pub, n, spec))
         return Output(pub, spec)
 
-    def add_time_output(self, spec: TopicSpec) -> tuple[Publisher, ClockCodec]:
-        """A publisher of a ``rosgraph_msgs/Clock``-typed topic (no start gate)."""
-        pub = self.create_publisher(
+    def _create_writer(self, spec: TopicSpec) -> Publisher:
+        """The publisher of ``spec``, with the contract's writer history (QosSpec.writer_depth)."""
+        return self.create_publisher(
             MSG_TYPES[spec.msg_type], relative_name(spec),
             qos_profile(spec.qos, spec.qos.writer_depth),
         )
-        return pub, ClockCodec()
+
+    def add_time_output(self, spec: TopicSpec) -> tuple[Publisher, ClockCodec]:
+        """A publisher of a ``rosgraph_msgs/Clock``-typed topic (no start gate)."""
+        return self._create_writer(spec), ClockCodec()
 
     def add_clock_output(self) -> tuple[Publisher, ClockCodec]:
         """The /clock publisher (nobody waits for it: nodes join on stamps, not on /clock)."""
         from fish_msgs_py.topics import CLOCK
 
-        pub = self.create_publisher(Clock, CLOCK.name, qos_profile(CLOCK.qos))
-        return pub, ClockCodec()
+        return self.add_time_output(CLOCK)
 
     def add_input(
         self, spec: TopicSpec, callback: Callable[[bytes], None], *, wait: bool = True,
