@@ -148,3 +148,25 @@ def test_baseline_law_through_the_graph_equals_core(tmp_path: Path) -> None:
         for name, col in cols.items():
             np.testing.assert_allclose(g[topic][name], col, rtol=0.0, atol=1e-9,
                                        err_msg=f"{topic}.{name}")
+
+
+def test_compare_through_the_inprocess_engine_equals_core(tmp_path: Path, domain_id: int) -> None:
+    """``fish-compare --engine inprocess`` runs each job through the node graph; in lockstep
+    its table equals the core engine's (the same code paths, DDS in between)."""
+    import csv
+
+    from launch_scripts import compare
+
+    tables = {}
+    for engine in ("inprocess", "core"):
+        out = tmp_path / engine
+        assert compare.main(["--engine", engine, "--controllers", "dob_asmc,dob_mpc",
+                             "--scenarios", "sine", "--duration", "7", "--no-ablations",
+                             "--no-figures", "--out", str(out)]) == 0
+        with open(out / "results.csv") as fh:
+            tables[engine] = {r["controller"]: r for r in csv.DictReader(fh)}
+    for kind in ("dob_asmc", "dob_mpc"):
+        graph, core = tables["inprocess"][kind], tables["core"][kind]
+        assert float(graph["rms_mm"]) > 0.0
+        for key in ("rms_mm", "max_mm", "freq_sat_pct", "bias_sat_pct"):
+            assert float(graph[key]) == pytest.approx(float(core[key]), rel=1e-9), (kind, key)
