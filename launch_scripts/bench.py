@@ -8,7 +8,7 @@
    the startup is printed separately).
 2. ``--realtime`` with the processes engine for ``--realtime-duration`` s: state-to-fin-command
    latency p50 / p99 / max and missed control deadlines (a command not received within one
-   control period of its state), measured in the recorder (launch_scripts.recorder_node).
+   control period of its state), measured in the recorder (fish_nodes.recorder_node).
 
 Each run is a separate ``fish-run`` process with its own ROS_DOMAIN_ID. Run it on an otherwise
 idle machine: the load average is printed first, since other processes share the two cores.

@@ -6,7 +6,7 @@
 - Isolation: the run's DDS graph gets its own ROS_DOMAIN_ID (a free one in 1..101 unless
   ``--domain-id``) and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
 - Start: every node holds its state subscriptions back until its other endpoints are matched;
-  the plant publishes step 0 only once all of those are there (fish_msgs_py.ros_node.FishNode),
+  the plant publishes step 0 only once all of those are there (fish_nodes.base.FishNode),
   so the first step starts on a fully matched graph.
 - End: when the recorder holds every message of the run (lockstep) or the last state plus a
   grace period (real time), every child gets SIGINT, then SIGKILL after ``stop_timeout``.
@@ -31,15 +31,19 @@ import subprocess
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from fish_msgs_py import graph
-from fish_msgs_py.bag import read_bag
-from fish_plant.errors import FishConfigError
-from launch_scripts.graph_config import GraphParams
-from launch_scripts.metrics import compute_metrics
+from fish_msgs_py.errors import FishConfigError
+from fish_system.bag import read_bag
+from fish_system.graph_config import GraphParams
+from fish_system.metrics import compute_metrics
+from fish_system.scenario import Scenario, load_scenario
 
 EXIT_NODE_FAILED = 1
 EXIT_SIGNAL_BASE = 128
@@ -263,7 +267,7 @@ class _Run:
         import rclpy
         from rclpy.signals import SignalHandlerOptions
 
-        from fish_msgs_py.ros_node import ShutdownRequest, make_executor
+        from fish_nodes.base import ShutdownRequest, make_executor
 
         self.domain_id = (
             self.opt.domain_id if self.opt.domain_id is not None else pick_domain_id()
@@ -296,7 +300,7 @@ class _Run:
         rclpy.init(args=init_args, context=self.context, domain_id=self.domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.executor = make_executor(self.context)
-        from launch_scripts.recorder_node import RecorderNode
+        from fish_nodes.recorder_node import RecorderNode
 
         self.recorder = self._make_node(RecorderNode, {**values, "out": str(self.out)})
         if self.opt.engine == "inprocess":
@@ -304,7 +308,7 @@ class _Run:
                 if spec is graph.PLANT and self.opt.plant_cmd:
                     continue
                 self.nodes.append(self._make_node(_node_class(spec), values))
-        from fish_msgs_py.ros_node import freeze_heap
+        from fish_nodes.base import freeze_heap
 
         freeze_heap()
 
@@ -506,23 +510,23 @@ class _Run:
 
 def _node_class(spec: graph.NodeSpec) -> type:
     if spec is graph.PLANT:
-        from fish_plant.plant_node import PlantNode
+        from fish_nodes.plant_node import PlantNode
 
         return PlantNode
     if spec is graph.DISTURBANCE:
-        from fish_plant.disturbance_node import DisturbanceNode
+        from fish_nodes.disturbance_node import DisturbanceNode
 
         return DisturbanceNode
     if spec is graph.OBSERVER:
-        from fish_observer.observer_node import ObserverNode
+        from fish_nodes.observer_node import ObserverNode
 
         return ObserverNode
     if spec is graph.GUIDANCE:
-        from fish_controller.guidance_node import GuidanceNode
+        from fish_nodes.guidance_node import GuidanceNode
 
         return GuidanceNode
     if spec is graph.CONTROLLER:
-        from fish_controller.controller_node import ControllerNode
+        from fish_nodes.controller_node import ControllerNode
 
         return ControllerNode
     raise ValueError(f"no node class for {spec.name}")
@@ -602,3 +606,19 @@ def run_graph(params: GraphParams, out: Path, options: GraphOptions | None = Non
         )
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics
+
+
+def scenario_runner(engine: str) -> Callable[[Scenario, Path], dict[str, Any]]:
+    """A ``fish_system.comparison.Runner`` through the graph engine ``engine`` (lockstep).
+
+    The scenario is written next to the bag (``<out>.yaml``) and the graph started from it.
+    """
+
+    def run(scenario: Scenario, out: Path) -> dict[str, Any]:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        path = out.parent / f"{out.name}.yaml"
+        path.write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False))
+        params = GraphParams.of(load_scenario(path), str(path))
+        return run_graph(params, out, GraphOptions(engine=engine, progress=False))
+
+    return run

@@ -14,28 +14,16 @@ the summary covers that part).
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import signal
 import sys
 from pathlib import Path
 
-from fish_plant.errors import FishConfigError, InfeasibleTrajectoryError, NonFiniteError
-from launch_scripts.metrics import format_summary
-from launch_scripts.scenario import load_scenario, scenario_path
+from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError, NonFiniteError
+from fish_system.bag import default_out_dir
+from fish_system.metrics import format_summary
+from fish_system.scenario import load_scenario, scenario_path
 
 ENGINES = ("processes", "inprocess", "core")
-
-
-def default_out_dir(scenario_name: str, root: Path | None = None) -> Path:
-    """bags/<date-time>_<scenario>/ (never an existing directory)."""
-    root = root or Path("bags")
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    out = root / f"{stamp}_{scenario_name}"
-    k = 1
-    while out.exists():
-        out = root / f"{stamp}_{scenario_name}_{k}"
-        k += 1
-    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -105,12 +93,12 @@ def main(argv: list[str] | None = None) -> int:
               f"engine {args.engine}{', real time' if args.realtime else ''}, "
               f"{scenario.duration:g} s -> {out}", file=sys.stderr)
         if args.engine == "core":
-            from launch_scripts.core_runner import run_core
+            from fish_system.core_runner import run_core
 
             metrics = run_core(scenario, out, progress=not args.quiet)
         else:
-            from launch_scripts.closed_loop import build_system
-            from launch_scripts.graph_config import GraphParams
+            from fish_system.closed_loop import build_system
+            from fish_system.graph_config import GraphParams
             from launch_scripts.graph_runner import GraphOptions, GraphRunError, run_graph
 
             build_system(scenario)  # refuse a bad scenario here, not in five nodes

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from fish_controller.fin_inverse import FinCommand, FinInverse, FinInverseResult
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
-from fish_plant.errors import FishConfigError, NonFiniteError
 
 
 @dataclass(frozen=True)

@@ -52,12 +52,12 @@ from typing import Any
 import numpy as np
 
 from fish_controller.blocks import CONTROLLER_FACTORIES, ControlStep
-from fish_controller.filters import TailBeatFilter
 from fish_controller.fin_inverse import FinCommand, FinInverse, FinInverseResult
 from fish_controller.guidance import steady_turn_sway
 from fish_controller.trajectories import RefSample, Trajectory
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
-from fish_plant.errors import FishConfigError, NonFiniteError
+from fish_plant.filters import TailBeatFilter
 from fish_plant.params import FishParams
 
 #: Baseline kinds this module registers in ``CONTROLLER_FACTORIES``.

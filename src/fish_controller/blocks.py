@@ -1,6 +1,6 @@
 """Cores of the guidance node and of the controller node, one ``step`` per control step.
 
-The node graph and the in-process loop (launch_scripts/closed_loop.py) wrap these same
+The node graph and the in-process loop (src/fish_system/closed_loop.py) wrap these same
 objects, so a lockstep graph run reproduces a core run exactly.
 """
 
@@ -11,11 +11,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from fish_controller.asmc import InverseSlidingModeController, SmcGains
-from fish_controller.filters import TailBeatFilter
 from fish_controller.fin_inverse import FinCommand, FinInverse, FinInverseResult
 from fish_controller.guidance import Guidance, GuidanceGains, GuidanceOutput
 from fish_controller.trajectories import RefSample, Trajectory
 from fish_plant.agent_model import AgentModel
+from fish_plant.filters import TailBeatFilter
 from fish_plant.params import FishParams
 
 

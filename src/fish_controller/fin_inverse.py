@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import j1
 
-from fish_plant.errors import NonFiniteError
+from fish_msgs_py.errors import NonFiniteError
 from fish_plant.fin import mean_fin_wrench
 from fish_plant.params import FishParams
 

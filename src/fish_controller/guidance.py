@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fish_controller.trajectories import RefSample
-from fish_plant.errors import FishConfigError, NonFiniteError
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.params import FishParams
 
 

@@ -65,9 +65,9 @@ from fish_controller.guidance import (
     water_velocity_world,
 )
 from fish_controller.trajectories import RefSample, Trajectory
+from fish_msgs_py.errors import FishConfigError
 from fish_plant.agent_model import AgentModel
 from fish_plant.envelope import fish_envelope
-from fish_plant.errors import FishConfigError
 from fish_plant.params import FishParams
 
 NX = 6  # state size of the model: x_e, y_e, psi_e, u, v, r

@@ -38,6 +38,8 @@ import bisect
 import csv
 import math
 import numbers
+import tempfile
+import timeit
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -49,7 +51,7 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 
-from fish_plant.errors import FishConfigError, InfeasibleTrajectoryError
+from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
 
 FloatArray = NDArray[np.float64]
 #: (p, dp, ddp, dddp), each of shape (n, 2), as returned by :meth:`Trajectory.sample_array`.
@@ -774,8 +776,6 @@ def check_feasible(
 
 
 if __name__ == "__main__":  # micro-benchmark: python -m fish_controller.trajectories
-    import tempfile
-    import timeit
 
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "traj.csv"

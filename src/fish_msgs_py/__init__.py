@@ -2,15 +2,14 @@
 
 - :mod:`fish_msgs_py.topics`: topic names, message types, frames, QoS, content and units.
 - :mod:`fish_msgs_py.convert`: yaw <-> quaternion, seconds <-> stamps, finiteness checks.
-- :mod:`fish_msgs_py.bag`: rosbag2/MCAP recording and reading of those topics, without ROS.
+- :mod:`fish_msgs_py.graph`: which node publishes and subscribes which topic.
+- :mod:`fish_msgs_py.cdr`: the raw CDR codecs of those messages.
+- :mod:`fish_msgs_py.errors`: the errors every layer raises.
 
-No module here imports rclpy except those named ``*_node.py``. The bag names are loaded on
-first use, so a node importing the contract does not pay for importing rosbags.
+The bottom layer (docs/architecture.md): it imports no other project package and no rclpy.
 """
 
 from __future__ import annotations
-
-from typing import TYPE_CHECKING, Any
 
 from fish_msgs_py import blas_threads  # noqa: F401  (one BLAS thread, before numpy loads)
 from fish_msgs_py.convert import (
@@ -41,22 +40,6 @@ from fish_msgs_py.topics import (
     topic_by_name,
 )
 
-if TYPE_CHECKING:
-    from fish_msgs_py.bag import BagData, BagMetadata, BagRecorder, read_bag, recover_bag
-
-_LAZY_BAG_NAMES = ("BagData", "BagMetadata", "BagRecorder", "read_bag", "recover_bag")
-
-
-def __getattr__(name: str) -> Any:
-    """Import :mod:`fish_msgs_py.bag` (rosbags, numpy) only when one of its names is used."""
-    if name in _LAZY_BAG_NAMES:
-        from fish_msgs_py import bag
-
-        return getattr(bag, name)
-    msg = f"module 'fish_msgs_py' has no attribute {name!r}"
-    raise AttributeError(msg)
-
-
 __all__ = [
     "ALL_TOPICS",
     "BASE_LINK",
@@ -73,15 +56,10 @@ __all__ = [
     "TWIST",
     "WORLD",
     "WRENCH",
-    "BagData",
-    "BagMetadata",
-    "BagRecorder",
     "QosSpec",
     "TopicSpec",
     "check_finite",
     "quaternion_to_yaw",
-    "read_bag",
-    "recover_bag",
     "seconds_from_stamp",
     "stamp_from_seconds",
     "topic_by_name",

@@ -15,7 +15,7 @@ Layout (OMG XCDR1, what Fast DDS sends for these plain types; XCDR2 is read too)
     .  float64 fields in declaration order
 
 Every codec works in the planar quantities of the contract (``fish_msgs_py.topics``): three
-numbers per message, the same columns as :data:`fish_msgs_py.bag.COLUMNS`:
+numbers per message, the same columns as :data:`fish_system.bag.COLUMNS`:
 
 - PoseStamped: x, y [m], yaw psi [rad] (a quaternion about z on the wire);
 - TwistStamped: vx, vy [m/s], wz [rad/s] (linear.z, angular.x, angular.y are 0);

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-from fish_plant.errors import NonFiniteError
+from fish_msgs_py.errors import NonFiniteError
 
 #: Nanoseconds per second.
 NS_PER_S = 1_000_000_000

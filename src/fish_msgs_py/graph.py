@@ -58,28 +58,28 @@ class NodeSpec:
 
 
 PLANT = NodeSpec(
-    "plant", "fish-plant", "fish_plant.plant_node",
+    "plant", "fish-plant", "fish_nodes.plant_node",
     publishes=(POSE, TWIST, CLOCK), subscribes=(FIN, DIST_TRUE, CURRENT_TRUE),
 )
 DISTURBANCE = NodeSpec(
-    "disturbance", "fish-disturbance", "fish_plant.disturbance_node",
+    "disturbance", "fish-disturbance", "fish_nodes.disturbance_node",
     publishes=(DIST_TRUE, CURRENT_TRUE), subscribes=(POSE,), simulation_only=True,
 )
 OBSERVER = NodeSpec(
-    "observer", "fish-observer", "fish_observer.observer_node",
+    "observer", "fish-observer", "fish_nodes.observer_node",
     publishes=(DIST_HAT,), subscribes=(TWIST, FIN),
 )
 GUIDANCE = NodeSpec(
-    "guidance", "fish-guidance", "fish_controller.guidance_node",
+    "guidance", "fish-guidance", "fish_nodes.guidance_node",
     publishes=(REF_POSE, REF_TWIST, CURRENT_HAT), subscribes=(POSE, TWIST, FIN),
 )
 CONTROLLER = NodeSpec(
-    "controller", "fish-controller", "fish_controller.controller_node",
+    "controller", "fish-controller", "fish_nodes.controller_node",
     publishes=(WRENCH, FIN), subscribes=(TWIST, REF_TWIST, DIST_HAT),
     pose_inputs=(POSE, REF_POSE),
 )
 RECORDER = NodeSpec(
-    "recorder", "fish-record", "launch_scripts.recorder_node",
+    "recorder", "fish-record", "fish_nodes.recorder_node",
     publishes=(), subscribes=ALL_TOPICS,
 )
 

@@ -10,9 +10,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from fish_controller.filters import TailBeatFilter
 from fish_observer.ndo import DisturbanceObserver
 from fish_plant.agent_model import AgentModel
+from fish_plant.filters import TailBeatFilter
 from fish_plant.fin import mean_fin_wrench
 from fish_plant.params import FishParams
 

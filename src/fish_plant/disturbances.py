@@ -30,7 +30,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from fish_plant.errors import FishConfigError, NonFiniteError
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 
 SeedLike = int | np.random.SeedSequence
 

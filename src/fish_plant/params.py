@@ -12,7 +12,9 @@ derivation is stated next to it.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -21,7 +23,7 @@ from typing import Any
 import yaml
 from scipy.special import j1
 
-from fish_plant.errors import FishConfigError
+from fish_msgs_py.errors import FishConfigError
 
 #: Default parameter file shipped with the package.
 DEFAULT_PARAMS_FILE = "fish_params.yaml"
@@ -206,8 +208,6 @@ def parameter_table(params: FishParams | None = None) -> str:
     The unit and source are read from the field comments of this file, so the table cannot
     drift from the code.
     """
-    import inspect
-    import re
 
     params = params or load_fish_params()
     src = inspect.getsource(FishParams)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fish_plant.errors import FishConfigError, NonFiniteError
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.params import FishParams
 
 TWO_PI = 2.0 * math.pi

@@ -16,9 +16,9 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from fish_msgs_py import topics as tp
-from fish_msgs_py.bag import read_bag
-from launch_scripts.core_runner import run_core
-from launch_scripts.scenario import load_scenario
+from fish_system.bag import read_bag
+from fish_system.core_runner import run_core
+from fish_system.scenario import load_scenario
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -124,7 +124,7 @@ def test_killed_recorder_loses_at_most_the_last_flush(
 ) -> None:
     """SIGKILL of fish-run (the recorder's process): the nodes follow (SIGTERM from the
     kernel), and recover_bag gets back everything up to the last 0.1 s flush."""
-    from fish_msgs_py.bag import recover_bag
+    from fish_system.bag import recover_bag
 
     out = tmp_path / "bag"
     proc = _start(out, fish_env, domain_id)
@@ -172,7 +172,7 @@ def test_a_dying_node_is_named_and_fails_the_run(
 
 def test_node_process_refuses_out_of_range_parameter(fish_env: dict) -> None:
     r = subprocess.run(
-        [sys.executable, "-m", "fish_plant.plant_node", "--ros-args", "-p",
+        [sys.executable, "-m", "fish_nodes.plant_node", "--ros-args", "-p",
          "control_rate:=5000.0"],
         env=fish_env, capture_output=True, text=True, timeout=60,
     )

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from fish_msgs_py import topics as tp
-from fish_msgs_py.bag import read_bag
+from fish_system.bag import read_bag
 
 
 # --- the test plant (runs in its own process) ----------------------------------------------------
@@ -30,10 +30,10 @@ def plant_main() -> None:
     from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
 
-    from fish_msgs_py.ros_node import qos_profile, to_pose_stamped, to_twist_stamped
+    from fish_nodes.base import qos_profile, to_pose_stamped, to_twist_stamped
     from fish_plant.agent_model import AgentModel
-    from launch_scripts.closed_loop import initial_pose
-    from launch_scripts.graph_config import GraphParams
+    from fish_system.closed_loop import initial_pose
+    from fish_system.graph_config import GraphParams
 
     class AveragedFishPlant(Node):
         def __init__(self) -> None:

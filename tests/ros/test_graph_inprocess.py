@@ -15,11 +15,11 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from fish_msgs_py import topics as tp
-from fish_msgs_py.bag import read_bag
-from launch_scripts.core_runner import run_core
-from launch_scripts.graph_config import GraphParams
+from fish_system.bag import read_bag
+from fish_system.core_runner import run_core
+from fish_system.graph_config import GraphParams
+from fish_system.scenario import load_scenario
 from launch_scripts.graph_runner import GraphOptions, pick_domain_id, run_graph
-from launch_scripts.scenario import load_scenario
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -14,11 +14,10 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
-from fish_controller.controller_node import ControllerNode
-from fish_controller.guidance_node import GuidanceNode
 from fish_msgs_py import topics as tp
 from fish_msgs_py.cdr import PlanarCodec
-from fish_msgs_py.ros_node import (
+from fish_msgs_py.errors import FishConfigError
+from fish_nodes.base import (
     COMMON_PARAMS,
     MSG_TYPES,
     from_msg,
@@ -26,11 +25,12 @@ from fish_msgs_py.ros_node import (
     qos_profile,
     to_msg,
 )
-from fish_observer.observer_node import ObserverNode
-from fish_plant.disturbance_node import DisturbanceNode
-from fish_plant.errors import FishConfigError
-from fish_plant.plant_node import PlantNode
-from launch_scripts.recorder_node import RecorderNode
+from fish_nodes.controller_node import ControllerNode
+from fish_nodes.disturbance_node import DisturbanceNode
+from fish_nodes.guidance_node import GuidanceNode
+from fish_nodes.observer_node import ObserverNode
+from fish_nodes.plant_node import PlantNode
+from fish_nodes.recorder_node import RecorderNode
 
 pytestmark = pytest.mark.ros
 
@@ -195,7 +195,7 @@ def test_controller_holds_the_last_valid_command_on_nan(ros_context: rclpy.Conte
 def test_recorder_refuses_nan_and_records_raw(
     ros_context: rclpy.Context, tmp_path: object
 ) -> None:
-    from fish_msgs_py.bag import read_bag
+    from fish_system.bag import read_bag
 
     out = tmp_path / "bag"  # type: ignore[operator]
     rec = RecorderNode(context=ros_context, parameter_overrides=[
@@ -230,7 +230,7 @@ def test_recorder_refuses_nan_and_records_raw(
 def test_lockstep_plant_waits_for_the_recorder() -> None:
     """Flow control (fish_msgs_py.topics.RECORD_PROGRESS): at most RECORD_MAX_AHEAD steps
     ahead of the recorder in lockstep with a recorder, never gated otherwise."""
-    from fish_plant.plant_node import may_step
+    from fish_nodes.plant_node import may_step
 
     assert may_step(tp.RECORD_MAX_AHEAD - 1, -1, gated=True)
     assert not may_step(tp.RECORD_MAX_AHEAD, -1, gated=True)

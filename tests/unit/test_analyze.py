@@ -1,4 +1,4 @@
-"""fish-analyze (launch_scripts.analyze) on synthetic bags with known errors, through tmp_path."""
+"""fish-analyze (fish_system.analysis) on synthetic bags with known errors, through tmp_path."""
 
 from __future__ import annotations
 
@@ -13,8 +13,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from fish_msgs_py import topics as tp
-from fish_msgs_py.bag import BagRecorder, read_bag
-from launch_scripts.analyze import FIGURES, analyze_bag, main, plot_trajectories
+from fish_system.analysis import FIGURES, analyze_bag, plot_trajectories
+from fish_system.bag import BagRecorder, read_bag
+from launch_scripts.analyze import main
 
 pytestmark = pytest.mark.unit
 
@@ -321,8 +322,8 @@ def test_module_entry_point_exits_2(tmp_path: Path) -> None:
 def test_late_window_rms(tmp_path: Path) -> None:
     """The late-window RMS (t >= LATE_FROM) is the offset on a long enough bag, None on a
     short one."""
-    from fish_msgs_py.bag import read_bag
-    from launch_scripts.metrics import LATE_FROM, compute_metrics
+    from fish_system.bag import read_bag
+    from fish_system.metrics import LATE_FROM, compute_metrics
 
     n = int(round((LATE_FROM + 2.0) / DT))
     topics = (tp.POSE, tp.REF_POSE)

@@ -11,8 +11,8 @@ from numpy.testing import assert_allclose
 
 from fish_controller.asmc import InverseSlidingModeController, SmcGains, sat
 from fish_controller.fin_inverse import FinCommand, FinInverse
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
-from fish_plant.errors import FishConfigError, NonFiniteError
 from fish_plant.fin import mean_fin_wrench
 from fish_plant.params import load_fish_params
 

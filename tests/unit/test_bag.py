@@ -1,4 +1,4 @@
-"""rosbag2/MCAP recording and reading of the fish topics (fish_msgs_py.bag), through tmp_path."""
+"""rosbag2/MCAP recording and reading of the fish topics (fish_system.bag), through tmp_path."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from fish_msgs_py import topics as tp
-from fish_msgs_py.bag import COLUMNS, BagRecorder, read_bag, recover_bag, typestore
 from fish_msgs_py.convert import yaw_to_quaternion
-from fish_plant.errors import NonFiniteError
+from fish_msgs_py.errors import NonFiniteError
+from fish_system.bag import COLUMNS, BagRecorder, read_bag, recover_bag, typestore
 
 pytestmark = pytest.mark.unit
 

@@ -21,11 +21,11 @@ from fish_controller.baselines import (
 from fish_controller.blocks import CONTROLLER_FACTORIES, uses_observer
 from fish_controller.mpc import NU, NX, LtvMpc, MpcGains
 from fish_controller.trajectories import make_trajectory
+from fish_msgs_py.errors import FishConfigError
 from fish_plant.agent_model import AgentModel
-from fish_plant.errors import FishConfigError
 from fish_plant.params import load_fish_params
-from launch_scripts.closed_loop import CONTROLLERS, ClosedLoop, build_system
-from launch_scripts.scenario import load_scenario
+from fish_system.closed_loop import CONTROLLERS, ClosedLoop, build_system
+from fish_system.scenario import load_scenario
 
 pytestmark = pytest.mark.unit
 

@@ -8,7 +8,6 @@ import struct
 import pytest
 
 from fish_msgs_py import topics as tp
-from fish_msgs_py.bag import typestore
 from fish_msgs_py.cdr import (
     CdrError,
     ClockCodec,
@@ -18,6 +17,7 @@ from fish_msgs_py.cdr import (
     stamp_ns,
 )
 from fish_msgs_py.convert import yaw_to_quaternion
+from fish_system.bag import typestore
 
 pytestmark = pytest.mark.unit
 

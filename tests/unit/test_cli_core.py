@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from fish_msgs_py.bag import read_bag
+from fish_system.bag import read_bag
 
 pytestmark = pytest.mark.unit
 
-SINE = Path(__file__).resolve().parents[2] / "launch_scripts" / "scenarios" / "sine.yaml"
+SINE = Path(__file__).resolve().parents[2] / "src" / "fish_system" / "scenarios" / "sine.yaml"
 
 
 def fish_run(*args: str) -> subprocess.CompletedProcess[str]:

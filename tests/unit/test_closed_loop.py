@@ -14,10 +14,10 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from fish_msgs_py import topics as T
-from fish_msgs_py.bag import read_bag
-from launch_scripts.core_runner import run_core
-from launch_scripts.metrics import compute_metrics
-from launch_scripts.scenario import load_scenario
+from fish_system.bag import read_bag
+from fish_system.core_runner import run_core
+from fish_system.metrics import compute_metrics
+from fish_system.scenario import load_scenario
 
 pytestmark = [pytest.mark.unit, pytest.mark.slow]
 

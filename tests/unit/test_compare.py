@@ -8,15 +8,16 @@ from pathlib import Path
 
 import pytest
 
-from launch_scripts import compare as C
-from launch_scripts.scenario import load_scenario
+from fish_system import comparison as C
+from fish_system.scenario import load_scenario
+from launch_scripts import compare as compare_cli
 
 pytestmark = pytest.mark.unit
 
 
 def test_two_controllers_one_short_scenario(tmp_path: Path, capsys: pytest.CaptureFixture):
     out = tmp_path / "cmp"
-    rc = C.main(["--controllers", "pid,dob_asmc", "--scenarios", "tuning", "--duration", "6",
+    rc = compare_cli.main(["--controllers", "pid,dob_asmc", "--scenarios", "tuning", "--duration", "6",
                  "--no-ablations", "--out", str(out)])
     assert rc == 0
     with (out / "results.csv").open() as fh:
@@ -95,16 +96,16 @@ def test_ranking_and_paper_differences():
 
 
 def test_unknown_controller_and_bad_options(tmp_path: Path, capsys: pytest.CaptureFixture):
-    rc = C.main(["--controllers", "pid,lqr", "--scenarios", "tuning", "--out",
+    rc = compare_cli.main(["--controllers", "pid,lqr", "--scenarios", "tuning", "--out",
                  str(tmp_path / "x")])
     assert rc == 2
     err = capsys.readouterr().err
     assert "unknown controller(s) ['lqr']" in err and "dob_mpc" in err
     assert not (tmp_path / "x").exists()
-    assert C.main(["--scenarios", "nosuch", "--out", str(tmp_path / "y")]) == 2
+    assert compare_cli.main(["--scenarios", "nosuch", "--out", str(tmp_path / "y")]) == 2
     assert "scenario 'nosuch' not found" in capsys.readouterr().err
     busy = tmp_path / "busy"
     busy.mkdir()
     (busy / "f").write_text("x")
-    assert C.main(["--controllers", "pid", "--scenarios", "tuning", "--out", str(busy)]) == 2
+    assert compare_cli.main(["--controllers", "pid", "--scenarios", "tuning", "--out", str(busy)]) == 2
     assert "not empty" in capsys.readouterr().err

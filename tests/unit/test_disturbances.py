@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.disturbances import (
     ConstantCurrent,
     DisturbanceInjector,
@@ -17,7 +18,6 @@ from fish_plant.disturbances import (
     WaveForce,
     allowed_types,
 )
-from fish_plant.errors import FishConfigError, NonFiniteError
 
 pytestmark = pytest.mark.unit
 

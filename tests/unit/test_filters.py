@@ -1,4 +1,4 @@
-"""Unit tests of fish_controller.filters.TailBeatFilter (moving average over one tail beat)."""
+"""Unit tests of fish_plant.filters.TailBeatFilter (moving average over one tail beat)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from fish_controller.filters import TailBeatFilter
-from fish_plant.errors import FishConfigError
+from fish_msgs_py.errors import FishConfigError
+from fish_plant.filters import TailBeatFilter
 
 pytestmark = pytest.mark.unit
 

@@ -20,8 +20,8 @@ from fish_msgs_py.convert import (
     stamp_from_seconds,
     yaw_to_quaternion,
 )
+from fish_msgs_py.errors import NonFiniteError
 from fish_msgs_py.topics import ALL_TOPICS, CLOCK, QosSpec, TopicSpec, topic_by_name
-from fish_plant.errors import NonFiniteError
 
 pytestmark = pytest.mark.unit
 
@@ -228,7 +228,7 @@ def test_check_finite_names_field_and_value(values: object, pattern: str) -> Non
 
 def test_convert_has_no_message_imports() -> None:
     names = _imported_roots(resources.files(fish_msgs_py).joinpath("convert.py").read_text())
-    assert names <= {"__future__", "math", "collections", "fish_plant"}, names
+    assert names <= {"__future__", "math", "collections", "fish_msgs_py"}, names
     assert convert.NS_PER_S == 10**9
 
 

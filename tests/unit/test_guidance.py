@@ -15,7 +15,7 @@ from fish_controller.guidance import (
     steady_turn_sway,
 )
 from fish_controller.trajectories import RefSample, make_trajectory
-from fish_plant.errors import FishConfigError, NonFiniteError
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.params import load_fish_params
 
 pytestmark = pytest.mark.unit

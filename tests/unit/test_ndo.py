@@ -9,10 +9,10 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import fsolve
 
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_observer.block import ObserverBlock
 from fish_observer.ndo import DisturbanceObserver
 from fish_plant.agent_model import AgentModel
-from fish_plant.errors import FishConfigError, NonFiniteError
 from fish_plant.fin import mean_fin_wrench
 from fish_plant.params import load_fish_params
 

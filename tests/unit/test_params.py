@@ -11,7 +11,7 @@ import yaml
 from numpy.testing import assert_allclose
 from scipy.special import j1
 
-from fish_plant.errors import FishConfigError
+from fish_msgs_py.errors import FishConfigError
 from fish_plant.fin import mean_fin_wrench
 from fish_plant.params import FishParams, fish_params_from_dict, load_fish_params
 

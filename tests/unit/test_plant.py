@@ -9,9 +9,9 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
 from fish_plant.envelope import fish_envelope
-from fish_plant.errors import FishConfigError, NonFiniteError
 from fish_plant.fin import fin_angle
 from fish_plant.params import load_fish_params
 from fish_plant.plant import ExactPlant, PlantState

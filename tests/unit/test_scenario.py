@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-import types
 from pathlib import Path
 from typing import Any
 
@@ -11,11 +9,11 @@ import numpy as np
 import pytest
 import yaml
 
+from fish_msgs_py.errors import FishConfigError
 from fish_plant.disturbances import DisturbanceInjector
-from fish_plant.errors import FishConfigError
 from fish_plant.params import FishParams
-from launch_scripts import scenario as scenario_mod
-from launch_scripts.scenario import (
+from fish_system import scenario as scenario_mod
+from fish_system.scenario import (
     CONTROLLERS,
     Scenario,
     list_scenarios,
@@ -362,11 +360,10 @@ def test_fish_params_default_and_file(tmp_path: Path) -> None:
     assert ratios["current_over_cruise_speed"] == pytest.approx(0.01 / 0.125)
 
 
-def test_build_trajectory_imports_lazily(tmp_path: Path, monkeypatch: Any) -> None:
+def test_build_trajectory_resolves_csv_paths(tmp_path: Path, monkeypatch: Any) -> None:
     seen: list[dict] = []
-    fake = types.ModuleType("fish_controller.trajectories")
-    fake.make_trajectory = lambda spec: seen.append(spec) or "trajectory"  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "fish_controller.trajectories", fake)
+    monkeypatch.setattr(scenario_mod, "make_trajectory",
+                        lambda spec: seen.append(spec) or "trajectory")
     s = load_scenario(write(tmp_path, minimal()))
     assert s.build_trajectory() == "trajectory"
     assert seen[-1] == minimal()["trajectory"]
@@ -376,11 +373,9 @@ def test_build_trajectory_imports_lazily(tmp_path: Path, monkeypatch: Any) -> No
     assert seen[-1]["path"] == str((tmp_path / "ref.csv").resolve())
 
 
-# --- shipped scenarios (written by the lead; skipped until they exist) -------------------------
 @pytest.mark.parametrize("name", ["sine", "spiral", "cloverleaf"])
 def test_shipped_scenarios_load(name: str) -> None:
-    if name not in list_scenarios():
-        pytest.skip(f"launch_scripts/scenarios/{name}.yaml not shipped yet")
+    assert name in list_scenarios()
     s = load_scenario(name)
     assert s.name == name
     s.build_injector()

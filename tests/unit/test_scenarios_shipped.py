@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from fish_plant.envelope import fish_envelope
-from launch_scripts.closed_loop import build_trajectory_checked
-from launch_scripts.scenario import list_scenarios, load_scenario
+from fish_system.closed_loop import build_trajectory_checked
+from fish_system.scenario import list_scenarios, load_scenario
 
 pytestmark = pytest.mark.unit
 

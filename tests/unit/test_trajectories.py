@@ -22,7 +22,7 @@ from fish_controller.trajectories import (
     check_feasible,
     make_trajectory,
 )
-from fish_plant.errors import FishConfigError, InfeasibleTrajectoryError
+from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
 
 pytestmark = pytest.mark.unit
 

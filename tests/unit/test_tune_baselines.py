@@ -1,4 +1,4 @@
-"""The tuning sweep's starting points and grids (launch_scripts.tune_baselines)."""
+"""The tuning sweep's starting points and grids (fish_system.tuning)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 from fish_controller.baselines import default_gains
-from launch_scripts import tune_baselines as tb
+from fish_system import tuning as tb
 
 pytestmark = pytest.mark.unit
 

@@ -3,7 +3,7 @@
 Subscribes the ten topics of ``fish_msgs_py.topics.ALL_TOPICS`` with ``raw=True`` and writes
 the CDR bytes as received (``BagRecorder.write_raw``; log time = header stamp). A timer
 flushes the bag every ``flush_period`` (0.1 s), so a recorder killed outright loses at most
-that much (``fish_msgs_py.bag.recover_bag`` rewrites what it left); SIGINT / SIGTERM close the
+that much (``fish_system.bag.recover_bag`` rewrites what it left); SIGINT / SIGTERM close the
 bag completely. The recording subscriptions keep ``depth`` samples (1000, not the contract's
 10): the recorder is off the control loop and may fall behind a fast lockstep run for a while.
 
@@ -31,10 +31,10 @@ from rclpy.clock import Clock as RclClock
 from rclpy.clock import ClockType
 
 from fish_msgs_py import graph
-from fish_msgs_py.bag import BagRecorder
-from fish_msgs_py.cdr import stamp_ns
-from fish_msgs_py.ros_node import FishNode, ParamSpec, run_node_main
+from fish_msgs_py.cdr import PlanarCodec, stamp_ns
 from fish_msgs_py.topics import ALL_TOPICS, FIN, POSE, RECORD_PROGRESS, RECORD_PROGRESS_EVERY
+from fish_nodes.base import FishNode, ParamSpec, run_node_main
+from fish_system.bag import BagRecorder, default_out_dir, typestore
 
 _POSE_I = ALL_TOPICS.index(POSE)
 _FIN_I = ALL_TOPICS.index(FIN)
@@ -57,8 +57,6 @@ class RecorderNode(FishNode):
         super().__init__(**kwargs)
         out = self.param_values["out"]
         if not out:
-            from launch_scripts.run import default_out_dir
-
             out = str(default_out_dir(self.scenario.name))
         self.out = Path(out)
         self.out.parent.mkdir(parents=True, exist_ok=True)
@@ -223,8 +221,6 @@ def _warm_up_typestore() -> None:
     rosbags builds the code for a type on first use (tens of ms); done inside the first
     callback it would delay the recorder's receive times of step 0 and so its latency figures.
     """
-    from fish_msgs_py.bag import typestore
-    from fish_msgs_py.cdr import PlanarCodec
 
     store = typestore()
     for spec in ALL_TOPICS:

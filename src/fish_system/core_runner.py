@@ -11,9 +11,9 @@ from typing import Any
 import numpy as np
 
 from fish_msgs_py import topics as T
-from fish_msgs_py.bag import BagRecorder, read_bag
-from launch_scripts.closed_loop import ClosedLoop, StepRecord
-from launch_scripts.metrics import compute_metrics
+from fish_system.bag import BagRecorder, read_bag
+from fish_system.closed_loop import ClosedLoop, StepRecord
+from fish_system.metrics import compute_metrics
 
 
 def write_step(bag: BagRecorder, r: StepRecord) -> None:

@@ -14,7 +14,7 @@ from collections import deque
 
 import numpy as np
 
-from fish_plant.errors import FishConfigError
+from fish_msgs_py.errors import FishConfigError
 
 
 class TailBeatFilter:

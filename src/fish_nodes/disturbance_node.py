@@ -15,8 +15,8 @@ from typing import Any
 from fish_msgs_py import graph
 from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.lockstep import YawUnwrap
-from fish_msgs_py.ros_node import FishNode, run_node_main
 from fish_msgs_py.topics import CURRENT_TRUE, DIST_TRUE, POSE
+from fish_nodes.base import FishNode, run_node_main
 
 
 class DisturbanceNode(FishNode):

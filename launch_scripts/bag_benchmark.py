@@ -1,4 +1,4 @@
-"""Micro-benchmark of :mod:`fish_msgs_py.bag`: ``python -m fish_msgs_py.bag_benchmark``.
+"""Micro-benchmark of :mod:`fish_system.bag`: ``python -m launch_scripts.bag_benchmark``.
 
 Writes a 30 s run at 100 Hz (3,000 control steps x 10 topics = 30,000 messages) with the typed
 writers (with and without a 0.1 s flush interval) and with ``write_raw``, then reads the typed
@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from fish_msgs_py import topics as tp
-from fish_msgs_py.bag import TWIST_STAMPED, BagRecorder, read_bag, typestore
+from fish_system.bag import TWIST_STAMPED, BagRecorder, read_bag, typestore
 
 
 def sample_cdr() -> bytes:

@@ -20,8 +20,8 @@ import numpy as np
 from fish_msgs_py import graph
 from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.lockstep import StampJoin, YawUnwrap
-from fish_msgs_py.ros_node import FishNode, run_node_main
 from fish_msgs_py.topics import CURRENT_HAT, FIN, POSE, REF_POSE, REF_TWIST, TWIST
+from fish_nodes.base import FishNode, run_node_main
 
 _POSE, _TWIST, _FIN = 0, 1, 2
 

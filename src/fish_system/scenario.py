@@ -1,6 +1,6 @@
 """Scenario files: one YAML file describes one closed-loop run.
 
-Shipped scenarios live in ``launch_scripts/scenarios/<name>.yaml``; ``load_scenario("sine")``
+Shipped scenarios live in ``src/fish_system/scenarios/<name>.yaml``; ``load_scenario("sine")``
 finds them by bare name, any other argument is a path. The schema (every key is validated, an
 unknown key anywhere is an error that names it, its place and the allowed keys)::
 
@@ -48,8 +48,9 @@ from typing import Any, NoReturn
 import numpy as np
 import yaml
 
+from fish_controller.trajectories import make_trajectory
+from fish_msgs_py.errors import FishConfigError
 from fish_plant.disturbances import DisturbanceInjector
-from fish_plant.errors import FishConfigError
 from fish_plant.params import FishParams, load_fish_params
 
 #: Directory of the shipped scenario files (looked up at call time, so tests may patch it).
@@ -271,8 +272,6 @@ class Scenario:
 
         A relative ``path`` in the trajectory spec is resolved against the scenario file.
         """
-        from fish_controller.trajectories import make_trajectory  # lazy: optional at import
-
         spec = copy.deepcopy(self.trajectory)
         if isinstance(spec.get("path"), str):
             spec["path"] = str(self.resolve(spec["path"]))
@@ -529,7 +528,7 @@ def _events(c: _Check, raw: Any, n_disturbances: int) -> list[dict[str, Any]]:
 
 
 def list_scenarios() -> list[str]:
-    """Names of the shipped scenarios (stems of ``launch_scripts/scenarios/*.yaml``)."""
+    """Names of the shipped scenarios (stems of ``src/fish_system/scenarios/*.yaml``)."""
     directory = SCENARIO_DIR
     if not directory.is_dir():
         return []

@@ -4,7 +4,7 @@ The node parameters ``scenario``, ``controller``, ``trajectory``, ``duration``, 
 ``control_rate`` (and the observer's ``observer_gain``) map onto :class:`GraphParams`;
 :meth:`GraphParams.resolve` applies them to the scenario file exactly as ``fish-run`` applies
 its options, and :func:`build_node_system` builds the blocks with
-``launch_scripts.closed_loop.build_system``, so every node holds the same ``FishParams``, the
+``fish_system.closed_loop.build_system``, so every node holds the same ``FishParams``, the
 same trajectory and the same block construction as ``--engine core``. No ROS imports.
 """
 
@@ -13,8 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from launch_scripts.closed_loop import System, build_system
-from launch_scripts.scenario import Scenario, load_scenario, scenario_from_dict
+from fish_controller.blocks import CONTROLLER_FACTORIES
+from fish_system.closed_loop import System, build_system
+from fish_system.scenario import Scenario, load_scenario, scenario_from_dict
 
 
 @dataclass(frozen=True)
@@ -82,8 +83,6 @@ def controller_uses_pose(kind: str) -> bool:
     joins /fish/state/pose and /fish/reference/pose only in that case, so the paper's graph
     carries no message it does not need.
     """
-    from fish_controller.blocks import CONTROLLER_FACTORIES
-
     return kind in CONTROLLER_FACTORIES
 
 

@@ -4,7 +4,7 @@ Publishes /fish/state/pose, /fish/state/twist and /clock; subscribes /fish/fin/c
 /fish/truth/disturbance and /fish/truth/current.
 
 - Lockstep (``lockstep:=true``, the default): the plant owns simulated time. Once every
-  endpoint of the graph is matched (start gate, see ``fish_msgs_py.ros_node.FishNode``) it
+  endpoint of the graph is matched (start gate, see ``fish_nodes.base.FishNode``) it
   publishes state 0 stamped t_0 = 0; it integrates [t_k, t_k+1] only when the fin command and
   the truth disturbance and current stamped t_k have all arrived (joined on stamps), then
   publishes state k+1 from that callback. After ``n_steps`` states it stops.
@@ -29,7 +29,6 @@ from rclpy.clock import ClockType
 from fish_msgs_py import graph
 from fish_msgs_py.cdr import ClockCodec, PlanarCodec
 from fish_msgs_py.lockstep import StampJoin
-from fish_msgs_py.ros_node import FishNode, ParamSpec, run_node_main
 from fish_msgs_py.topics import (
     CURRENT_TRUE,
     DIST_TRUE,
@@ -39,6 +38,7 @@ from fish_msgs_py.topics import (
     RECORD_PROGRESS,
     TWIST,
 )
+from fish_nodes.base import FishNode, ParamSpec, run_node_main
 
 _FIN, _DIST, _CUR = 0, 1, 2
 

@@ -33,10 +33,10 @@ from fish_controller.blocks import (
 )
 from fish_controller.guidance import GuidanceGains
 from fish_controller.trajectories import Trajectory, check_feasible
+from fish_msgs_py.errors import FishConfigError
 from fish_observer.block import ObserverBlock
 from fish_plant.blocks import InjectorBlock, PlantBlock
 from fish_plant.envelope import fish_envelope
-from fish_plant.errors import FishConfigError
 from fish_plant.params import FishParams
 
 #: Controllers this loop knows: the paper's law, its ablation and the baselines (registered in

@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import gc
 import math
 import signal
 import sys
@@ -43,6 +44,7 @@ from rclpy.exceptions import (
     ParameterException,
 )
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -59,11 +61,13 @@ from fish_msgs_py.convert import (
     stamp_from_seconds,
     yaw_to_quaternion,
 )
+from fish_msgs_py.errors import FishConfigError
 from fish_msgs_py.graph import NAMESPACE, STATE_TOPICS, NodeSpec, readers, relative_name
 from fish_msgs_py.lockstep import StepGrid
 from fish_msgs_py.topics import (
     BASE_LINK,
     CAUDAL_FIN,
+    CLOCK,
     CLOCK_MSG,
     POSE_STAMPED,
     TWIST_STAMPED,
@@ -73,7 +77,7 @@ from fish_msgs_py.topics import (
     QosSpec,
     TopicSpec,
 )
-from fish_plant.errors import FishConfigError
+from fish_system.graph_config import GraphParams, build_node_system, controller_uses_pose
 
 #: rclpy message class of each contract type name.
 MSG_TYPES: dict[str, type] = {
@@ -345,8 +349,6 @@ class FishNode(Node):
         super().__init__(node_name or self.SPEC.name, namespace=namespace, **kwargs)
         values = {s.name: declare(self, s) for s in (*COMMON_PARAMS, *self.EXTRA_PARAMS)}
         self.param_values = values
-        from launch_scripts.graph_config import GraphParams, controller_uses_pose  # no rclpy
-
         self.graph_params = GraphParams(
             scenario=values["scenario"], controller=values["controller"],
             trajectory=values["trajectory"], duration=values["duration"], seed=values["seed"],
@@ -377,10 +379,8 @@ class FishNode(Node):
     # --- blocks -----------------------------------------------------------------------------
     @property
     def system(self) -> Any:
-        """All blocks of the scenario (``launch_scripts.closed_loop.System``), built once."""
+        """All blocks of the scenario (``fish_system.closed_loop.System``), built once."""
         if self._system is None:
-            from launch_scripts.graph_config import build_node_system
-
             self._system = build_node_system(self.scenario)
         return self._system
 
@@ -407,8 +407,6 @@ class FishNode(Node):
 
     def add_clock_output(self) -> tuple[Publisher, ClockCodec]:
         """The /clock publisher (nobody waits for it: nodes join on stamps, not on /clock)."""
-        from fish_msgs_py.topics import CLOCK
-
         return self.add_time_output(CLOCK)
 
     def add_input(
@@ -561,8 +559,6 @@ def spin_until(executor: Any, context: Context, stop: Callable[[], bool]) -> Non
 
 def make_executor(context: Context | None = None) -> Any:
     """The EventsExecutor (the MultiThreadedExecutor of rclpy 7.1.6 must not be used)."""
-    from rclpy.experimental import EventsExecutor
-
     return EventsExecutor(context=context)
 
 
@@ -574,8 +570,6 @@ def freeze_heap() -> None:
     control deadline. After start-up nothing of that heap is garbage: freezing it leaves the
     collector only the young objects of the control loop (microseconds).
     """
-    import gc
-
     gc.collect()
     gc.freeze()
 
@@ -628,8 +622,6 @@ def flush_publishers(node: Node, timeout_s: float = FLUSH_TIMEOUT_S) -> bool:
     A publisher destroyed with samples not yet acknowledged drops them: a recorder that is
     behind would lose the last steps of the run. True if everything was acknowledged.
     """
-    from rclpy.duration import Duration
-
     deadline = time.monotonic() + timeout_s
     done = True
     for pub in list(node.publishers):

@@ -18,8 +18,8 @@ import numpy as np
 from fish_msgs_py import graph
 from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.lockstep import StampJoin
-from fish_msgs_py.ros_node import FishNode, ParamSpec, run_node_main
 from fish_msgs_py.topics import DIST_HAT, FIN, TWIST
+from fish_nodes.base import FishNode, ParamSpec, run_node_main
 
 _TWIST, _FIN = 0, 1
 

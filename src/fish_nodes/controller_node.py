@@ -23,8 +23,8 @@ import numpy as np
 from fish_msgs_py import graph
 from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.lockstep import StampJoin, YawUnwrap
-from fish_msgs_py.ros_node import FishNode, run_node_main
 from fish_msgs_py.topics import DIST_HAT, FIN, POSE, REF_POSE, REF_TWIST, TWIST, WRENCH
+from fish_nodes.base import FishNode, run_node_main
 
 _TWIST, _REF, _DHAT, _POSE, _REF_POSE = 0, 1, 2, 3, 4
 

@@ -16,11 +16,12 @@ Loss on SIGKILL: rosbags' MCAP writer keeps its current chunk in memory until it
 kill loses only what was written since the last flush; ``flush_interval_s`` does that
 automatically.
 
-Micro-benchmark of 30,000 writes: ``python -m fish_msgs_py.bag_benchmark``.
+Micro-benchmark of 30,000 writes: ``python -m launch_scripts.bag_benchmark``.
 """
 
 from __future__ import annotations
 
+import datetime as _dt
 import errno
 import math
 import time
@@ -46,6 +47,7 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from fish_msgs_py.convert import NS_PER_S, quaternion_to_yaw, yaw_to_quaternion
+from fish_msgs_py.errors import NonFiniteError
 from fish_msgs_py.topics import (
     ALL_TOPICS,
     CLOCK_MSG,
@@ -56,7 +58,6 @@ from fish_msgs_py.topics import (
     QosSpec,
     TopicSpec,
 )
-from fish_plant.errors import NonFiniteError
 
 __all__ = [
     "COLUMNS",
@@ -139,7 +140,7 @@ class BagRecorder:
     One connection per topic of ``topics`` is created up front, with the topic's type and
     offered QoS. Typed writers take the stamp ``t`` [s since run start]; the header carries
     ``t`` and the spec's ``frame_id``, the bag log time is ``round(t * 1e9)`` ns. Every value is
-    checked finite first (:class:`~fish_plant.errors.NonFiniteError` names the field).
+    checked finite first (:class:`~fish_msgs_py.errors.NonFiniteError` names the field).
 
     Use as a context manager; leaving the ``with`` block closes the bag also when an exception
     is propagating, so the bag of a failed run stays readable.
@@ -627,3 +628,15 @@ def recover_bag(src: str | Path, dst: str | Path) -> int:
     finally:
         writer.close()
     return count
+
+
+def default_out_dir(scenario_name: str, root: Path | None = None) -> Path:
+    """bags/<date-time>_<scenario>/ (never an existing directory)."""
+    root = root or Path("bags")
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = root / f"{stamp}_{scenario_name}"
+    k = 1
+    while out.exists():
+        out = root / f"{stamp}_{scenario_name}_{k}"
+        k += 1
+    return out
