@@ -17,10 +17,15 @@ from fish_system.metrics import format_summary
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fish-analyze", description=__doc__.splitlines()[0])
     p.add_argument("bag_dir", type=Path, metavar="BAG_DIR", help="rosbag2 bag directory")
-    p.add_argument("--out", type=Path, default=None,
-                   help="output directory (default BAG_DIR/analysis)")
-    p.add_argument("--params", type=Path, default=None,
-                   help="fish parameter YAML (default: the packaged fish_params.yaml)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="output directory (default BAG_DIR/analysis)"
+    )
+    p.add_argument(
+        "--params",
+        type=Path,
+        default=None,
+        help="fish parameter YAML (default: the packaged fish_params.yaml)",
+    )
     return p
 
 

@@ -30,12 +30,23 @@ TARGETS = {"processes": 5.0, "inprocess": 12.0}  # x real time
 LATENCY_P99_TARGET_MS = 5.0
 
 
-def _run(engine: str, out: Path, duration: float, realtime: bool = False,
-         extra: list[str] | None = None) -> dict[str, Any]:
+def _run(
+    engine: str, out: Path, duration: float, realtime: bool = False, extra: list[str] | None = None
+) -> dict[str, Any]:
     from launch_scripts.graph_runner import pick_domain_id
 
-    cmd = [sys.executable, "-m", "launch_scripts.run", "--engine", engine, "--out", str(out),
-           "--duration", repr(duration), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "launch_scripts.run",
+        "--engine",
+        engine,
+        "--out",
+        str(out),
+        "--duration",
+        repr(duration),
+        "--quiet",
+    ]
     if realtime:
         cmd.append("--realtime")
     cmd += extra or []
@@ -57,46 +68,72 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realtime-duration", type=float, default=60.0, help="real-time run [s]")
     p.add_argument("--engines", default="core,inprocess,processes")
     p.add_argument("--keep", type=Path, default=None, help="keep the bags in this directory")
-    p.add_argument("--rt-priority", type=int, default=None,
-                   help="also pass --rt-priority N to the real-time run")
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        help="also pass --rt-priority N to the real-time run",
+    )
     args = p.parse_args(argv)
 
     load = os.getloadavg()
-    print(f"machine: {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} "
-          f"{load[2]:.2f}" + ("  (not idle: figures will be low)" if load[0] > 0.7 else ""))
+    print(
+        f"machine: {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} "
+        f"{load[2]:.2f}" + ("  (not idle: figures will be low)" if load[0] > 0.7 else "")
+    )
     with tempfile.TemporaryDirectory(prefix="fish-bench-") as tmp:
         root = args.keep or Path(tmp)
         root.mkdir(parents=True, exist_ok=True)
         stamp = time.strftime("%Y%m%d-%H%M%S")
         print(f"\nlockstep, scenario sine, {args.duration:g} s at 100 Hz, recording on")
-        print(f"{'engine':<10} {'x real time':>12} {'loop wall':>10} {'startup':>9} "
-              f"{'process':>9}  target")
+        print(
+            f"{'engine':<10} {'x real time':>12} {'loop wall':>10} {'startup':>9} "
+            f"{'process':>9}  target"
+        )
         for engine in [e for e in args.engines.split(",") if e]:
             m = _run(engine, root / f"{stamp}_{engine}", args.duration)
             rtf = m["real_time_factor"]
             target = TARGETS.get(engine)
-            verdict = "" if target is None else (
-                f">= {target:g}x {'met' if rtf >= target else 'MISSED'}")
+            verdict = (
+                ""
+                if target is None
+                else (f">= {target:g}x {'met' if rtf >= target else 'MISSED'}")
+            )
             startup = m.get("startup_s")
-            print(f"{engine:<10} {rtf:>11.1f}x {m['wall_time_s']:>9.2f}s "
-                  f"{'' if startup is None else f'{startup:.2f}s':>9} "
-                  f"{m['process_wall_s']:>8.2f}s  {verdict}")
-        print(f"\nreal time, processes engine, {args.realtime_duration:g} s at 100 Hz"
-              + ("" if args.rt_priority is None else f", SCHED_FIFO {args.rt_priority}"))
+            print(
+                f"{engine:<10} {rtf:>11.1f}x {m['wall_time_s']:>9.2f}s "
+                f"{'' if startup is None else f'{startup:.2f}s':>9} "
+                f"{m['process_wall_s']:>8.2f}s  {verdict}"
+            )
+        print(
+            f"\nreal time, processes engine, {args.realtime_duration:g} s at 100 Hz"
+            + ("" if args.rt_priority is None else f", SCHED_FIFO {args.rt_priority}")
+        )
         extra = [] if args.rt_priority is None else ["--rt-priority", str(args.rt_priority)]
-        m = _run("processes", root / f"{stamp}_realtime", args.realtime_duration, realtime=True,
-                 extra=extra)
+        m = _run(
+            "processes",
+            root / f"{stamp}_realtime",
+            args.realtime_duration,
+            realtime=True,
+            extra=extra,
+        )
         rt = m["realtime"]
         print(f"  states {rt['states']}, commands matched {rt['commands_matched']}")
-        print(f"  state-to-fin-command latency: p50 {rt['latency_p50_ms']:.2f} ms, "
-              f"p99 {rt['latency_p99_ms']:.2f} ms, max {rt['latency_max_ms']:.2f} ms "
-              f"(target p99 <= {LATENCY_P99_TARGET_MS:g} ms: "
-              f"{'met' if rt['latency_p99_ms'] <= LATENCY_P99_TARGET_MS else 'MISSED'})")
-        print(f"  missed control deadlines ({rt['deadline_ms']:g} ms): {rt['missed_deadlines']}"
-              + (f" at t = {rt['late_commands_at_s']} s" if rt["late_commands_at_s"] else "")
-              + f" (target 0: {'met' if rt['missed_deadlines'] == 0 else 'MISSED'})")
-        print(f"  state period p1 / p99: {rt['state_period_p01_ms']:.2f} / "
-              f"{rt['state_period_p99_ms']:.2f} ms")
+        print(
+            f"  state-to-fin-command latency: p50 {rt['latency_p50_ms']:.2f} ms, "
+            f"p99 {rt['latency_p99_ms']:.2f} ms, max {rt['latency_max_ms']:.2f} ms "
+            f"(target p99 <= {LATENCY_P99_TARGET_MS:g} ms: "
+            f"{'met' if rt['latency_p99_ms'] <= LATENCY_P99_TARGET_MS else 'MISSED'})"
+        )
+        print(
+            f"  missed control deadlines ({rt['deadline_ms']:g} ms): {rt['missed_deadlines']}"
+            + (f" at t = {rt['late_commands_at_s']} s" if rt["late_commands_at_s"] else "")
+            + f" (target 0: {'met' if rt['missed_deadlines'] == 0 else 'MISSED'})"
+        )
+        print(
+            f"  state period p1 / p99: {rt['state_period_p01_ms']:.2f} / "
+            f"{rt['state_period_p99_ms']:.2f} ms"
+        )
         if args.keep:
             print(f"\nbags kept in {root}")
     return 0

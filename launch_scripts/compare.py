@@ -30,21 +30,31 @@ def _graph_runner(engine: str) -> Runner:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fish-compare", description=__doc__.splitlines()[0])
-    p.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
-                   help=f"comma-separated (default {','.join(DEFAULT_CONTROLLERS)})")
-    p.add_argument("--scenarios", default=",".join(DEFAULT_SCENARIOS),
-                   help=f"comma-separated names or files (default {','.join(DEFAULT_SCENARIOS)})")
+    p.add_argument(
+        "--controllers",
+        default=",".join(DEFAULT_CONTROLLERS),
+        help=f"comma-separated (default {','.join(DEFAULT_CONTROLLERS)})",
+    )
+    p.add_argument(
+        "--scenarios",
+        default=",".join(DEFAULT_SCENARIOS),
+        help=f"comma-separated names or files (default {','.join(DEFAULT_SCENARIOS)})",
+    )
     p.add_argument("--engine", choices=("core", "inprocess", "processes"), default="core")
     p.add_argument("--out", type=Path, default=None, help="output directory (new or empty)")
     p.add_argument("--workers", type=int, default=2, help="parallel runs (core engine)")
     p.add_argument("--duration", type=float, default=None, help="override every duration [s]")
     p.add_argument("--seed", type=int, default=None, help="override every scenario's seed")
     p.add_argument("--no-ablations", action="store_true", help="skip Figs. 4 and 5")
-    p.add_argument("--switch-time", type=float, default=SWITCH_TIME,
-                   help=f"observer / disturbance switch time of the ablations [s] "
-                   f"(default {SWITCH_TIME:g})")
-    p.add_argument("--ablation-scenario", default=None,
-                   help="scenario of the ablations (default sine)")
+    p.add_argument(
+        "--switch-time",
+        type=float,
+        default=SWITCH_TIME,
+        help=f"observer / disturbance switch time of the ablations [s] (default {SWITCH_TIME:g})",
+    )
+    p.add_argument(
+        "--ablation-scenario", default=None, help="scenario of the ablations (default sine)"
+    )
     p.add_argument("--no-figures", action="store_true", help="tables only")
     return p
 
@@ -56,17 +66,26 @@ def main(argv: list[str] | None = None) -> int:
             raise CompareError(f"--workers {args.workers} must be >= 1")
         summary = compare(
             controllers=parse_list(args.controllers, "controllers"),
-            scenarios=parse_list(args.scenarios, "scenarios"), out=args.out,
-            engine=args.engine, workers=args.workers, duration=args.duration, seed=args.seed,
-            ablations_on=not args.no_ablations, switch_time=args.switch_time,
-            ablation_scenario=args.ablation_scenario, figures=not args.no_figures,
+            scenarios=parse_list(args.scenarios, "scenarios"),
+            out=args.out,
+            engine=args.engine,
+            workers=args.workers,
+            duration=args.duration,
+            seed=args.seed,
+            ablations_on=not args.no_ablations,
+            switch_time=args.switch_time,
+            ablation_scenario=args.ablation_scenario,
+            figures=not args.no_figures,
             runner=None if args.engine == "core" else _graph_runner(args.engine),
         )
     except FishConfigError as exc:
         print(f"fish-compare: error: {exc}", file=sys.stderr)
         return 2
-    print(f"fish-compare: done in {summary['info']['wall_s']:.1f} s; results in "
-          f"{summary['info']['out']}", file=sys.stderr)
+    print(
+        f"fish-compare: done in {summary['info']['wall_s']:.1f} s; results in "
+        f"{summary['info']['out']}",
+        file=sys.stderr,
+    )
     for scen, order in summary["ranking"].items():
         print(f"  {scen}: " + " < ".join(order))
     if summary["failed"]:

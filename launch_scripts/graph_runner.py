@@ -224,8 +224,13 @@ def spawn(name: str, argv: list[str], env: dict[str, str]) -> Child:
     """Start a node process in its own session (the terminal's Ctrl-C reaches only fish-run,
     which stops the nodes in order); it gets SIGTERM if fish-run dies."""
     proc = subprocess.Popen(
-        argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        env=env, start_new_session=True, preexec_fn=_die_with_parent,
+        argv,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env=env,
+        start_new_session=True,
+        preexec_fn=_die_with_parent,
     )
     assert proc.stdout is not None
     os.set_blocking(proc.stdout.fileno(), False)
@@ -269,9 +274,7 @@ class _Run:
 
         from fish_nodes.base import ShutdownRequest, make_executor
 
-        self.domain_id = (
-            self.opt.domain_id if self.opt.domain_id is not None else pick_domain_id()
-        )
+        self.domain_id = self.opt.domain_id if self.opt.domain_id is not None else pick_domain_id()
         env = graph_env(self.domain_id)
         values = node_parameters(self.params, lockstep=self.lockstep)
         members = self._members()
@@ -297,8 +300,12 @@ class _Run:
         os.environ["ROS_DOMAIN_ID"] = str(self.domain_id)
         self.context = rclpy.Context()
         init_args = None if self.opt.verbose else ["--ros-args", "--log-level", "warn"]
-        rclpy.init(args=init_args, context=self.context, domain_id=self.domain_id,
-                   signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(
+            args=init_args,
+            context=self.context,
+            domain_id=self.domain_id,
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
         self.executor = make_executor(self.context)
         from fish_nodes.recorder_node import RecorderNode
 
@@ -318,8 +325,10 @@ class _Run:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError, ValueError) as exc:
-            self._say(f"fish-run: warning: --rt-priority {priority} not applied ({exc}); "
-                      f"running with normal scheduling")
+            self._say(
+                f"fish-run: warning: --rt-priority {priority} not applied ({exc}); "
+                f"running with normal scheduling"
+            )
         else:
             self._say(f"fish-run: real-time scheduling SCHED_FIFO priority {priority}")
 
@@ -365,8 +374,11 @@ class _Run:
             if rc is not None and c.name not in self._may_exit:
                 c.pump(self.stream)
                 tail = "\n".join(f"    {line}" for line in list(c.tail)[-8:] if line)
-                how = (f"was killed by {signal.Signals(-rc).name}" if rc < 0
-                       else f"exited with code {rc}")
+                how = (
+                    f"was killed by {signal.Signals(-rc).name}"
+                    if rc < 0
+                    else f"exited with code {rc}"
+                )
                 raise GraphRunError(
                     f"node '{c.name}' (pid {c.pid}, {shlex.join(c.argv[:3])}) {how} at sim "
                     f"t = {rec.sim_time:.2f} s, before the end of the run"
@@ -386,8 +398,9 @@ class _Run:
                 )
             return False
         if now - self._last_change > self.opt.stall_timeout:
-            behind = [f"{name} ({c})" for name, c in rec.topic_counts().items()
-                      if c < rec.state_count]
+            behind = [
+                f"{name} ({c})" for name, c in rec.topic_counts().items() if c < rec.state_count
+            ]
             raise GraphRunError(
                 f"no message for {self.opt.stall_timeout:g} s at sim t = {rec.sim_time:.2f} s; "
                 f"topics behind the state: {', '.join(behind) or 'none'}"
@@ -401,8 +414,10 @@ class _Run:
                     if c.name == graph.PLANT.name and c.proc.poll() is None:
                         self._may_exit.add(c.name)
                         c.proc.send_signal(signal.SIGINT)
-            if self._realtime_end is not None and now - self._realtime_end >= \
-                    self.opt.realtime_grace:
+            if (
+                self._realtime_end is not None
+                and now - self._realtime_end >= self.opt.realtime_grace
+            ):
                 self.t_done = self._realtime_end
                 return True
         return False
@@ -411,8 +426,10 @@ class _Run:
         if not self.opt.progress:
             return
         duration = self.scenario.duration
-        while sim_t + 1.0 / self.rate >= self._next_progress * duration - 1e-9 and \
-                self._next_progress <= 1.0 + 1e-9:
+        while (
+            sim_t + 1.0 / self.rate >= self._next_progress * duration - 1e-9
+            and self._next_progress <= 1.0 + 1e-9
+        ):
             self._say(f"  sim t = {self._next_progress * duration:6.2f} s / {duration:g} s")
             self._next_progress += 0.1
 
@@ -446,11 +463,15 @@ class _Run:
             if c.proc.poll() is None:
                 c.proc.kill()
                 c.proc.wait()
-                notes.append(f"node '{c.name}' (pid {c.pid}) did not stop within "
-                             f"{self.opt.stop_timeout:g} s of SIGINT: killed")
+                notes.append(
+                    f"node '{c.name}' (pid {c.pid}) did not stop within "
+                    f"{self.opt.stop_timeout:g} s of SIGINT: killed"
+                )
             elif c.proc.returncode not in (0, -signal.SIGINT) and c.name not in self._may_exit:
-                notes.append(f"node '{c.name}' (pid {c.pid}) exited with code "
-                             f"{c.proc.returncode} when stopped")
+                notes.append(
+                    f"node '{c.name}' (pid {c.pid}) exited with code "
+                    f"{c.proc.returncode} when stopped"
+                )
             c.pump(self.stream, forward=self.opt.verbose)
             if c.proc.stdout:
                 c.proc.stdout.close()
@@ -532,8 +553,9 @@ def _node_class(spec: graph.NodeSpec) -> type:
     raise ValueError(f"no node class for {spec.name}")
 
 
-def run_graph(params: GraphParams, out: Path, options: GraphOptions | None = None
-              ) -> dict[str, Any]:
+def run_graph(
+    params: GraphParams, out: Path, options: GraphOptions | None = None
+) -> dict[str, Any]:
     """Run the graph of ``params`` into bag ``out``; return the metrics (core runner's keys,
     plus ``engine``, ``wall_time_s``, ``real_time_factor``, ``startup_s``, ``topic_counts``,
     ``complete``, ``interrupted`` and, in real time, ``realtime``).
@@ -571,13 +593,16 @@ def run_graph(params: GraphParams, out: Path, options: GraphOptions | None = Non
 
     t_end = run.t_done or time.monotonic()
     wall = (t_end - first_wall) if first_wall is not None else None
-    sim = run.scenario.duration if outcome == "done" else (
-        (last_ns or 0) / 1e9 + 1.0 / run.rate if last_ns is not None else 0.0
+    sim = (
+        run.scenario.duration
+        if outcome == "done"
+        else ((last_ns or 0) / 1e9 + 1.0 / run.rate if last_ns is not None else 0.0)
     )
     metrics = compute_metrics(read_bag(out), run.scenario.fish_params())
     expected = run.n_steps if run.lockstep else None
     complete = (
-        all(c == run.n_steps for c in counts.values()) if run.lockstep
+        all(c == run.n_steps for c in counts.values())
+        if run.lockstep
         else counts[graph.PLANT.publishes[0].name] > 0
     )
     metrics.update(

@@ -13,9 +13,11 @@ def main() -> None:
     for row in gap_table():
         e, a, rp = row["exact"], row["agent"], row["ripple"]
         d = e - a
-        print(f"{row['f']:4.1f} {row['bias']:6.3f} | {e[0]:.4f} {e[1]:+.4f} {e[2]:+.4f} | "
-              f"{a[0]:.4f} {a[1]:+.4f} {a[2]:+.4f} | {d[0]:+.5f} {d[1]:+.5f} {d[2]:+.5f} | "
-              f"{rp[0]:.4f} {rp[1]:.4f} {rp[2]:.3f}")
+        print(
+            f"{row['f']:4.1f} {row['bias']:6.3f} | {e[0]:.4f} {e[1]:+.4f} {e[2]:+.4f} | "
+            f"{a[0]:.4f} {a[1]:+.4f} {a[2]:+.4f} | {d[0]:+.5f} {d[1]:+.5f} {d[2]:+.5f} | "
+            f"{rp[0]:.4f} {rp[1]:.4f} {rp[2]:.3f}"
+        )
 
 
 if __name__ == "__main__":

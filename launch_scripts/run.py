@@ -28,25 +28,45 @@ ENGINES = ("processes", "inprocess", "core")
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fish-run", description=__doc__.splitlines()[0])
-    p.add_argument("--engine", choices=ENGINES, default="processes",
-                   help="processes: one process per node (default); inprocess: all nodes in "
-                   "one process; core: the loop without ROS")
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="processes",
+        help="processes: one process per node (default); inprocess: all nodes in "
+        "one process; core: the loop without ROS",
+    )
     p.add_argument("--scenario", default="sine", help="shipped name or YAML file (default sine)")
     p.add_argument("--out", type=Path, default=None, help="bag directory (must not exist)")
     p.add_argument("--controller", default=None, help="override the scenario's controller")
     p.add_argument("--trajectory", type=Path, default=None, help="CSV reference with t,x,y")
     p.add_argument("--duration", type=float, default=None, help="override duration [s]")
     p.add_argument("--seed", type=int, default=None, help="override the seed")
-    p.add_argument("--realtime", action="store_true",
-                   help="wall clock at the control rate instead of lockstep simulated time")
-    p.add_argument("--plant-cmd", default=None, metavar="CMD",
-                   help="start CMD instead of fish-plant (gets the parameters as "
-                   "'--ros-args -p name:=value' and FISH_<NAME> variables)")
-    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                   help="with --realtime: run the nodes with SCHED_FIFO priority N (1..99, "
-                   "needs CAP_SYS_NICE); shields the control loop from other load")
-    p.add_argument("--domain-id", type=int, default=None,
-                   help="ROS_DOMAIN_ID of the run (default: a free one in 1..101)")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="wall clock at the control rate instead of lockstep simulated time",
+    )
+    p.add_argument(
+        "--plant-cmd",
+        default=None,
+        metavar="CMD",
+        help="start CMD instead of fish-plant (gets the parameters as "
+        "'--ros-args -p name:=value' and FISH_<NAME> variables)",
+    )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --realtime: run the nodes with SCHED_FIFO priority N (1..99, "
+        "needs CAP_SYS_NICE); shields the control loop from other load",
+    )
+    p.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help="ROS_DOMAIN_ID of the run (default: a free one in 1..101)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--verbose", action="store_true", help="show the nodes' INFO logs")
     return p
@@ -55,43 +75,58 @@ def build_parser() -> argparse.ArgumentParser:
 def _print_graph_lines(metrics: dict) -> None:
     rt = metrics.get("realtime")
     if rt:
+
         def ms(v: float | None) -> str:
             return "n/a" if v is None else f"{v:.2f} ms"
 
-        print(f"real time: state-to-fin-command latency p50 {ms(rt['latency_p50_ms'])}, "
-              f"p99 {ms(rt['latency_p99_ms'])}, max {ms(rt['latency_max_ms'])}; "
-              f"missed deadlines {rt['missed_deadlines']} of {rt['states']} states")
+        print(
+            f"real time: state-to-fin-command latency p50 {ms(rt['latency_p50_ms'])}, "
+            f"p99 {ms(rt['latency_p99_ms'])}, max {ms(rt['latency_max_ms'])}; "
+            f"missed deadlines {rt['missed_deadlines']} of {rt['states']} states"
+        )
     counts = metrics.get("topic_counts")
     if counts:
-        print(f"recorded {sum(counts.values())} messages on "
-              f"{sum(1 for c in counts.values() if c)} topics"
-              + (f" ({metrics['expected_count']} per topic expected)"
-                 if metrics.get("expected_count") and not metrics.get("interrupted") else ""))
+        print(
+            f"recorded {sum(counts.values())} messages on "
+            f"{sum(1 for c in counts.values() if c)} topics"
+            + (
+                f" ({metrics['expected_count']} per topic expected)"
+                if metrics.get("expected_count") and not metrics.get("interrupted")
+                else ""
+            )
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.engine == "core" and (args.realtime or args.plant_cmd):
-            raise FishConfigError("--realtime and --plant-cmd need a graph engine "
-                                  "(processes or inprocess), not core")
+            raise FishConfigError(
+                "--realtime and --plant-cmd need a graph engine (processes or inprocess), not core"
+            )
         if args.rt_priority is not None and not (args.realtime and 1 <= args.rt_priority <= 99):
-            raise FishConfigError(f"--rt-priority {args.rt_priority} needs --realtime and a "
-                                  f"value within 1..99")
+            raise FishConfigError(
+                f"--rt-priority {args.rt_priority} needs --realtime and a value within 1..99"
+            )
         if args.domain_id is not None and not 0 <= args.domain_id <= 232:
             raise FishConfigError(f"--domain-id {args.domain_id} must be within 0..232")
         scenario = load_scenario(args.scenario)
         scenario = scenario.with_overrides(
-            duration=args.duration, seed=args.seed, controller=args.controller,
+            duration=args.duration,
+            seed=args.seed,
+            controller=args.controller,
             trajectory_csv=str(args.trajectory) if args.trajectory else None,
         )
         out = args.out or default_out_dir(scenario.name)
         if out.exists():
             raise FishConfigError(f"output directory {out} exists already; choose another --out")
         out.parent.mkdir(parents=True, exist_ok=True)
-        print(f"fish-run: scenario '{scenario.name}', controller '{scenario.controller}', "
-              f"engine {args.engine}{', real time' if args.realtime else ''}, "
-              f"{scenario.duration:g} s -> {out}", file=sys.stderr)
+        print(
+            f"fish-run: scenario '{scenario.name}', controller '{scenario.controller}', "
+            f"engine {args.engine}{', real time' if args.realtime else ''}, "
+            f"{scenario.duration:g} s -> {out}",
+            file=sys.stderr,
+        )
         if args.engine == "core":
             from fish_system.core_runner import run_core
 
@@ -103,12 +138,17 @@ def main(argv: list[str] | None = None) -> int:
 
             build_system(scenario)  # refuse a bad scenario here, not in five nodes
             params = GraphParams.of(
-                scenario, str(scenario_path(args.scenario)),
+                scenario,
+                str(scenario_path(args.scenario)),
                 trajectory=str(args.trajectory.resolve()) if args.trajectory else "",
             )
             options = GraphOptions(
-                engine=args.engine, realtime=args.realtime, plant_cmd=args.plant_cmd,
-                domain_id=args.domain_id, progress=not args.quiet, verbose=args.verbose,
+                engine=args.engine,
+                realtime=args.realtime,
+                plant_cmd=args.plant_cmd,
+                domain_id=args.domain_id,
+                progress=not args.quiet,
+                verbose=args.verbose,
                 rt_priority=args.rt_priority,
             )
             try:
@@ -128,9 +168,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bag: {out}")
     stopped = metrics.get("interrupted")
     if stopped:
-        print(f"fish-run: stopped by {stopped} at sim t = "
-              f"{metrics.get('duration_s') or 0.0:.2f} s; the bag holds the run up to there",
-              file=sys.stderr)
+        print(
+            f"fish-run: stopped by {stopped} at sim t = "
+            f"{metrics.get('duration_s') or 0.0:.2f} s; the bag holds the run up to there",
+            file=sys.stderr,
+        )
         return 128 + int(getattr(signal, stopped, signal.SIGINT))
     return 0 if metrics.get("ok", True) else 1
 

@@ -15,25 +15,39 @@ from fish_system.tuning import TUNING_DURATION, markdown, tune
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="tune_baselines", description=__doc__.splitlines()[0])
-    p.add_argument("--kinds", default=",".join(BASELINES),
-                   help=f"comma-separated baselines (default {','.join(BASELINES)})")
+    p.add_argument(
+        "--kinds",
+        default=",".join(BASELINES),
+        help=f"comma-separated baselines (default {','.join(BASELINES)})",
+    )
     p.add_argument("--passes", type=int, default=6, help="coordinate-descent passes")
     p.add_argument("--workers", type=int, default=2, help="parallel runs (processes)")
-    p.add_argument("--duration", type=float, default=None,
-                   help=f"tuning run length [s] (default {TUNING_DURATION:g})")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help=f"tuning run length [s] (default {TUNING_DURATION:g})",
+    )
     p.add_argument("--out", default=None, help="write the tables as Markdown here")
-    p.add_argument("--from-defaults", action="store_true",
-                   help="resume: start from the current defaults, skip the paper/scale stages")
+    p.add_argument(
+        "--from-defaults",
+        action="store_true",
+        help="resume: start from the current defaults, skip the paper/scale stages",
+    )
     args = p.parse_args(argv)
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     bad = [k for k in kinds if k not in BASELINES]
     if bad:
-        print(f"tune_baselines: error: unknown baseline(s) {bad}; known: {list(BASELINES)}",
-              file=sys.stderr)
+        print(
+            f"tune_baselines: error: unknown baseline(s) {bad}; known: {list(BASELINES)}",
+            file=sys.stderr,
+        )
         return 2
     t0 = time.perf_counter()
-    results = {k: tune(k, args.passes, args.workers, args.duration,
-                       from_defaults=args.from_defaults) for k in kinds}
+    results = {
+        k: tune(k, args.passes, args.workers, args.duration, from_defaults=args.from_defaults)
+        for k in kinds
+    }
     print(f"sweep wall time {time.perf_counter() - t0:.0f} s")
     if args.out:
         with open(args.out, "w") as fh:

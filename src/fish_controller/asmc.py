@@ -90,14 +90,23 @@ class InverseSlidingModeController:
         return SmcState(last_command=command)
 
     def step(
-        self, state: SmcState, nu: np.ndarray, u_r: float, r_r: float, d_hat: np.ndarray,
+        self,
+        state: SmcState,
+        nu: np.ndarray,
+        u_r: float,
+        r_r: float,
+        d_hat: np.ndarray,
         dt: float,
     ) -> tuple[SmcState, SmcOutput]:
         """tau and the fin command from the averaged velocity nu, references and d_hat."""
         nu = np.asarray(nu, dtype=float)
         d_hat = np.asarray(d_hat, dtype=float)
-        if not (np.all(np.isfinite(nu)) and np.all(np.isfinite(d_hat))
-                and math.isfinite(u_r) and math.isfinite(r_r)):
+        if not (
+            np.all(np.isfinite(nu))
+            and np.all(np.isfinite(d_hat))
+            and math.isfinite(u_r)
+            and math.isfinite(r_r)
+        ):
             raise NonFiniteError(
                 f"controller input not finite: nu={nu.tolist()}, u_r={u_r}, r_r={r_r}, "
                 f"d_hat={d_hat.tolist()}"
@@ -119,9 +128,14 @@ class InverseSlidingModeController:
         tau_r = p.m33 * (r_r_dot - g.h_r * s_r - g.c2_r * sat(s_r / g.phi_r)) + bv[2] - d_hat[2]
         fin = self.fin_inverse.solve(tau_u, tau_r, state.last_command, dt)
         out = SmcOutput(
-            tau=fin.tau_requested, sliding_surface=np.array([s_u, s_r]), fin=fin,
+            tau=fin.tau_requested,
+            sliding_surface=np.array([s_u, s_r]),
+            fin=fin,
         )
         return SmcState(
-            last_u_r=u_r, last_r_r=r_r, u_r_dot=u_r_dot, r_r_dot=r_r_dot,
+            last_u_r=u_r,
+            last_r_r=r_r,
+            u_r_dot=u_r_dot,
+            r_r_dot=r_r_dot,
             last_command=fin.command,
         ), out

@@ -190,10 +190,16 @@ def path_errors(ref: RefSample, eta: np.ndarray, nu: np.ndarray) -> PathErrors:
     u, v = float(nu[0]), float(nu[1])
     ce, se = math.cos(psi_e), math.sin(psi_e)
     return PathErrors(
-        x_e=x_e, y_e=y_e, psi_e=psi_e,
+        x_e=x_e,
+        y_e=y_e,
+        psi_e=psi_e,
         x_e_dot=u * ce - v * se - u_d + r_d * y_e,
         y_e_dot=u * se + v * ce - r_d * x_e,
-        psi_d=psi_d, u_d=u_d, u_d_dot=u_d_dot, r_d=r_d, r_d_dot=r_d_dot,
+        psi_d=psi_d,
+        u_d=u_d,
+        u_d_dot=u_d_dot,
+        r_d=r_d,
+        r_d_dot=r_d_dot,
     )
 
 
@@ -214,7 +220,12 @@ class LosHeading:
 
 
 def los_heading(
-    e: PathErrors, psi: float, r: float, lookahead: float, beta_ss: float, y_int: float = 0.0,
+    e: PathErrors,
+    psi: float,
+    r: float,
+    lookahead: float,
+    beta_ss: float,
+    y_int: float = 0.0,
     k_iy: float = 0.0,
 ) -> LosHeading:
     """psi_los = psi_d - beta_ss - atan((y_e + k_iy Y) / Delta) and its error."""
@@ -223,8 +234,9 @@ def los_heading(
     y_eff_dot = e.y_e_dot + k_iy * e.y_e
     target_rate = e.r_d - lookahead * y_eff_dot / (lookahead * lookahead + y_eff * y_eff)
     err = math.remainder(psi - psi_los, 2.0 * math.pi)
-    return LosHeading(psi_los=psi_los, error=err, error_dot=r - target_rate,
-                      target_rate=target_rate)
+    return LosHeading(
+        psi_los=psi_los, error=err, error_dot=r - target_rate, target_rate=target_rate
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -262,8 +274,14 @@ class BaselineBlock:
         raise NotImplementedError
 
     def step(
-        self, t: float, nu: np.ndarray, u_r: float, r_r: float, d_hat: np.ndarray,
-        eta: np.ndarray | None = None, ref_pose: np.ndarray | None = None,
+        self,
+        t: float,
+        nu: np.ndarray,
+        u_r: float,
+        r_r: float,
+        d_hat: np.ndarray,
+        eta: np.ndarray | None = None,
+        ref_pose: np.ndarray | None = None,
     ) -> ControlStep:
         """tau and fin command at t; ``u_r``, ``r_r`` (Eq 22) and ``ref_pose`` are unused."""
         del u_r, r_r, ref_pose
@@ -272,8 +290,9 @@ class BaselineBlock:
         eta = np.asarray(eta, dtype=float)
         nu = np.asarray(nu, dtype=float)
         d_hat = np.asarray(d_hat, dtype=float)
-        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(nu))
-                and np.all(np.isfinite(d_hat))):
+        if not (
+            np.all(np.isfinite(eta)) and np.all(np.isfinite(nu)) and np.all(np.isfinite(d_hat))
+        ):
             raise NonFiniteError(
                 f"controller input not finite: eta={eta.tolist()}, nu={nu.tolist()}, "
                 f"d_hat={d_hat.tolist()}"
@@ -285,8 +304,9 @@ class BaselineBlock:
         fin = self.fin_inverse.solve(tau_x, tau_psi, self._last, self.dt)
         self._last = fin.command
         self._last_fin = fin
-        return ControlStep(tau=fin.tau_requested, command=fin.command, fin=fin,
-                           solve_time=solve_time)
+        return ControlStep(
+            tau=fin.tau_requested, command=fin.command, fin=fin, solve_time=solve_time
+        )
 
 
 class PidBlock(BaselineBlock):
@@ -301,7 +321,11 @@ class PidBlock(BaselineBlock):
     """
 
     def __init__(
-        self, params: FishParams, gains: PidGains, rate: float, trajectory: Trajectory,
+        self,
+        params: FishParams,
+        gains: PidGains,
+        rate: float,
+        trajectory: Trajectory,
         use_observer: bool,
     ) -> None:
         super().__init__(params, rate, trajectory, use_observer)
@@ -323,8 +347,8 @@ class PidBlock(BaselineBlock):
         # conditional integration against the last fin command's saturation
         fin = self._last_fin
         stop_x = fin is not None and (
-            (fin.saturated_freq and e.x_e < 0.0) or (fin.command.freq <= p.f_min + 1e-9
-                                                     and e.x_e > 0.0)
+            (fin.saturated_freq and e.x_e < 0.0)
+            or (fin.command.freq <= p.f_min + 1e-9 and e.x_e > 0.0)
         )
         bias = fin.command.bias if fin is not None else 0.0
         # + bias -> + Fy -> - tau_psi: a positive heading error asks for + bias
@@ -334,8 +358,8 @@ class PidBlock(BaselineBlock):
         if not stop_psi:
             self.i_psi += dt * los.error
         if g.k_iy > 0.0:
-            self.i_y += dt * e.y_e * g.lookahead**2 / (
-                g.lookahead**2 + (e.y_e + g.k_iy * self.i_y) ** 2
+            self.i_y += (
+                dt * e.y_e * g.lookahead**2 / (g.lookahead**2 + (e.y_e + g.k_iy * self.i_y) ** 2)
             )
         t_max = p.c_t * p.max_thrust * math.sin(p.bias_max)
         if g.ki_x > 0.0:
@@ -375,7 +399,11 @@ class SmcBlock(BaselineBlock):
     """
 
     def __init__(
-        self, params: FishParams, gains: SmcGains, rate: float, trajectory: Trajectory,
+        self,
+        params: FishParams,
+        gains: SmcGains,
+        rate: float,
+        trajectory: Trajectory,
         use_observer: bool,
     ) -> None:
         super().__init__(params, rate, trajectory, use_observer)
@@ -393,11 +421,18 @@ class SmcBlock(BaselineBlock):
         s_psi = los.error_dot + g.lambda_psi * los.error
         ce, se = math.cos(e.psi_e), math.sin(e.psi_e)
         acc_x = (
-            e.u_d_dot - g.lambda_x * e.x_e_dot + (u * se + v * ce) * (r - e.r_d)
-            - e.r_d_dot * e.y_e - e.r_d * e.y_e_dot - g.h_x * s_x - g.k_x * sat(s_x / g.phi_x)
+            e.u_d_dot
+            - g.lambda_x * e.x_e_dot
+            + (u * se + v * ce) * (r - e.r_d)
+            - e.r_d_dot * e.y_e
+            - e.r_d * e.y_e_dot
+            - g.h_x * s_x
+            - g.k_x * sat(s_x / g.phi_x)
         ) / max(ce, 0.5)
         acc_r = (
-            e.r_d_dot - g.lambda_psi * los.error_dot - g.h_psi * s_psi
+            e.r_d_dot
+            - g.lambda_psi * los.error_dot
+            - g.h_psi * s_psi
             - g.k_psi * sat(s_psi / g.phi_psi)
         )
         bv = self.model.b_times_v(nu)
@@ -417,13 +452,27 @@ class SmcBlock(BaselineBlock):
 DEFAULT_GAINS: dict[str, Any] = {
     "pid": PidGains(),
     "dob_pid": PidGains(
-        kp_x=0.59625, ki_x=0.1275, kd_x=0.2, kp_psi=19.08, ki_psi=1.02, kd_psi=0.025,
-        lookahead=0.35, k_iy=0.1, crab_feedforward=True, model_feedforward=False,
+        kp_x=0.59625,
+        ki_x=0.1275,
+        kd_x=0.2,
+        kp_psi=19.08,
+        ki_psi=1.02,
+        kd_psi=0.025,
+        lookahead=0.35,
+        k_iy=0.1,
+        crab_feedforward=True,
+        model_feedforward=False,
     ),
     "smc": SmcGains(),
     "dob_smc": SmcGains(
-        lambda_x=5.0, h_x=0.9375, k_x=0.06625, lambda_psi=2.5, h_psi=3.75, k_psi=0.0165625,
-        lookahead=0.35, crab_feedforward=True,
+        lambda_x=5.0,
+        h_x=0.9375,
+        k_x=0.06625,
+        lambda_psi=2.5,
+        h_psi=3.75,
+        k_psi=0.0165625,
+        lookahead=0.35,
+        crab_feedforward=True,
     ),
 }
 

@@ -55,9 +55,7 @@ class GuidanceBlock:
         # averaged velocity (whose beat ripple is as large as the steering yaw rates)
         nu_avg = self.filter.step(nu, fin_prev[0])
         ref = self.trajectory.sample(t)
-        self._state, out = self.guidance.step(
-            self._state, eta, nu_avg, ref, self.dt, nu_raw=nu
-        )
+        self._state, out = self.guidance.step(self._state, eta, nu_avg, ref, self.dt, nu_raw=nu)
         return GuidanceStep(ref=ref, out=out)
 
 
@@ -83,8 +81,14 @@ class ControllerBlock:
         self._last = self.initial_command
 
     def step(
-        self, t: float, nu: np.ndarray, u_r: float, r_r: float, d_hat: np.ndarray,
-        eta: np.ndarray | None = None, ref_pose: np.ndarray | None = None,
+        self,
+        t: float,
+        nu: np.ndarray,
+        u_r: float,
+        r_r: float,
+        d_hat: np.ndarray,
+        eta: np.ndarray | None = None,
+        ref_pose: np.ndarray | None = None,
     ) -> ControlStep:
         """tau and fin command at t. ``eta`` (pose) and ``ref_pose`` (x_d, y_d, psi_d) are
         not used by the sliding mode but are part of the interface every controller block

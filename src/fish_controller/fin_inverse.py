@@ -54,7 +54,10 @@ class FinInverse:
         self.params = params
         self.yaw_weight = float(yaw_weight)
         self.a0 = (
-            0.5 * params.fin_gain * params.delta_a * (2.0 * math.pi) ** 2
+            0.5
+            * params.fin_gain
+            * params.delta_a
+            * (2.0 * math.pi) ** 2
             * float(j1(params.delta_a))
         )
         self.f_min_force = self.a0 * params.f_min**2
@@ -103,7 +106,10 @@ class FinInverse:
         achieved = mean_fin_wrench(p, freq, bias)
         requested = np.array([tau_x, fy, tau_psi])
         return FinInverseResult(
-            command=cmd, tau_requested=requested, tau_achieved=achieved,
-            residual=requested - achieved, saturated_freq=freq >= p.f_max - 1e-9,
+            command=cmd,
+            tau_requested=requested,
+            tau_achieved=achieved,
+            residual=requested - achieved,
+            saturated_freq=freq >= p.f_max - 1e-9,
             saturated_bias=abs(bias) >= bmax - 1e-9,
         )

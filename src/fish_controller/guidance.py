@@ -55,8 +55,18 @@ class GuidanceGains:
             raise FishConfigError(
                 f"current_law={self.current_law!r} must be 'kinematic' or 'paper'"
             )
-        for name in ("k_x", "k_psi", "k_y", "lookahead", "sigma_y", "c1", "gamma", "v_f_max",
-                     "u_max", "r_max"):
+        for name in (
+            "k_x",
+            "k_psi",
+            "k_y",
+            "lookahead",
+            "sigma_y",
+            "c1",
+            "gamma",
+            "v_f_max",
+            "u_max",
+            "r_max",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
                 raise FishConfigError(f"guidance gain {name}={value!r} must be finite and >= 0")
@@ -123,8 +133,13 @@ def clip_norm(v: np.ndarray, bound: float) -> np.ndarray:
 
 
 def kinematic_current_step(
-    v_f_hat: np.ndarray, p_now: np.ndarray, p_last: np.ndarray, water_now: np.ndarray,
-    water_last: np.ndarray | None, dt: float, gamma: float,
+    v_f_hat: np.ndarray,
+    p_now: np.ndarray,
+    p_last: np.ndarray,
+    water_now: np.ndarray,
+    water_last: np.ndarray | None,
+    dt: float,
+    gamma: float,
 ) -> np.ndarray:
     """One step of the kinematic current estimate (docs/design.md, "current estimate").
 
@@ -150,8 +165,14 @@ class Guidance:
         return GuidanceState(v_f_hat=np.zeros(2))
 
     def step(
-        self, state: GuidanceState, eta: np.ndarray, nu: np.ndarray, ref: RefSample, dt: float,
-        adapt: bool = True, nu_raw: np.ndarray | None = None,
+        self,
+        state: GuidanceState,
+        eta: np.ndarray,
+        nu: np.ndarray,
+        ref: RefSample,
+        dt: float,
+        adapt: bool = True,
+        nu_raw: np.ndarray | None = None,
     ) -> tuple[GuidanceState, GuidanceOutput]:
         """One guidance step from the pose eta = [x, y, psi], the beat-averaged velocity
         nu = [u, v, r] and the reference sample at this step's time. ``nu_raw`` (the
@@ -241,10 +262,23 @@ class Guidance:
                 v_new = v_f_hat + dt * g.gamma * (z1 + g.c1 * z2)
             v_new = clip_norm(v_new, g.v_f_max)  # projection onto Assumption 1's bound
         out = GuidanceOutput(
-            psi_d=psi_d, u_d=u_d, r_d=r_d, x_e=x_e, y_e=y_e, psi_e=psi_e, u_r=u_r, r_r=r_r,
-            z1=z1, v_f_hat=v_new,
+            psi_d=psi_d,
+            u_d=u_d,
+            r_d=r_d,
+            x_e=x_e,
+            y_e=y_e,
+            psi_e=psi_e,
+            u_r=u_r,
+            r_r=r_r,
+            z1=z1,
+            v_f_hat=v_new,
         )
         return GuidanceState(
-            v_f_hat=v_new, last_z1=z1, last_p=p_now, beta=beta, beta_ff=beta_ff, y_int=y_int,
+            v_f_hat=v_new,
+            last_z1=z1,
+            last_p=p_now,
+            beta=beta,
+            beta_ff=beta_ff,
+            y_int=y_int,
             last_water=water_now,
         ), out

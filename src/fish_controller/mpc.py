@@ -86,7 +86,11 @@ DISCRETE_HALVINGS = 2
 #: the solve time (measured with h = 0.1 s, docs/baselines.md).
 ENVELOPE_EVERY = 2
 OSQP_SETTINGS = {
-    "eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 4000, "polishing": False, "verbose": False,
+    "eps_abs": 1e-4,
+    "eps_rel": 1e-4,
+    "max_iter": 4000,
+    "polishing": False,
+    "verbose": False,
     "warm_starting": True,
 }
 
@@ -128,13 +132,17 @@ class MpcGains:
                 if not isinstance(value, bool):
                     raise FishConfigError(f"MPC gain {f.name}={value!r} must be true or false")
             elif f.type in ("int", int):
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or (
-                    value != int(value) or value < 1
+                if (
+                    isinstance(value, bool)
+                    or not isinstance(value, (int, float))
+                    or (value != int(value) or value < 1)
                 ):
                     raise FishConfigError(f"MPC gain {f.name}={value!r} must be an integer >= 1")
                 object.__setattr__(self, f.name, int(value))
-            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                math.isfinite(value) and value >= 0.0
+            elif (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not (math.isfinite(value) and value >= 0.0)
             ):
                 raise FishConfigError(f"MPC gain {f.name}={value!r} must be finite and >= 0")
         if self.n_c > self.n_p:
@@ -267,11 +275,17 @@ class LtvMpc:
             ncol = NU * (self.input_index(int(k) - 1) + 1)  # inputs that reach xi_k
             for state, b_lo, b_hi in ((3, 0.0, self.u_hi), (5, -self.r_hi, self.r_hi)):
                 for sgn, lo_, hi_ in ((-1.0, -math.inf, b_hi), (1.0, b_lo, math.inf)):
-                    start = add(np.full(ncol + 1, row), np.r_[np.arange(ncol), self.i_eps],
-                                np.r_[np.ones(ncol), sgn])
+                    start = add(
+                        np.full(ncol + 1, row),
+                        np.r_[np.arange(ncol), self.i_eps],
+                        np.r_[np.ones(ncol), sgn],
+                    )
                     pos.append(start + np.arange(ncol))
-                    src.append(np.column_stack([np.full(ncol, k - 1), np.full(ncol, state),
-                                                np.arange(ncol)]))
+                    src.append(
+                        np.column_stack(
+                            [np.full(ncol, k - 1), np.full(ncol, state), np.arange(ncol)]
+                        )
+                    )
                     env_rows.append((int(k) - 1, state, lo_, hi_))
                     row += 1
         self._env_pos = np.concatenate(pos)
@@ -303,12 +317,14 @@ class LtvMpc:
         self._P_inputs = 2.0 * np.kron(D.T @ D, np.diag(self.R))
         # weighted states: x_e, y_e, psi_e (K0) and, if q_int > 0, the error integrals
         self._cost_states = [0, 1, 2] + ([NX, NX + 1] if g.q_int > 0.0 else [])
-        self._q_err = np.array([g.q_x, g.q_y, g.q_psi] + [g.q_int] * (len(self._cost_states)
-                                                                        - 3))
+        self._q_err = np.array([g.q_x, g.q_y, g.q_psi] + [g.q_int] * (len(self._cost_states) - 3))
 
     # --- per-step data --------------------------------------------------------------------
     def linearise(
-        self, trajectory: Trajectory, t: float, d_hat: np.ndarray,
+        self,
+        trajectory: Trajectory,
+        t: float,
+        d_hat: np.ndarray,
         v_c: np.ndarray | None = None,
     ) -> Linearisation:
         """A_k, B_k, c_k along the reference from t (module docstring).
@@ -343,8 +359,10 @@ class LtvMpc:
         else:
             beta = np.zeros_like(u_w)
         # heading of the steady motion relative to the path frame (the psi_e target)
-        psi_bar = np.remainder(np.arctan2(wv[:, 1], wv[:, 0]) - psi_d - beta + np.pi,
-                               2.0 * np.pi) - np.pi
+        psi_bar = (
+            np.remainder(np.arctan2(wv[:, 1], wv[:, 0]) - psi_d - beta + np.pi, 2.0 * np.pi)
+            - np.pi
+        )
         # the drift in the path frame at each step
         drift_x = np.cos(psi_d) * vc[0] + np.sin(psi_d) * vc[1]
         drift_y = -np.sin(psi_d) * vc[0] + np.cos(psi_d) * vc[1]
@@ -379,11 +397,14 @@ class LtvMpc:
         Bc = np.zeros((NX, NU))
         Bc[3:, :] = Minv[:, None] * self.G
         # drift at the linearisation point, then the affine term c = f(xi_bar) - A xi_bar
-        bv = np.stack([
-            -m22 * vb * rb + (p.x_u + p.x_uu * np.abs(ub)) * ub,
-            m11 * ub * rb + (p.y_v + p.y_vv * np.abs(vb)) * vb + p.y_r * rb,
-            -(m11 - m22) * ub * vb + p.n_v * vb + (p.n_r + p.n_rr * np.abs(rb)) * rb,
-        ], axis=1)
+        bv = np.stack(
+            [
+                -m22 * vb * rb + (p.x_u + p.x_uu * np.abs(ub)) * ub,
+                m11 * ub * rb + (p.y_v + p.y_vv * np.abs(vb)) * vb + p.y_r * rb,
+                -(m11 - m22) * ub * vb + p.n_v * vb + (p.n_r + p.n_rr * np.abs(rb)) * rb,
+            ],
+            axis=1,
+        )
         f = np.zeros((n, NX))
         f[:, 0] = ub * cps - vb * sps - u_d[:n] + drift_x[:n]
         f[:, 1] = ub * sps + vb * cps + drift_y[:n]
@@ -423,14 +444,17 @@ class LtvMpc:
             z = z + h * x[:NZ]
             Gz = Gz + h * Gk[:NZ]
             Gk = lin.A[k] @ Gk
-            Gk[:, j:j + NU] += lin.B[k]
+            Gk[:, j : j + NU] += lin.B[k]
             x = lin.A[k] @ x + lin.c[k]
             f[k, :NX], f[k, NX:] = x, z
             G[k, :NX], G[k, NX:] = Gk, Gz
         return f, G
 
     def qp_data(
-        self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray,
+        self,
+        lin: Linearisation,
+        xi0: np.ndarray,
+        w_prev: np.ndarray,
         zeta0: np.ndarray | None = None,
     ) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray]:
         """(P, q, A, l, u) of the condensed QP (OSQP form: min 1/2 z'Pz + q'z, l <= Az <= u)."""
@@ -442,7 +466,10 @@ class LtvMpc:
         return P, q, A, l, u
 
     def qp_values(
-        self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray,
+        self,
+        lin: Linearisation,
+        xi0: np.ndarray,
+        w_prev: np.ndarray,
         zeta0: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(P.data, q, A.data, l, u) in the fixed CSC patterns of the first setup."""
@@ -457,7 +484,7 @@ class LtvMpc:
         resid = (f[:, cost_states] - target).ravel()
         Pw = 2.0 * Ge.T @ (qv[:, None] * Ge) + self._P_inputs
         q = np.zeros(self.n_var)
-        q[:self.n_w] = 2.0 * Ge.T @ (qv * resid)
+        q[: self.n_w] = 2.0 * Ge.T @ (qv * resid)
         q[:NU] -= 2.0 * self.R * np.asarray(w_prev, float)
         if self._cost_scale is None:  # fixed from the first QP on (warm starts stay valid)
             self._cost_scale = 1.0 / max(float(np.max(np.diag(Pw))), 1e-12)
@@ -472,7 +499,10 @@ class LtvMpc:
         return Px, q, vals[self._A_order], l, u
 
     def solve(
-        self, lin: Linearisation, xi0: np.ndarray, w_prev: np.ndarray,
+        self,
+        lin: Linearisation,
+        xi0: np.ndarray,
+        w_prev: np.ndarray,
         zeta0: np.ndarray | None = None,
     ) -> MpcSolution:
         """Solve the QP with OSQP (set up on the first call, then updated and warm-started)."""
@@ -486,14 +516,20 @@ class LtvMpc:
         res = self._solver.solve(raise_error=False)
         status = str(res.info.status)
         x = res.x
-        ok = x is not None and bool(np.all(np.isfinite(x))) and status in (
-            "solved", "solved inaccurate", "maximum iterations reached"
+        ok = (
+            x is not None
+            and bool(np.all(np.isfinite(x)))
+            and status in ("solved", "solved inaccurate", "maximum iterations reached")
         )
         if not ok:
             x = np.full(self.n_var, np.nan)
         return MpcSolution(
-            w=x[:self.n_w].reshape(self.n_c, NU), slack=float(x[self.i_eps]), status=status,
-            iterations=int(res.info.iter), solve_time=float(res.info.solve_time), ok=ok,
+            w=x[: self.n_w].reshape(self.n_c, NU),
+            slack=float(x[self.i_eps]),
+            status=status,
+            iterations=int(res.info.iter),
+            solve_time=float(res.info.solve_time),
+            ok=ok,
         )
 
 
@@ -509,8 +545,9 @@ def _tagged_csc(
     order = tag.data.astype(np.int64) - 1
     if len(order) != len(rows):
         raise AssertionError("MPC QP pattern has duplicate entries")
-    M = sp.csc_matrix((np.asarray(vals, float)[order], tag.indices.copy(), tag.indptr.copy()),
-                      shape=shape)
+    M = sp.csc_matrix(
+        (np.asarray(vals, float)[order], tag.indices.copy(), tag.indptr.copy()), shape=shape
+    )
     return order, M
 
 
@@ -523,7 +560,11 @@ class MpcBlock(BaselineBlock):
     """
 
     def __init__(
-        self, params: FishParams, gains: MpcGains, rate: float, trajectory: Trajectory,
+        self,
+        params: FishParams,
+        gains: MpcGains,
+        rate: float,
+        trajectory: Trajectory,
         use_observer: bool,
     ) -> None:
         super().__init__(params, rate, trajectory, use_observer)
@@ -564,8 +605,9 @@ class MpcBlock(BaselineBlock):
             self.failures += 0 if sol.ok else 1
         self._k += 1
         if g.q_int > 0.0:  # integral of the measured position error, clamped (anti-windup)
-            self._zeta = np.clip(self._zeta + self.dt * np.array([e.x_e, e.y_e]),
-                                 -g.int_limit, g.int_limit)
+            self._zeta = np.clip(
+                self._zeta + self.dt * np.array([e.x_e, e.y_e]), -g.int_limit, g.int_limit
+            )
         assert self._plan is not None
         j = min(int((t - self._plan_t + 1e-9) / g.dt_pred), self.mpc.n_c - 1)
         w = self._plan[j]
@@ -578,7 +620,14 @@ class MpcBlock(BaselineBlock):
         p_now = np.asarray(eta[:2], dtype=float)
         water_now = water_velocity_world(float(eta[2]), self.nu_raw)
         if g.current_gamma > 0.0 and self._p_last is not None:
-            v = kinematic_current_step(self.v_c_hat, p_now, self._p_last, water_now,
-                                       self._water_last, self.dt, g.current_gamma)
+            v = kinematic_current_step(
+                self.v_c_hat,
+                p_now,
+                self._p_last,
+                water_now,
+                self._water_last,
+                self.dt,
+                g.current_gamma,
+            )
             self.v_c_hat = clip_norm(v, g.v_c_max)
         self._p_last, self._water_last = p_now, water_now

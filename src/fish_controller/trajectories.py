@@ -776,7 +776,6 @@ def check_feasible(
 
 
 if __name__ == "__main__":  # micro-benchmark: python -m fish_controller.trajectories
-
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "traj.csv"
         tt = np.arange(0.0, 600.0, 0.5)

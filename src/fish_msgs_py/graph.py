@@ -58,29 +58,48 @@ class NodeSpec:
 
 
 PLANT = NodeSpec(
-    "plant", "fish-plant", "fish_nodes.plant_node",
-    publishes=(POSE, TWIST, CLOCK), subscribes=(FIN, DIST_TRUE, CURRENT_TRUE),
+    "plant",
+    "fish-plant",
+    "fish_nodes.plant_node",
+    publishes=(POSE, TWIST, CLOCK),
+    subscribes=(FIN, DIST_TRUE, CURRENT_TRUE),
 )
 DISTURBANCE = NodeSpec(
-    "disturbance", "fish-disturbance", "fish_nodes.disturbance_node",
-    publishes=(DIST_TRUE, CURRENT_TRUE), subscribes=(POSE,), simulation_only=True,
+    "disturbance",
+    "fish-disturbance",
+    "fish_nodes.disturbance_node",
+    publishes=(DIST_TRUE, CURRENT_TRUE),
+    subscribes=(POSE,),
+    simulation_only=True,
 )
 OBSERVER = NodeSpec(
-    "observer", "fish-observer", "fish_nodes.observer_node",
-    publishes=(DIST_HAT,), subscribes=(TWIST, FIN),
+    "observer",
+    "fish-observer",
+    "fish_nodes.observer_node",
+    publishes=(DIST_HAT,),
+    subscribes=(TWIST, FIN),
 )
 GUIDANCE = NodeSpec(
-    "guidance", "fish-guidance", "fish_nodes.guidance_node",
-    publishes=(REF_POSE, REF_TWIST, CURRENT_HAT), subscribes=(POSE, TWIST, FIN),
+    "guidance",
+    "fish-guidance",
+    "fish_nodes.guidance_node",
+    publishes=(REF_POSE, REF_TWIST, CURRENT_HAT),
+    subscribes=(POSE, TWIST, FIN),
 )
 CONTROLLER = NodeSpec(
-    "controller", "fish-controller", "fish_nodes.controller_node",
-    publishes=(WRENCH, FIN), subscribes=(TWIST, REF_TWIST, DIST_HAT),
+    "controller",
+    "fish-controller",
+    "fish_nodes.controller_node",
+    publishes=(WRENCH, FIN),
+    subscribes=(TWIST, REF_TWIST, DIST_HAT),
     pose_inputs=(POSE, REF_POSE),
 )
 RECORDER = NodeSpec(
-    "recorder", "fish-record", "fish_nodes.recorder_node",
-    publishes=(), subscribes=ALL_TOPICS,
+    "recorder",
+    "fish-record",
+    "fish_nodes.recorder_node",
+    publishes=(),
+    subscribes=ALL_TOPICS,
 )
 
 #: The control graph in start order (the recorder is added by the orchestrator).
@@ -106,8 +125,11 @@ def readers(
     topic: TopicSpec, *, recorder: bool, disturbance: bool, pose_controller: bool = False
 ) -> int:
     """How many subscriptions a writer of ``topic`` waits for before it publishes step 0."""
-    return len(reader_names(topic, recorder=recorder, disturbance=disturbance,
-                            pose_controller=pose_controller))
+    return len(
+        reader_names(
+            topic, recorder=recorder, disturbance=disturbance, pose_controller=pose_controller
+        )
+    )
 
 
 def reader_names(
@@ -132,4 +154,4 @@ def writer_of(topic: TopicSpec) -> NodeSpec | None:
 def relative_name(topic: TopicSpec, namespace: str = NAMESPACE) -> str:
     """The topic's name relative to ``namespace`` (absolute if it lies outside it)."""
     prefix = f"/{namespace.strip('/')}/"
-    return topic.name[len(prefix):] if topic.name.startswith(prefix) else topic.name
+    return topic.name[len(prefix) :] if topic.name.startswith(prefix) else topic.name

@@ -111,8 +111,9 @@ class TopicSpec:
 #: stalled: the recorder fell more than 10 samples behind, and Fast DDS's keep-last writer
 #: overwrote the samples it had not acknowledged yet. 1000 samples are 1.7 s of a lockstep run
 #: at 6x real time and 10 s in real time; the history is allocated as it fills.
-DEFAULT_QOS = QosSpec(reliability="reliable", durability="volatile", depth=10,
-                      writer_depth=1000, deadline_s=None)
+DEFAULT_QOS = QosSpec(
+    reliability="reliable", durability="volatile", depth=10, writer_depth=1000, deadline_s=None
+)
 
 POSE = TopicSpec(
     name="/fish/state/pose",

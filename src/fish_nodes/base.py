@@ -150,9 +150,7 @@ def from_twist_stamped(msg: TwistStamped) -> tuple[float, np.ndarray]:
     return _time(msg.header), np.array([lin.x, lin.y, ang.z])
 
 
-def to_wrench_stamped(
-    t: float, w: Sequence[float], frame_id: str = BASE_LINK
-) -> WrenchStamped:
+def to_wrench_stamped(t: float, w: Sequence[float], frame_id: str = BASE_LINK) -> WrenchStamped:
     """WrenchStamped of (fx, fy [N], tz [N m]) at t [s]."""
     check_finite("wrench", w)
     msg = WrenchStamped()
@@ -168,9 +166,7 @@ def from_wrench_stamped(msg: WrenchStamped) -> tuple[float, np.ndarray]:
     return _time(msg.header), np.array([f.x, f.y, tq.z])
 
 
-def to_vector3_stamped(
-    t: float, v: Sequence[float], frame_id: str = CAUDAL_FIN
-) -> Vector3Stamped:
+def to_vector3_stamped(t: float, v: Sequence[float], frame_id: str = CAUDAL_FIN) -> Vector3Stamped:
     """Vector3Stamped of (x, y, z) at t [s] (the fin command: f [Hz], bias, amplitude [rad])."""
     check_finite("vector", v)
     msg = Vector3Stamped()
@@ -293,14 +289,28 @@ COMMON_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("controller", "", "control law, '' = the scenario's (dob_asmc or asmc)"),
     ParamSpec("trajectory", "", "CSV reference (t,x,y) replacing the scenario's, '' = keep"),
     ParamSpec("duration", 0.0, "run length, 0.0 = the scenario's", "s", 0.0, 3600.0),
-    ParamSpec("seed", -1, "seed of the random disturbances, -1 = the scenario's", "", -1,
-              2**31 - 1),
-    ParamSpec("control_rate", 0.0, "control rate, 0.0 = the scenario's (else 10 .. 1000)",
-              "Hz", 0.0, 1000.0),
-    ParamSpec("lockstep", True, "true: simulated time, step k waits for all its inputs "
-              "(joined on header stamps); false: real time, latest inputs"),
-    ParamSpec("expect_recorder", False, "a recorder is part of the graph: writers also wait "
-              "for its subscriptions before step 0"),
+    ParamSpec(
+        "seed", -1, "seed of the random disturbances, -1 = the scenario's", "", -1, 2**31 - 1
+    ),
+    ParamSpec(
+        "control_rate",
+        0.0,
+        "control rate, 0.0 = the scenario's (else 10 .. 1000)",
+        "Hz",
+        0.0,
+        1000.0,
+    ),
+    ParamSpec(
+        "lockstep",
+        True,
+        "true: simulated time, step k waits for all its inputs "
+        "(joined on header stamps); false: real time, latest inputs",
+    ),
+    ParamSpec(
+        "expect_recorder",
+        False,
+        "a recorder is part of the graph: writers also wait for its subscriptions before step 0",
+    ),
 )
 
 
@@ -344,14 +354,18 @@ class FishNode(Node):
     #: What the node does with a step whose input was refused (for the error message).
     HOLD_ACTION: ClassVar[str] = "holding the last valid output"
 
-    def __init__(self, node_name: str | None = None, *, namespace: str = NAMESPACE,
-                 **kwargs: Any) -> None:
+    def __init__(
+        self, node_name: str | None = None, *, namespace: str = NAMESPACE, **kwargs: Any
+    ) -> None:
         super().__init__(node_name or self.SPEC.name, namespace=namespace, **kwargs)
         values = {s.name: declare(self, s) for s in (*COMMON_PARAMS, *self.EXTRA_PARAMS)}
         self.param_values = values
         self.graph_params = GraphParams(
-            scenario=values["scenario"], controller=values["controller"],
-            trajectory=values["trajectory"], duration=values["duration"], seed=values["seed"],
+            scenario=values["scenario"],
+            controller=values["controller"],
+            trajectory=values["trajectory"],
+            duration=values["duration"],
+            seed=values["seed"],
             control_rate=values["control_rate"],
             observer_gain=float(values.get("observer_gain", 0.0)),
         )
@@ -389,15 +403,20 @@ class FishNode(Node):
         """A raw publisher of ``spec``; with ``wait`` the start gate counts its readers."""
         pub = self._create_writer(spec)
         if wait:
-            n = readers(spec, recorder=self.expect_recorder, disturbance=self.lockstep,
-                        pose_controller=self.pose_controller)
+            n = readers(
+                spec,
+                recorder=self.expect_recorder,
+                disturbance=self.lockstep,
+                pose_controller=self.pose_controller,
+            )
             self._gate_pubs.append((pub, n, spec))
         return Output(pub, spec)
 
     def _create_writer(self, spec: TopicSpec) -> Publisher:
         """The publisher of ``spec``, with the contract's writer history (QosSpec.writer_depth)."""
         return self.create_publisher(
-            MSG_TYPES[spec.msg_type], relative_name(spec),
+            MSG_TYPES[spec.msg_type],
+            relative_name(spec),
             qos_profile(spec.qos, spec.qos.writer_depth),
         )
 
@@ -410,8 +429,13 @@ class FishNode(Node):
         return self.add_time_output(CLOCK)
 
     def add_input(
-        self, spec: TopicSpec, callback: Callable[[bytes], None], *, wait: bool = True,
-        defer: bool | None = None, depth: int | None = None,
+        self,
+        spec: TopicSpec,
+        callback: Callable[[bytes], None],
+        *,
+        wait: bool = True,
+        defer: bool | None = None,
+        depth: int | None = None,
     ) -> None:
         """A raw subscription of ``spec`` (callback gets CDR bytes).
 
@@ -431,8 +455,11 @@ class FishNode(Node):
         self, spec: TopicSpec, callback: Callable[[bytes], None], depth: int | None
     ) -> Subscription:
         return self.create_subscription(
-            MSG_TYPES[spec.msg_type], relative_name(spec), callback,
-            qos_profile(spec.qos, depth), raw=True,
+            MSG_TYPES[spec.msg_type],
+            relative_name(spec),
+            callback,
+            qos_profile(spec.qos, depth),
+            raw=True,
         )
 
     # --- the start gate ---------------------------------------------------------------------
@@ -574,9 +601,7 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
-def run_node_main(
-    factory: Callable[[], Node], prog: str, args: list[str] | None = None
-) -> int:
+def run_node_main(factory: Callable[[], Node], prog: str, args: list[str] | None = None) -> int:
     """Body of a node's ``main()``: init, spin until SIGINT/SIGTERM, shut down.
 
     Returns the exit code: 0 after a signal, 2 if a parameter or the scenario is invalid (the

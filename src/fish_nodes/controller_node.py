@@ -87,11 +87,15 @@ class ControllerNode(FishNode):
                 if all(math.isfinite(x) for x in (*fin, *w)):
                     self._held_fin, self._held_tau = fin, w
                 else:
-                    self.report(f"control step gave fin {fin}, tau {w} at t = {t:.3f} s; "
-                                f"{self.HOLD_ACTION} {self._held_fin}")
+                    self.report(
+                        f"control step gave fin {fin}, tau {w} at t = {t:.3f} s; "
+                        f"{self.HOLD_ACTION} {self._held_fin}"
+                    )
             except ValueError as exc:
-                self.report(f"control step failed at t = {t:.3f} s: {exc}; "
-                            f"{self.HOLD_ACTION} {self._held_fin}")
+                self.report(
+                    f"control step failed at t = {t:.3f} s: {exc}; "
+                    f"{self.HOLD_ACTION} {self._held_fin}"
+                )
         ns = self.stamp_of(key)
         self._fin.send(ns, *self._held_fin)  # first: the plant waits for it
         self._wrench.send(ns, *self._held_tau)

@@ -29,8 +29,14 @@ class ObserverNode(FishNode):
 
     SPEC = graph.OBSERVER
     EXTRA_PARAMS = (
-        ParamSpec("observer_gain", 0.0, "NDO gain K (Eq 9), 0.0 = the scenario's observer.K",
-                  "1/s", 0.0, 1000.0),
+        ParamSpec(
+            "observer_gain",
+            0.0,
+            "NDO gain K (Eq 9), 0.0 = the scenario's observer.K",
+            "1/s",
+            0.0,
+            1000.0,
+        ),
     )
     HOLD_ACTION = "publishing the last valid disturbance estimate"
 
@@ -87,8 +93,9 @@ class ObserverNode(FishNode):
                     if math.isfinite(out[0]) and math.isfinite(out[1]) and math.isfinite(out[2]):
                         self._held = out
                     else:
-                        self.report(f"observer gave d_hat = {out} at t = {t:.3f} s; "
-                                    f"{self.HOLD_ACTION}")
+                        self.report(
+                            f"observer gave d_hat = {out} at t = {t:.3f} s; {self.HOLD_ACTION}"
+                        )
                 except ValueError as exc:
                     self.report(f"observer failed at t = {t:.3f} s: {exc}; {self.HOLD_ACTION}")
             self._out.send(self.stamp_of(key), *self._held)

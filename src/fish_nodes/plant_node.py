@@ -55,8 +55,14 @@ class PlantNode(FishNode):
     SPEC = graph.PLANT
     EXTRA_PARAMS = (
         ParamSpec("publish_clock", True, "publish /clock (simulated time) with every state"),
-        ParamSpec("stall_warning", 5.0, "lockstep: warn if a step's inputs are missing this "
-                  "long", "s", 0.1, 3600.0),
+        ParamSpec(
+            "stall_warning",
+            5.0,
+            "lockstep: warn if a step's inputs are missing this long",
+            "s",
+            0.1,
+            3600.0,
+        ),
     )
     HOLD_ACTION = "holding the last valid value"
 
@@ -183,8 +189,7 @@ class PlantNode(FishNode):
 
     def _on_progress(self, raw: bytes) -> None:
         try:
-            self._recorded_k = max(self._recorded_k,
-                                   self.grid.k(self._progress_codec.unpack(raw)))
+            self._recorded_k = max(self._recorded_k, self.grid.k(self._progress_codec.unpack(raw)))
         except ValueError as exc:
             self.report(f"{RECORD_PROGRESS.name} refused: {exc}")
             return
@@ -220,7 +225,8 @@ class PlantNode(FishNode):
         self.finished = True
         extra = (
             f"; {self.missed_ticks} of {self.n_steps - 1} ticks applied an older fin command"
-            if not self.lockstep else ""
+            if not self.lockstep
+            else ""
         )
         self.get_logger().info(f"run complete: {self.n_steps} states published{extra}")
 

@@ -45,12 +45,18 @@ class RecorderNode(FishNode):
 
     SPEC = graph.RECORDER
     EXTRA_PARAMS = (
-        ParamSpec("out", "", "bag directory to create (must not exist), "
-                  "'' = bags/<date-time>_<scenario>"),
-        ParamSpec("flush_period", 0.1, "flush the bag this often (bounds the loss if the "
-                  "recorder is killed)", "s", 0.01, 10.0),
-        ParamSpec("depth", 1000, "history depth of the recording subscriptions", "",
-                  10, 100000),
+        ParamSpec(
+            "out", "", "bag directory to create (must not exist), '' = bags/<date-time>_<scenario>"
+        ),
+        ParamSpec(
+            "flush_period",
+            0.1,
+            "flush the bag this often (bounds the loss if the recorder is killed)",
+            "s",
+            0.01,
+            10.0,
+        ),
+        ParamSpec("depth", 1000, "history depth of the recording subscriptions", "", 10, 100000),
     )
 
     def __init__(self, **kwargs: Any) -> None:
@@ -87,7 +93,8 @@ class RecorderNode(FishNode):
                 spec, self._make_callback(i, spec.name), wait=False, defer=False, depth=depth
             )
         self._flush_timer = self.create_timer(
-            float(self.param_values["flush_period"]), self._flush,
+            float(self.param_values["flush_period"]),
+            self._flush,
             clock=RclClock(clock_type=ClockType.STEADY_TIME),
         )
         self.get_logger().info(f"recording {len(ALL_TOPICS)} topics into {self.out}")
@@ -104,8 +111,7 @@ class RecorderNode(FishNode):
                 write(name, ns, raw)
             except ValueError as exc:  # does not decode, NaN, negative stamp: not written
                 self.rejected += 1
-                self.get_logger().error(f"{name}: not recorded: {exc}",
-                                        throttle_duration_sec=1.0)
+                self.get_logger().error(f"{name}: not recorded: {exc}", throttle_duration_sec=1.0)
                 return
             c = counts[i] = counts[i] + 1
             if c >= self._next_progress and min(counts) >= self._next_progress:
@@ -188,7 +194,8 @@ class RecorderNode(FishNode):
         worst = int(np.argmax(lat)) if lat is not None else None
         late_at = (
             [round(self.latency_stamp_ns[i] / 1e9, 3) for i in np.flatnonzero(lat > dt_ms)[:20]]
-            if lat is not None else []
+            if lat is not None
+            else []
         )
         return {
             "states": self.state_count,

@@ -21,7 +21,10 @@ class ObserverBlock:
     """d_hat_k from nu_k and fin command k-1; zero while the observer is switched off."""
 
     def __init__(
-        self, params: FishParams, gain: float, rate: float,
+        self,
+        params: FishParams,
+        gain: float,
+        rate: float,
         active: Callable[[float], bool] = lambda t: True,
     ) -> None:
         self.params = params

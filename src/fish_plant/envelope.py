@@ -56,7 +56,10 @@ def fish_envelope(params: FishParams) -> Envelope:
     turn_speed, rate = _steady(plant, params.bias_max)
     radius = turn_speed / max(abs(rate), 1e-9)
     return Envelope(
-        cruise_speed=cruise, turn_speed=turn_speed, max_yaw_rate=abs(rate),
-        min_turn_radius=radius, max_curvature=1.0 / radius,
+        cruise_speed=cruise,
+        turn_speed=turn_speed,
+        max_yaw_rate=abs(rate),
+        min_turn_radius=radius,
+        max_curvature=1.0 / radius,
         max_reference_speed=SPEED_MARGIN * cruise,
     )

@@ -152,8 +152,8 @@ class FishParams:
         the exact plant.
         """
         w = 2.0 * math.pi * self.f_max
-        per_k = 0.5 * self.m_t * self.tail_length**2 * self.delta_a * w * w * float(
-            j1(self.delta_a)
+        per_k = (
+            0.5 * self.m_t * self.tail_length**2 * self.delta_a * w * w * float(j1(self.delta_a))
         )
         return self.surge_drag(self.cruise_speed) / per_k
 

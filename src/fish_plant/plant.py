@@ -63,14 +63,32 @@ class ExactPlant:
         p = params
         # constants of the right-hand side, unpacked once for speed
         self._k = (
-            p.m11, p.m22, p.m33, p.x_u, p.x_uu, p.y_v, p.y_vv, p.y_r, p.n_v, p.n_r, p.n_rr,
-            p.fin_gain, p.c_t, p.tail_length, p.delta_a,
+            p.m11,
+            p.m22,
+            p.m33,
+            p.x_u,
+            p.x_uu,
+            p.y_v,
+            p.y_vv,
+            p.y_r,
+            p.n_v,
+            p.n_r,
+            p.n_rr,
+            p.fin_gain,
+            p.c_t,
+            p.tail_length,
+            p.delta_a,
         )
 
     # --- initial state ----------------------------------------------------------------
     def initial_state(
-        self, eta0: np.ndarray, nu0: np.ndarray, t0: float = 0.0, phi0: float = 0.0,
-        freq0: float = 0.0, bias0: float = 0.0,
+        self,
+        eta0: np.ndarray,
+        nu0: np.ndarray,
+        t0: float = 0.0,
+        phi0: float = 0.0,
+        freq0: float = 0.0,
+        bias0: float = 0.0,
     ) -> PlantState:
         """A state at rest in the fin (frequency freq0, bias bias0) with pose and velocity."""
         eta0 = np.asarray(eta0, dtype=float).reshape(3)
@@ -83,8 +101,12 @@ class ExactPlant:
 
     # --- right-hand side --------------------------------------------------------------
     def rhs(
-        self, x: np.ndarray | list[float], freq: float, bias: float,
-        d: tuple[float, float, float] | np.ndarray, current: tuple[float, float] | np.ndarray,
+        self,
+        x: np.ndarray | list[float],
+        freq: float,
+        bias: float,
+        d: tuple[float, float, float] | np.ndarray,
+        current: tuple[float, float] | np.ndarray,
     ) -> list[float]:
         """Time derivative of the state for a fin held at (freq, bias) (Eq 1, 2, 25, 43)."""
         (m11, m22, m33, x_u, x_uu, y_v, y_vv, y_r, n_v, n_r, n_rr, g, c_t, L, d_a) = self._k
@@ -112,8 +134,12 @@ class ExactPlant:
 
     # --- one control step -------------------------------------------------------------
     def step(
-        self, state: PlantState, fin_cmd: tuple[float, float], d_body: np.ndarray,
-        current_world: np.ndarray, dt: float,
+        self,
+        state: PlantState,
+        fin_cmd: tuple[float, float],
+        d_body: np.ndarray,
+        current_world: np.ndarray,
+        dt: float,
     ) -> PlantState:
         """Advance by dt [s] with the fin command (freq [Hz], bias [rad]) held (zero-order hold).
 
@@ -158,8 +184,7 @@ class ExactPlant:
             )
         return PlantState(t=state.t + dt, x=out, freq=freq, bias=bias)
 
-    def _integrate(self, x, n_sub, h, freq, bias, freq_cmd, bias_cmd, df_max, db_max, d, cur,
-                   rhs):  # type: ignore[no-untyped-def]
+    def _integrate(self, x, n_sub, h, freq, bias, freq_cmd, bias_cmd, df_max, db_max, d, cur, rhs):  # type: ignore[no-untyped-def]
         """RK4 over n_sub sub-steps with the servo slewing towards the command."""
         for _ in range(n_sub):
             freq += min(max(freq_cmd - freq, -df_max), df_max)

@@ -103,13 +103,21 @@ class FigureSpec:
 #: The figures, in the paper's order.
 FIGURES: tuple[FigureSpec, ...] = (
     FigureSpec("trajectory", "fig04_trajectory.png", "Figs. 4, 5", "Trajectory vs reference"),
-    FigureSpec("disturbance", "fig06_disturbance.png", "Fig. 6",
-               "Lumped disturbance d vs observer estimate d_hat"),
+    FigureSpec(
+        "disturbance",
+        "fig06_disturbance.png",
+        "Fig. 6",
+        "Lumped disturbance d vs observer estimate d_hat",
+    ),
     FigureSpec("current", "fig07_current.png", "Fig. 7", "Water current: estimate vs truth"),
     FigureSpec("tracking_error", "fig08_tracking_error.png", "Fig. 8", "Tracking error"),
     FigureSpec("velocity", "fig09_velocity.png", "Fig. 9", "Forward and lateral velocity"),
-    FigureSpec("velocity_error", "fig10_velocity_error.png", "Fig. 10",
-               "Forward and lateral velocity error"),
+    FigureSpec(
+        "velocity_error",
+        "fig10_velocity_error.png",
+        "Fig. 10",
+        "Forward and lateral velocity error",
+    ),
     FigureSpec("fin", "fig11_fin.png", "Fig. 11", "Caudal-fin frequency and bias"),
 )
 _SPEC = {f.key: f for f in FIGURES}
@@ -324,9 +332,14 @@ def plot_trajectories(
     ally = np.concatenate([s[2] for s in series])
     span = max(float(np.ptp(allx)), float(np.ptp(ally)), 0.05)
     pad = 0.05 * span
-    lims = _fit_aspect(float(allx.min()) - pad, float(allx.max()) + pad,
-                       float(ally.min()) - pad, float(ally.max()) + pad,
-                       _display_ratio(ax), 0.05)
+    lims = _fit_aspect(
+        float(allx.min()) - pad,
+        float(allx.max()) + pad,
+        float(ally.min()) - pad,
+        float(ally.max()) + pad,
+        _display_ratio(ax),
+        0.05,
+    )
     ax.set_xlim(lims[0], lims[1])
     ax.set_ylim(lims[2], lims[3])
     ax.set_aspect("equal", adjustable="datalim")
@@ -334,13 +347,15 @@ def plot_trajectories(
         ax.legend(loc="best", fontsize=8)
         return missing
     t_end = float((ref or series[0])[0].max())
-    win = [(s[1][s[0] >= t_end - inset_last_s], s[2][s[0] >= t_end - inset_last_s])
-           for s in series]
+    win = [
+        (s[1][s[0] >= t_end - inset_last_s], s[2][s[0] >= t_end - inset_last_s]) for s in series
+    ]
     wx = np.concatenate([w[0] for w in win])
     wy = np.concatenate([w[1] for w in win])
     if len(wx) == 0:
         ax.legend(loc="best", fontsize=8)
         return missing
+
     # emptiest corner (in axes fractions) for the inset; the zoomed window itself weighs 5x
     def frac(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return (x - lims[0]) / (lims[1] - lims[0]), (y - lims[2]) / (lims[3] - lims[2])
@@ -352,8 +367,11 @@ def plot_trajectories(
     x0, x1 = float(wx.min()) - wpad, float(wx.max()) + wpad
     y0, y1 = float(wy.min()) - wpad, float(wy.max()) + wpad
     q = (y1 - y0) / (x1 - x0) / _display_ratio(ax)
-    w_, h_ = (max(inset_size / q, 0.12), inset_size) if q >= 1 else (
-        inset_size, max(inset_size * q, 0.12))
+    w_, h_ = (
+        (max(inset_size / q, 0.12), inset_size)
+        if q >= 1
+        else (inset_size, max(inset_size * q, 0.12))
+    )
     h_ = min(h_, 0.8)
 
     def crowd(r: tuple[float, float, float, float]) -> float:
@@ -376,18 +394,23 @@ def plot_trajectories(
     ins.set_aspect("equal", adjustable="datalim")
     lw_, lh_ = 0.25, 0.14  # about the legend's size
     legend_spots = {
-        "upper right": (1 - lw_, 1 - lh_, lw_, lh_), "upper left": (0.0, 1 - lh_, lw_, lh_),
-        "lower right": (1 - lw_, 0.0, lw_, lh_), "lower left": (0.0, 0.0, lw_, lh_),
+        "upper right": (1 - lw_, 1 - lh_, lw_, lh_),
+        "upper left": (0.0, 1 - lh_, lw_, lh_),
+        "lower right": (1 - lw_, 0.0, lw_, lh_),
+        "lower left": (0.0, 0.0, lw_, lh_),
     }
 
     def clear(r: tuple[float, float, float, float]) -> bool:
         m = 0.02
-        return (r[0] > spot[0] + spot[2] + m or r[0] + r[2] < spot[0] - m
-                or r[1] > spot[1] + spot[3] + m or r[1] + r[3] < spot[1] - m)
+        return (
+            r[0] > spot[0] + spot[2] + m
+            or r[0] + r[2] < spot[0] - m
+            or r[1] > spot[1] + spot[3] + m
+            or r[1] + r[3] < spot[1] - m
+        )
 
     free = [k for k, r in legend_spots.items() if clear(r)]
-    ax.legend(loc=min(free, key=lambda k: crowd(legend_spots[k])) if free else "best",
-              fontsize=8)
+    ax.legend(loc=min(free, key=lambda k: crowd(legend_spots[k])) if free else "best", fontsize=8)
     ins.tick_params(labelsize=7)
     ins.set_title(f"last {inset_last_s:g} s", fontsize=8)
     ins.grid(True, alpha=0.3)
@@ -404,7 +427,8 @@ def _fig_trajectory(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
     xs = [pose["x"]] + ([data[T.REF_POSE.name]["x"]] if data.has(T.REF_POSE.name) else [])
     ys = [pose["y"]] + ([data[T.REF_POSE.name]["y"]] if data.has(T.REF_POSE.name) else [])
     ratio = max(float(np.ptp(np.concatenate(ys))), 0.05) / max(
-        float(np.ptp(np.concatenate(xs))), 0.05)
+        float(np.ptp(np.concatenate(xs))), 0.05
+    )
     height = min(max(1.0 + 6.0 * 1.4 * ratio, 4.0), 7.0)
     fig, (ax,) = _new_figure(7.0, height)
     fig.subplots_adjust(left=0.11, right=0.97, bottom=0.6 / height, top=1.0 - 0.45 / height)
@@ -419,15 +443,16 @@ def _fig_trajectory(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
     }
     if data.has(T.REF_POSE.name):
         ref = data[T.REF_POSE.name]
-        out["reference_path_length_m"] = _f(np.sum(np.hypot(np.diff(ref["x"]),
-                                                             np.diff(ref["y"]))))
+        out["reference_path_length_m"] = _f(np.sum(np.hypot(np.diff(ref["x"]), np.diff(ref["y"]))))
         t, p, r, _ = _join(pose, ref)
         win = t >= t.max() - INSET_LAST_S if len(t) else np.zeros(0, bool)
         err = np.hypot(p["x"] - r["x"], p["y"] - r["y"])
         out["inset_rms_error_m"] = _f(np.sqrt(np.mean(err[win] ** 2))) if np.any(win) else None
     else:
-        missing = [f"Figs. 4/5 trajectory: needs {T.REF_POSE.name} for the reference "
-                   "(actual path drawn alone)"]
+        missing = [
+            f"Figs. 4/5 trajectory: needs {T.REF_POSE.name} for the reference "
+            "(actual path drawn alone)"
+        ]
     return _Drawn(fig, out, missing)
 
 
@@ -443,8 +468,13 @@ def _fig_tracking_error(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Dr
     fig, (a0, a1) = _new_figure(7.0, 5.2, rows=2)
     pct = 100.0 * SETTLED_ERROR / fp.length
     a0.plot(t, err, "C0", lw=1.0, label="|e| = |p - p_d|")
-    a0.axhline(SETTLED_ERROR, color="C3", ls="--", lw=1.0,
-               label=f"{SETTLED_ERROR:g} m = {pct:.1f} % of the {fp.length:g} m body")
+    a0.axhline(
+        SETTLED_ERROR,
+        color="C3",
+        ls="--",
+        lw=1.0,
+        label=f"{SETTLED_ERROR:g} m = {pct:.1f} % of the {fp.length:g} m body",
+    )
     a0.axvline(TRACKING_FROM, color="0.5", ls=":", lw=1.0)
     a0.set_ylabel("tracking error [m]")
     a0.set_ylim(bottom=0.0)
@@ -463,7 +493,8 @@ def _fig_tracking_error(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Dr
         f"rms_after_{TRACKING_FROM:g}s_m": _stats(err[after])["rms"],
         f"max_after_{TRACKING_FROM:g}s_m": _stats(err[after])["max"],
         f"fraction_below_limit_after_{TRACKING_FROM:g}s": (
-            _f(np.mean(err[after] <= SETTLED_ERROR)) if np.any(after) else None),
+            _f(np.mean(err[after] <= SETTLED_ERROR)) if np.any(after) else None
+        ),
         "settling_time_s": _stays_below(t, err, SETTLED_ERROR),
         "along_track_rms_m": _stats(along[steady])["rms"],
         "cross_track_rms_m": _stats(cross[steady])["rms"],
@@ -483,8 +514,10 @@ def _fig_disturbance(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn
     missing: list[str] = []
     out: dict[str, Any] = {"window_from_s": OBSERVER_FROM, "tolerance_of_amplitude": OBSERVER_TOL}
     if truth is None:
-        missing.append(f"Fig. 6 d vs d_hat: needs {T.DIST_TRUE.name} (absent, e.g. real fish): "
-                       "estimate drawn alone, no observer error")
+        missing.append(
+            f"Fig. 6 d vs d_hat: needs {T.DIST_TRUE.name} (absent, e.g. real fish): "
+            "estimate drawn alone, no observer error"
+        )
         t, h, d = dh["t"], dh, None
     else:
         t, h, d, _ = _join(dh, truth)
@@ -510,10 +543,12 @@ def _fig_disturbance(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn
             "mean_error": _stats(e[w])["mean"],
             "amplitude": _f(amp),
             "rms_error_over_amplitude": (
-                _stats(e[w])["rms"] / amp if amp > 0 and np.any(w) else None),
+                _stats(e[w])["rms"] / amp if amp > 0 and np.any(w) else None
+            ),
             "peak_error_over_amplitude": (peak / amp if amp > 0 and peak is not None else None),
             "within_tolerance_from_s": (
-                _stays_below(t, np.abs(e), OBSERVER_TOL * amp) if amp > 0 else None),
+                _stays_below(t, np.abs(e), OBSERVER_TOL * amp) if amp > 0 else None
+            ),
         }
     _finish(fig, axes, _SPEC["disturbance"].title + _NO_TRUTH * (d is None))
     return _Drawn(fig, out, missing)
@@ -526,8 +561,10 @@ def _fig_current(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
     truth = data[T.CURRENT_TRUE.name] if data.has(T.CURRENT_TRUE.name) else None
     missing: list[str] = []
     if truth is None:
-        missing.append(f"Fig. 7 current estimate: needs {T.CURRENT_TRUE.name} (absent, e.g. "
-                       "real fish): estimate drawn alone, no current error")
+        missing.append(
+            f"Fig. 7 current estimate: needs {T.CURRENT_TRUE.name} (absent, e.g. "
+            "real fish): estimate drawn alone, no current error"
+        )
         t, h, v = ch["t"], ch, None
     else:
         t, h, v, _ = _join(ch, truth)
@@ -548,15 +585,18 @@ def _fig_current(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
     err = np.hypot(h["vx"] - v["vx"], h["vy"] - v["vy"])
     mag = np.hypot(v["vx"], v["vy"])
     mag_max = float(np.max(mag)) if len(mag) else 0.0
-    out.update({
-        "rms_error_mps": _stats(err[w])["rms"],
-        "max_error_mps": _stats(err[w])["max"],
-        "vx_mean_error_mps": _stats((h["vx"] - v["vx"])[w])["mean"],
-        "vy_mean_error_mps": _stats((h["vy"] - v["vy"])[w])["mean"],
-        "true_magnitude_max_mps": _f(mag_max),
-        "converged_from_s": (_stays_below(t, err, CURRENT_TOL * mag_max)
-                             if mag_max > 0 else None),
-    })
+    out.update(
+        {
+            "rms_error_mps": _stats(err[w])["rms"],
+            "max_error_mps": _stats(err[w])["max"],
+            "vx_mean_error_mps": _stats((h["vx"] - v["vx"])[w])["mean"],
+            "vy_mean_error_mps": _stats((h["vy"] - v["vy"])[w])["mean"],
+            "true_magnitude_max_mps": _f(mag_max),
+            "converged_from_s": (
+                _stays_below(t, err, CURRENT_TOL * mag_max) if mag_max > 0 else None
+            ),
+        }
+    )
     return _Drawn(fig, out, missing)
 
 
@@ -606,8 +646,15 @@ def _fig_velocity_error(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Dr
         out["u_error_all_mps"] = _stats(eu)
     else:
         missing.append(f"Fig. 10 forward velocity error: needs {T.REF_TWIST.name} (u_r)")
-        a0.text(0.5, 0.5, f"no {T.REF_TWIST.name}: u_r unknown", ha="center", va="center",
-                transform=a0.transAxes, color="0.4")
+        a0.text(
+            0.5,
+            0.5,
+            f"no {T.REF_TWIST.name}: u_r unknown",
+            ha="center",
+            va="center",
+            transform=a0.transAxes,
+            color="0.4",
+        )
     a0.axhline(0.0, color="0.3", lw=0.6)
     a0.set_ylabel("forward error [m/s]")
     a1.plot(tw["t"], tw["vy"], "C2", lw=1.0, label="v - v_r (v_r = 0)")
@@ -634,8 +681,13 @@ def _fig_fin(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
     a0.legend(fontsize=8, loc="lower right")
     a1.plot(t, b, "C1", lw=1.0, label="bias delta_0")
     for sgn in (1, -1):
-        a1.axhline(sgn * fp.bias_max, color="C3", ls="--", lw=1.0,
-                   label=f"+-bias_max = {fp.bias_max:.4g} rad" if sgn > 0 else None)
+        a1.axhline(
+            sgn * fp.bias_max,
+            color="C3",
+            ls="--",
+            lw=1.0,
+            label=f"+-bias_max = {fp.bias_max:.4g} rad" if sgn > 0 else None,
+        )
     a1.set_ylabel("bias [rad]")
     a1.legend(fontsize=8, loc="lower right")
     _finish(fig, [a0, a1], _SPEC["fin"].title)
@@ -688,8 +740,9 @@ def _read(bag_dir: Path) -> BagData:
     try:
         return read_bag(bag_dir)
     except Exception as exc:  # rosbags/mcap raise many types for a broken or foreign directory
-        raise AnalysisInputError(f"{bag_dir} is not a readable rosbag2 bag: "
-                                 f"{_one_line(exc)}") from exc
+        raise AnalysisInputError(
+            f"{bag_dir} is not a readable rosbag2 bag: {_one_line(exc)}"
+        ) from exc
 
 
 def _usable(data: BagData) -> tuple[BagData, list[str]]:
@@ -769,8 +822,9 @@ def analyze_bag(
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise AnalysisInputError(f"cannot create output directory {out}: "
-                                 f"{_one_line(exc)}") from exc
+        raise AnalysisInputError(
+            f"cannot create output directory {out}: {_one_line(exc)}"
+        ) from exc
     data, notes = _usable(data)
     notes.extend(data.skipped)
     result: dict[str, Any] = compute_metrics(data, fp)
@@ -781,8 +835,13 @@ def analyze_bag(
         try:
             drawn = _BUILDERS[spec.key](data, fp, result)
         except Exception as exc:  # a figure must never take the report down with it
-            drawn = _Drawn(None, missing=[f"{spec.paper} {spec.title}: not drawn "
-                                          f"({type(exc).__name__}: {_one_line(exc)})"])
+            drawn = _Drawn(
+                None,
+                missing=[
+                    f"{spec.paper} {spec.title}: not drawn "
+                    f"({type(exc).__name__}: {_one_line(exc)})"
+                ],
+            )
         missing.extend(line for line in drawn.missing if line not in missing)
         if drawn.fig is None:
             continue
@@ -793,22 +852,28 @@ def analyze_bag(
         except OSError as exc:
             raise AnalysisInputError(f"cannot write {path}: {_one_line(exc)}") from exc
         pngs[spec.key] = png
-        figures[spec.key] = {"file": spec.file, "paper_figure": spec.paper, "title": spec.title,
-                             **drawn.measured}
+        figures[spec.key] = {
+            "file": spec.file,
+            "paper_figure": spec.paper,
+            "title": spec.title,
+            **drawn.measured,
+        }
     present = set(data.topics)
-    result.update({
-        "missing": missing,
-        "missing_topics": [s.name for s in T.ALL_TOPICS if s.name not in present],
-        "notes": notes,
-        "figures": figures,
-        "f_max_hz": fp.f_max,
-        "bias_max_rad": fp.bias_max,
-        "topic_counts": dict(data.metadata.topic_counts),
-        "run": _run_info(bag_dir),
-        "bag": str(bag_dir),
-        "out_dir": str(out),
-        "report": str(out / HTML_NAME),
-    })
+    result.update(
+        {
+            "missing": missing,
+            "missing_topics": [s.name for s in T.ALL_TOPICS if s.name not in present],
+            "notes": notes,
+            "figures": figures,
+            "f_max_hz": fp.f_max,
+            "bias_max_rad": fp.bias_max,
+            "topic_counts": dict(data.metadata.topic_counts),
+            "run": _run_info(bag_dir),
+            "bag": str(bag_dir),
+            "out_dir": str(out),
+            "report": str(out / HTML_NAME),
+        }
+    )
     result = _jsonable(result)
     try:
         (out / JSON_NAME).write_text(json.dumps(result, indent=2, allow_nan=False))
@@ -843,10 +908,11 @@ def _flatten(d: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
 
 
 def _table(rows: list[tuple[str, str]], head: tuple[str, str] = ("quantity", "value")) -> str:
-    body = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(v)}</td></tr>"
-                   for k, v in rows)
-    return (f"<table><tr><th>{html.escape(head[0])}</th><th>{html.escape(head[1])}</th></tr>"
-            f"{body}</table>")
+    body = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(v)}</td></tr>" for k, v in rows)
+    return (
+        f"<table><tr><th>{html.escape(head[0])}</th><th>{html.escape(head[1])}</th></tr>"
+        f"{body}</table>"
+    )
 
 
 _CSS = """
@@ -879,26 +945,34 @@ def _html(result: Mapping[str, Any], pngs: Mapping[str, bytes]) -> str:
         "<h2>Missing</h2>",
     ]
     if result["missing"]:
-        parts.append('<ul class="missing">'
-                     + "".join(f"<li>{html.escape(x)}</li>" for x in result["missing"])
-                     + "</ul>")
+        parts.append(
+            '<ul class="missing">'
+            + "".join(f"<li>{html.escape(x)}</li>" for x in result["missing"])
+            + "</ul>"
+        )
     else:
         parts.append("<p>Nothing missing: every figure and metric could be computed.</p>")
     if result["missing_topics"]:
-        parts.append("<p>Topics absent from the bag: "
-                     + ", ".join(f"<code>{html.escape(x)}</code>"
-                                 for x in result["missing_topics"]) + "</p>")
+        parts.append(
+            "<p>Topics absent from the bag: "
+            + ", ".join(f"<code>{html.escape(x)}</code>" for x in result["missing_topics"])
+            + "</p>"
+        )
     if result["notes"]:
-        parts.append("<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in result["notes"])
-                     + "</ul>")
+        parts.append(
+            "<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in result["notes"]) + "</ul>"
+        )
     parts.append("<h2>Metrics</h2>")
     parts.append(_table(_flatten({k: v for k, v in result.items() if k not in _NOT_TABLED})))
     parts.append("<h2>Figures</h2>")
     for spec in FIGURES:
         if spec.key not in pngs:
             continue
-        measured = {k: v for k, v in result["figures"][spec.key].items()
-                    if k not in ("file", "paper_figure", "title")}
+        measured = {
+            k: v
+            for k, v in result["figures"][spec.key].items()
+            if k not in ("file", "paper_figure", "title")
+        }
         b64 = base64.b64encode(pngs[spec.key]).decode("ascii")
         parts.append(
             f'<figure id="{spec.key}"><img src="data:image/png;base64,{b64}" '

@@ -132,8 +132,7 @@ def build_trajectory_checked(scenario: Any, params: FishParams) -> Trajectory:
     traj: Trajectory = scenario.build_trajectory()
     if traj.t_end < scenario.duration:
         raise FishConfigError(
-            f"trajectory ends at t={traj.t_end} s, before the run's duration "
-            f"{scenario.duration} s"
+            f"trajectory ends at t={traj.t_end} s, before the run's duration {scenario.duration} s"
         )
     kappa, vmax = turning_limits(params)
     check_feasible(traj, scenario.duration, kappa, vmax)
@@ -167,15 +166,21 @@ def build_system(scenario: Any, controller: str | None = None) -> System:
     eta0, nu0 = initial_pose(scenario, traj)
     factory = CONTROLLER_FACTORIES.get(kind)
     control: ControllerBlock | BaselineBlock = (
-        ControllerBlock(params, s_gains, rate) if factory is None
+        ControllerBlock(params, s_gains, rate)
+        if factory is None
         else factory(params, dict(scenario.gains or {}), rate, traj)  # type: ignore[operator]
     )
     return System(
-        scenario=scenario, controller=kind, params=params, rate=rate, trajectory=traj,
+        scenario=scenario,
+        controller=kind,
+        params=params,
+        rate=rate,
+        trajectory=traj,
         plant=PlantBlock(params, eta0, nu0),
         injector=InjectorBlock(scenario.build_injector()),
-        observer=ObserverBlock(params, float(scenario.observer_gain), rate,
-                               observer_schedule(scenario, kind)),
+        observer=ObserverBlock(
+            params, float(scenario.observer_gain), rate, observer_schedule(scenario, kind)
+        ),
         guidance=GuidanceBlock(params, g_gains, traj, rate),
         control=control,
     )
@@ -206,10 +211,19 @@ class ClosedLoop:
         compute_time = time.perf_counter() - t_ctl
         cmd = ctl.command
         rec = StepRecord(
-            t=t, eta=eta, nu=nu, ref_eta=gd.ref_pose, ref_twist=gd.ref_twist, tau=ctl.tau,
-            fin=np.array([cmd.freq, cmd.bias, cmd.amplitude]), d_hat=d_hat,
-            v_f_hat=gd.out.v_f_hat.copy(), d_true=d_true, v_f_true=v_f_true,
-            residual=ctl.fin.residual, compute_time=compute_time,
+            t=t,
+            eta=eta,
+            nu=nu,
+            ref_eta=gd.ref_pose,
+            ref_twist=gd.ref_twist,
+            tau=ctl.tau,
+            fin=np.array([cmd.freq, cmd.bias, cmd.amplitude]),
+            d_hat=d_hat,
+            v_f_hat=gd.out.v_f_hat.copy(),
+            d_true=d_true,
+            v_f_true=v_f_true,
+            residual=ctl.fin.residual,
+            compute_time=compute_time,
             solve_time=getattr(ctl, "solve_time", None),
         )
         s.plant.step((cmd.freq, cmd.bias), d_true, v_f_true, self.dt)  # 6.

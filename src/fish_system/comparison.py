@@ -66,8 +66,12 @@ FIGURE_NUMBERS = {"sine": 12, "spiral": 13, "cloverleaf": 14}
 #: The paper's claimed order, best first (Section 4, Figs. 12-14); PID and SMC tie for last.
 PAPER_ORDER = ("dob_asmc", "dob_mpc", "dob_pid", ("pid", "smc"))
 #: Pairs (better, worse) that the paper's claim implies.
-PAPER_PAIRS = (("dob_asmc", "dob_mpc"), ("dob_mpc", "dob_pid"), ("dob_pid", "pid"),
-               ("dob_pid", "smc"))
+PAPER_PAIRS = (
+    ("dob_asmc", "dob_mpc"),
+    ("dob_mpc", "dob_pid"),
+    ("dob_pid", "pid"),
+    ("dob_pid", "smc"),
+)
 #: The paper's reductions of the steady-state tracking error (Section 4): Fig. 4 (observer),
 #: Fig. 5 (inverse SMC with observer vs conventional SMC with observer).
 PAPER_REDUCTION = {"fig4": 95.6, "fig5": 82.3}
@@ -76,8 +80,15 @@ SWITCH_TIME = 15.0
 #: observer.enabled_from that keeps the observer off for any run length [s].
 NEVER = 1.0e9
 #: Labels in the figures.
-LABELS = {"dob_asmc": "DOB-ASMC", "asmc": "ASMC", "dob_mpc": "DOB-MPC", "dob_smc": "DOB-SMC",
-          "dob_pid": "DOB-PID", "smc": "SMC", "pid": "PID"}
+LABELS = {
+    "dob_asmc": "DOB-ASMC",
+    "asmc": "ASMC",
+    "dob_mpc": "DOB-MPC",
+    "dob_smc": "DOB-SMC",
+    "dob_pid": "DOB-PID",
+    "smc": "SMC",
+    "pid": "PID",
+}
 #: Controllers that use the NDO (the others have no observer error to report).
 OBSERVER_KINDS = ("dob_asmc", "dob_mpc", "dob_smc", "dob_pid")
 
@@ -147,8 +158,9 @@ def check_controllers(controllers: Sequence[str]) -> None:
         raise CompareError(f"unknown controller(s) {bad}; known: {list(known)}")
 
 
-def _with(scenario: Scenario, controller: str, duration: float | None, seed: int | None,
-          edit: Any = None) -> Scenario:
+def _with(
+    scenario: Scenario, controller: str, duration: float | None, seed: int | None, edit: Any = None
+) -> Scenario:
     s = scenario.with_overrides(duration=duration, seed=seed, controller=controller)
     if edit is None:
         return s
@@ -158,13 +170,20 @@ def _with(scenario: Scenario, controller: str, duration: float | None, seed: int
 
 
 def build_jobs(
-    controllers: Sequence[str], scenarios: Sequence[Scenario], duration: float | None = None,
-    seed: int | None = None, ablations: bool = True, ablation_scenario: Scenario | None = None,
+    controllers: Sequence[str],
+    scenarios: Sequence[Scenario],
+    duration: float | None = None,
+    seed: int | None = None,
+    ablations: bool = True,
+    ablation_scenario: Scenario | None = None,
     switch_time: float = SWITCH_TIME,
 ) -> list[Job]:
     """The table's runs, then the ablations' (Fig. 4: three dob_asmc runs; Fig. 5: two)."""
-    jobs = [Job(f"{s.name}__{c}", _with(s, c, duration, seed), "table")
-            for s in scenarios for c in controllers]
+    jobs = [
+        Job(f"{s.name}__{c}", _with(s, c, duration, seed), "table")
+        for s in scenarios
+        for c in controllers
+    ]
     if not ablations:
         return jobs
     base = ablation_scenario if ablation_scenario is not None else scenarios[0]
@@ -184,25 +203,49 @@ def build_jobs(
 
     def disturbance_on(d: dict[str, Any]) -> None:
         d["events"] = [e for e in d["events"] if e["action"] not in ("disturbance_on",)]
-        d["events"].append({"t": switch_time, "action": "disturbance_on",
-                            "note": "Fig. 5: disturbance switched on mid-run"})
+        d["events"].append(
+            {
+                "t": switch_time,
+                "action": "disturbance_on",
+                "note": "Fig. 5: disturbance switched on mid-run",
+            }
+        )
 
     b = base.name
     jobs += [
-        Job(f"fig4_{b}__observer_on_at_{switch_time:g}s",
-            _with(base, "dob_asmc", duration, seed, observer_from(switch_time)), "fig4_switch"),
-        Job(f"fig4_{b}__observer_off", _with(base, "dob_asmc", duration, seed,
-                                              observer_from(NEVER)), "fig4_off"),
+        Job(
+            f"fig4_{b}__observer_on_at_{switch_time:g}s",
+            _with(base, "dob_asmc", duration, seed, observer_from(switch_time)),
+            "fig4_switch",
+        ),
+        Job(
+            f"fig4_{b}__observer_off",
+            _with(base, "dob_asmc", duration, seed, observer_from(NEVER)),
+            "fig4_off",
+        ),
     ]
-    if not any(j.role == "table" and j.scenario.name == b and j.scenario.controller == "dob_asmc"
-               for j in jobs):
-        jobs.append(Job(f"fig4_{b}__observer_on", _with(base, "dob_asmc", duration, seed,
-                                                          observer_from(0.0)), "fig4_on"))
+    if not any(
+        j.role == "table" and j.scenario.name == b and j.scenario.controller == "dob_asmc"
+        for j in jobs
+    ):
+        jobs.append(
+            Job(
+                f"fig4_{b}__observer_on",
+                _with(base, "dob_asmc", duration, seed, observer_from(0.0)),
+                "fig4_on",
+            )
+        )
     jobs += [
-        Job(f"fig5_{b}__dob_smc", _with(base, "dob_smc", duration, seed, disturbance_on),
-            "fig5_smc"),
-        Job(f"fig5_{b}__dob_asmc", _with(base, "dob_asmc", duration, seed, disturbance_on),
-            "fig5_asmc"),
+        Job(
+            f"fig5_{b}__dob_smc",
+            _with(base, "dob_smc", duration, seed, disturbance_on),
+            "fig5_smc",
+        ),
+        Job(
+            f"fig5_{b}__dob_asmc",
+            _with(base, "dob_asmc", duration, seed, disturbance_on),
+            "fig5_asmc",
+        ),
     ]
     return jobs
 
@@ -228,8 +271,10 @@ def run_job(job: Job, runs_dir: Path, runner: Runner = run_core_quiet) -> dict[s
         metrics = runner(job.scenario, out)
         metrics["error"] = None
     except Exception as exc:  # one failed run must not stop the comparison
-        metrics = {"error": f"{type(exc).__name__}: {exc}",
-                   "traceback": traceback.format_exc(limit=4)}
+        metrics = {
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(limit=4),
+        }
     metrics["job"] = job.name
     metrics["role"] = job.role
     metrics["scenario"] = job.scenario.name
@@ -239,7 +284,10 @@ def run_job(job: Job, runs_dir: Path, runner: Runner = run_core_quiet) -> dict[s
 
 
 def run_jobs(
-    jobs: Sequence[Job], runs_dir: Path, runner: Runner | None = None, workers: int = 2,
+    jobs: Sequence[Job],
+    runs_dir: Path,
+    runner: Runner | None = None,
+    workers: int = 2,
     stream: Any = None,
 ) -> list[dict[str, Any]]:
     """All jobs (slowest first), in job order: ``workers`` core runs at a time, or one at a time
@@ -256,10 +304,16 @@ def run_jobs(
     def report(i: int, m: dict[str, Any]) -> None:
         done = sum(r is not None for r in results)
         rms = m.get("tracking_rms_m")
-        what = m["error"] if m.get("error") else (
-            f"RMS {1e3 * rms:.2f} mm" if rms is not None else "no tracking error")
-        print(f"  [{done}/{len(jobs)}] {jobs[i].name}: {what} ({m['job_wall_s']:.1f} s)",
-              file=stream, flush=True)
+        what = (
+            m["error"]
+            if m.get("error")
+            else (f"RMS {1e3 * rms:.2f} mm" if rms is not None else "no tracking error")
+        )
+        print(
+            f"  [{done}/{len(jobs)}] {jobs[i].name}: {what} ({m['job_wall_s']:.1f} s)",
+            file=stream,
+            flush=True,
+        )
 
     if runner is not None or workers <= 1:
         for i in order:
@@ -294,11 +348,15 @@ def table_row(m: Mapping[str, Any]) -> dict[str, Any]:
         return None if v is None else 100.0 * float(v)
 
     return {
-        "scenario": m.get("scenario"), "controller": m.get("controller"),
-        "rms_mm": _mm(m.get("tracking_rms_m")), "max_mm": _mm(m.get("tracking_max_m")),
+        "scenario": m.get("scenario"),
+        "controller": m.get("controller"),
+        "rms_mm": _mm(m.get("tracking_rms_m")),
+        "max_mm": _mm(m.get("tracking_max_m")),
         "late_rms_mm": _mm(m.get("tracking_rms_late_m")),
         "settling_s": m.get("settling_time_s"),
-        "obs_fx_mN": obs_err("fx"), "obs_fy_mN": obs_err("fy"), "obs_tz_mNm": obs_err("tz"),
+        "obs_fx_mN": obs_err("fx"),
+        "obs_fy_mN": obs_err("fy"),
+        "obs_tz_mNm": obs_err("tz"),
         "effort_N2s": m.get("control_effort"),
         "freq_sat_pct": pct(m.get("freq_saturated_fraction")),
         "bias_sat_pct": pct(m.get("bias_saturated_fraction")),
@@ -307,7 +365,8 @@ def table_row(m: Mapping[str, Any]) -> dict[str, Any]:
         "ctrl_p99_ms": m.get("controller_time_p99_ms"),
         "ctrl_max_ms": m.get("controller_time_max_ms"),
         "over_period_pct": pct(m.get("controller_over_period_fraction")),
-        "solve_ms": m.get("solve_time_mean_ms"), "solve_max_ms": m.get("solve_time_max_ms"),
+        "solve_ms": m.get("solve_time_mean_ms"),
+        "solve_max_ms": m.get("solve_time_max_ms"),
         "wall_s": m.get("wall_time_s", m.get("job_wall_s")),
         "error": m.get("error"),
     }
@@ -331,14 +390,19 @@ def write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
 
 def markdown_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     cols = [c for c in COLUMNS if c[0] != "error" or any(r.get("error") for r in rows)]
-    lines = ["| " + " | ".join(c[1] for c in cols) + " |",
-             "|" + "|".join("---" if c[2] == "s" else "---:" for c in cols) + "|"]
+    lines = [
+        "| " + " | ".join(c[1] for c in cols) + " |",
+        "|" + "|".join("---" if c[2] == "s" else "---:" for c in cols) + "|",
+    ]
     for r in rows:
         cells = []
         for k, _, fmt in cols:
             v = r.get(k)
-            cells.append("never" if (k == "settling_s" and v is None and r.get("rms_mm")
-                                     is not None) else _cell(v, fmt))
+            cells.append(
+                "never"
+                if (k == "settling_s" and v is None and r.get("rms_mm") is not None)
+                else _cell(v, fmt)
+            )
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
@@ -398,11 +462,25 @@ def ablations(
     on0 = by_role.get("fig4_on")
     if on0 is None:
         sw = by_role.get("fig4_switch")
-        on0 = next((m for m in results if m["role"] == "table" and m.get("error") is None
-                    and sw is not None and m["scenario"] == sw["scenario"]
-                    and m["controller"] == "dob_asmc"), None)
-    runs = {"switch": by_role.get("fig4_switch"), "off": by_role.get("fig4_off"), "on": on0,
-            "smc": by_role.get("fig5_smc"), "asmc": by_role.get("fig5_asmc")}
+        on0 = next(
+            (
+                m
+                for m in results
+                if m["role"] == "table"
+                and m.get("error") is None
+                and sw is not None
+                and m["scenario"] == sw["scenario"]
+                and m["controller"] == "dob_asmc"
+            ),
+            None,
+        )
+    runs = {
+        "switch": by_role.get("fig4_switch"),
+        "off": by_role.get("fig4_off"),
+        "on": on0,
+        "smc": by_role.get("fig5_smc"),
+        "asmc": by_role.get("fig5_asmc"),
+    }
     rms: dict[str, float | None] = {}
     pre: dict[str, float | None] = {}
     for key, m in runs.items():
@@ -418,8 +496,9 @@ def ablations(
         "reduction_pct": reduction_pct(rms["switch"], rms["off"]),
         "reduction_on_from_0_pct": reduction_pct(rms["on"], rms["off"]),
         "paper_pct": PAPER_REDUCTION["fig4"],
-        "runs": {k: (m["job"] if m else None) for k, m in runs.items()
-                 if k in ("switch", "off", "on")},
+        "runs": {
+            k: (m["job"] if m else None) for k, m in runs.items() if k in ("switch", "off", "on")
+        },
     }
     out["fig5"] = {
         "rms_mm": {k: _mm(rms[k]) for k in ("smc", "asmc")},
@@ -445,8 +524,9 @@ def _figure(width: float, height: float) -> tuple[Any, Any, Any]:
     return fig, fig.add_subplot(gs[0]), fig.add_subplot(gs[1])
 
 
-def draw_comparison(path: Path, title: str, bags: Mapping[str, Path],
-                    switch_time: float | None = None) -> None:
+def draw_comparison(
+    path: Path, title: str, bags: Mapping[str, Path], switch_time: float | None = None
+) -> None:
     """Paths (with inset) on the left, tracking error over time on the right."""
 
     fig, ax_xy, ax_e = _figure(13.0, 5.5)
@@ -472,36 +552,59 @@ def figure_name(scenario: str) -> str:
     return f"fig{n}_{scenario}.png" if n else f"fig_{scenario}.png"
 
 
-def draw_figures(results: Sequence[Mapping[str, Any]], runs_dir: Path, out: Path,
-                 abl: Mapping[str, Any] | None) -> list[str]:
+def draw_figures(
+    results: Sequence[Mapping[str, Any]], runs_dir: Path, out: Path, abl: Mapping[str, Any] | None
+) -> list[str]:
     """All PNGs; returns their file names."""
     files = []
     ok = [m for m in results if m.get("error") is None]
     for scen in dict.fromkeys(m["scenario"] for m in ok if m["role"] == "table"):
-        bags = {LABELS.get(m["controller"], m["controller"]): runs_dir / m["job"]
-                for m in ok if m["role"] == "table" and m["scenario"] == scen}
+        bags = {
+            LABELS.get(m["controller"], m["controller"]): runs_dir / m["job"]
+            for m in ok
+            if m["role"] == "table" and m["scenario"] == scen
+        }
         name = figure_name(scen)
         n = FIGURE_NUMBERS.get(scen)
         prefix = f"Fig. {n}: " if n else ""
-        draw_comparison(out / name, f"{prefix}{scen}: all controllers (same seed and "
-                        "disturbances)", bags)
+        draw_comparison(
+            out / name, f"{prefix}{scen}: all controllers (same seed and disturbances)", bags
+        )
         files.append(name)
     if abl:
         sw = abl["switch_time_s"]
-        f4 = {label: runs_dir / job for label, job in (
-            (f"observer on at {sw:g} s", abl["fig4"]["runs"]["switch"]),
-            ("observer off", abl["fig4"]["runs"]["off"]),
-            ("observer on from 0 s", abl["fig4"]["runs"]["on"])) if job}
+        f4 = {
+            label: runs_dir / job
+            for label, job in (
+                (f"observer on at {sw:g} s", abl["fig4"]["runs"]["switch"]),
+                ("observer off", abl["fig4"]["runs"]["off"]),
+                ("observer on from 0 s", abl["fig4"]["runs"]["on"]),
+            )
+            if job
+        }
         if f4:
-            draw_comparison(out / "fig04_observer_ablation.png",
-                            f"Fig. 4: DOB-ASMC, observer switched on at {sw:g} s", f4, sw)
+            draw_comparison(
+                out / "fig04_observer_ablation.png",
+                f"Fig. 4: DOB-ASMC, observer switched on at {sw:g} s",
+                f4,
+                sw,
+            )
             files.append("fig04_observer_ablation.png")
-        f5 = {label: runs_dir / job for label, job in (
-            ("DOB-SMC", abl["fig5"]["runs"]["smc"]), ("DOB-ASMC", abl["fig5"]["runs"]["asmc"]))
-            if job}
+        f5 = {
+            label: runs_dir / job
+            for label, job in (
+                ("DOB-SMC", abl["fig5"]["runs"]["smc"]),
+                ("DOB-ASMC", abl["fig5"]["runs"]["asmc"]),
+            )
+            if job
+        }
         if f5:
-            draw_comparison(out / "fig05_smc_vs_asmc.png",
-                            f"Fig. 5: disturbance switched on at {sw:g} s", f5, sw)
+            draw_comparison(
+                out / "fig05_smc_vs_asmc.png",
+                f"Fig. 5: disturbance switched on at {sw:g} s",
+                f5,
+                sw,
+            )
             files.append("fig05_smc_vs_asmc.png")
     return files
 
@@ -513,33 +616,52 @@ def _pct(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.1f} %"
 
 
-def report_markdown(rows: Sequence[Mapping[str, Any]], ranks: Mapping[str, list[str]],
-                    abl: Mapping[str, Any] | None, info: Mapping[str, Any]) -> str:
+def report_markdown(
+    rows: Sequence[Mapping[str, Any]],
+    ranks: Mapping[str, list[str]],
+    abl: Mapping[str, Any] | None,
+    info: Mapping[str, Any],
+) -> str:
     lines = [
-        "# fish-compare results", "",
+        "# fish-compare results",
+        "",
         f"Engine {info['engine']}, {info['workers']} worker(s), seed "
         f"{info['seed'] if info['seed'] is not None else 'of each scenario'}; wall time "
-        f"{info['wall_s']:.1f} s for {info['runs']} runs.", "",
+        f"{info['wall_s']:.1f} s for {info['runs']} runs.",
+        "",
         f"Steady state: t >= {STEADY_FROM:g} s. Effort: integral of Fx^2 + Fy^2 of the "
         "requested wrench. Bias reversals: sign changes of the bias rate per second "
         "(chattering). Control step: wall time of the controller block per control step "
         "(10 ms at 100 Hz); steps over one period: those that took longer (a late command in "
-        "real time); QP solve: the MPC's linearisation, QP update and OSQP solve.", "",
-        "## Table", "",
-        *markdown_table(rows), "",
-        "## Ranking (steady-state RMS tracking error, best first)", "",
-        "Paper's claim (Figs. 12-14): DOB-ASMC < DOB-MPC < DOB-PID < (PID, SMC).", "",
+        "real time); QP solve: the MPC's linearisation, QP update and OSQP solve.",
+        "",
+        "## Table",
+        "",
+        *markdown_table(rows),
+        "",
+        "## Ranking (steady-state RMS tracking error, best first)",
+        "",
+        "Paper's claim (Figs. 12-14): DOB-ASMC < DOB-MPC < DOB-PID < (PID, SMC).",
+        "",
     ]
     for scen, order in ranks.items():
         diffs = paper_differences(order)
-        lines.append(f"- **{scen}**: " + " < ".join(LABELS.get(c, c) for c in order)
-                     + (f" — differs from the paper: {'; '.join(diffs)}" if diffs
-                        else " — consistent with the paper's order"))
+        lines.append(
+            f"- **{scen}**: "
+            + " < ".join(LABELS.get(c, c) for c in order)
+            + (
+                f" — differs from the paper: {'; '.join(diffs)}"
+                if diffs
+                else " — consistent with the paper's order"
+            )
+        )
     late = ranking(rows, "late_rms_mm")
     if any(r.get("late_rms_mm") is not None for r in rows):
         lines += ["", f"Late window only (t >= {LATE_FROM:g} s, after the catch-up):", ""]
-        lines += [f"- {scen}: " + " < ".join(LABELS.get(c, c) for c in order)
-                  for scen, order in late.items()]
+        lines += [
+            f"- {scen}: " + " < ".join(LABELS.get(c, c) for c in order)
+            for scen, order in late.items()
+        ]
     if abl:
         f4, f5 = abl["fig4"], abl["fig5"]
         w = f"t >= {abl['window_from_s']:g} s"
@@ -548,9 +670,12 @@ def report_markdown(rows: Sequence[Mapping[str, Any]], ranks: Mapping[str, list[
             return "n/a" if v is None else f"{v:.2f} mm"
 
         lines += [
-            "", "## Ablations", "",
+            "",
+            "## Ablations",
+            "",
             f"Steady-state RMS tracking error over {w} (the switch at "
-            f"{abl['switch_time_s']:g} s plus the {STEADY_FROM:g} s settling window).", "",
+            f"{abl['switch_time_s']:g} s plus the {STEADY_FROM:g} s settling window).",
+            "",
             f"- Fig. 4 (observer switched on at {abl['switch_time_s']:g} s): "
             f"{mm(f4['rms_mm']['switch'])} against {mm(f4['rms_mm']['off'])} with the "
             f"observer off throughout: reduction **{_pct(f4['reduction_pct'])}** (paper "
@@ -576,10 +701,17 @@ def default_out_dir(root: Path | None = None) -> Path:
 def compare(
     controllers: Sequence[str] = DEFAULT_CONTROLLERS,
     scenarios: Sequence[str] = DEFAULT_SCENARIOS,
-    out: Path | None = None, engine: str = "core", workers: int = 2,
-    duration: float | None = None, seed: int | None = None, ablations_on: bool = True,
-    switch_time: float = SWITCH_TIME, ablation_scenario: str | None = None,
-    figures: bool = True, stream: Any = None, runner: Runner | None = None,
+    out: Path | None = None,
+    engine: str = "core",
+    workers: int = 2,
+    duration: float | None = None,
+    seed: int | None = None,
+    ablations_on: bool = True,
+    switch_time: float = SWITCH_TIME,
+    ablation_scenario: str | None = None,
+    figures: bool = True,
+    stream: Any = None,
+    runner: Runner | None = None,
 ) -> dict[str, Any]:
     """Run the comparison and write the report; returns summary.json's content.
 
@@ -590,17 +722,24 @@ def compare(
     stream = stream or sys.stderr
     check_controllers(controllers)
     loaded = [load_scenario(s) for s in scenarios]
-    abl_base = load_scenario(ablation_scenario) if ablation_scenario else (
-        next((s for s in loaded if s.name == "sine"), None) or load_scenario("sine"))
+    abl_base = (
+        load_scenario(ablation_scenario)
+        if ablation_scenario
+        else (next((s for s in loaded if s.name == "sine"), None) or load_scenario("sine"))
+    )
     out = out or default_out_dir()
     if out.exists() and any(out.iterdir()):
         raise CompareError(f"output directory {out} is not empty; choose another --out")
     jobs = build_jobs(controllers, loaded, duration, seed, ablations_on, abl_base, switch_time)
     out.mkdir(parents=True, exist_ok=True)
     runs_dir = out / "runs"
-    print(f"fish-compare: {len(jobs)} runs ({len(controllers)} controllers x "
-          f"{len(loaded)} scenarios{' + ablations' if ablations_on else ''}), engine {engine},"
-          f" {workers} worker(s) -> {out}", file=stream, flush=True)
+    print(
+        f"fish-compare: {len(jobs)} runs ({len(controllers)} controllers x "
+        f"{len(loaded)} scenarios{' + ablations' if ablations_on else ''}), engine {engine},"
+        f" {workers} worker(s) -> {out}",
+        file=stream,
+        flush=True,
+    )
     t0 = time.perf_counter()
     results = run_jobs(jobs, runs_dir, runner, workers, stream)
     rows = [table_row(m) for m in results if m["role"] == "table"]
@@ -608,12 +747,24 @@ def compare(
     abl = ablations(results, runs_dir, switch_time) if ablations_on else None
     files = draw_figures(results, runs_dir, out, abl) if figures else []
     wall = time.perf_counter() - t0
-    info = {"engine": engine, "workers": workers, "seed": seed, "wall_s": wall,
-            "runs": len(jobs), "figures": files, "out": str(out)}
+    info = {
+        "engine": engine,
+        "workers": workers,
+        "seed": seed,
+        "wall_s": wall,
+        "runs": len(jobs),
+        "figures": files,
+        "out": str(out),
+    }
     write_csv(rows, out / "results.csv")
     (out / "results.md").write_text(report_markdown(rows, ranks, abl, info))
-    summary = {"info": info, "rows": rows, "ranking": ranks,
-               "paper_differences": {s: paper_differences(o) for s, o in ranks.items()},
-               "ablations": abl, "failed": [m["job"] for m in results if m.get("error")]}
+    summary = {
+        "info": info,
+        "rows": rows,
+        "ranking": ranks,
+        "paper_differences": {s: paper_differences(o) for s, o in ranks.items()},
+        "ablations": abl,
+        "failed": [m["job"] for m in results if m.get("error")],
+    }
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     return summary

@@ -75,8 +75,11 @@ def run_core(
             if rec.solve_time is not None:
                 solve_times.append(rec.solve_time)
             if progress and (k + 1) % tick == 0:
-                print(f"  sim t = {rec.t + loop.dt:6.2f} s / {scenario.duration:g} s",
-                      file=stream, flush=True)
+                print(
+                    f"  sim t = {rec.t + loop.dt:6.2f} s / {scenario.duration:g} s",
+                    file=stream,
+                    flush=True,
+                )
     wall = time.perf_counter() - t_wall
     metrics = compute_metrics(read_bag(out), loop.params)
     metrics["engine"] = "core"
@@ -89,8 +92,7 @@ def run_core(
             "fy_N": float(np.sqrt(np.mean(res[:, 1] ** 2))),
             "tz_Nm": float(np.sqrt(np.mean(res[:, 2] ** 2))),
         }
-    metrics.update(timing_metrics(compute_times, solve_times,
-                                  1.0 / float(scenario.control_rate)))
+    metrics.update(timing_metrics(compute_times, solve_times, 1.0 / float(scenario.control_rate)))
     metrics["wall_time_s"] = wall
     metrics["real_time_factor"] = scenario.duration / wall if wall > 0 else None
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))

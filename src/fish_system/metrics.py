@@ -50,8 +50,9 @@ def compute_metrics(data: Any, fish_params: Any | None = None) -> dict[str, Any]
         else:
             out["tracking_rms_m"] = out["tracking_max_m"] = None
         late = t >= LATE_FROM
-        out["tracking_rms_late_m"] = (float(np.sqrt(np.mean(err[late] ** 2)))
-                                      if np.any(late) else None)
+        out["tracking_rms_late_m"] = (
+            float(np.sqrt(np.mean(err[late] ** 2))) if np.any(late) else None
+        )
         out["tracking_final_m"] = float(err[-1]) if len(err) else None
         above = np.nonzero(err > SETTLED_ERROR)[0]
         if len(err) == 0:
@@ -74,7 +75,8 @@ def compute_metrics(data: Any, fish_params: Any | None = None) -> dict[str, Any]
             amp = float(np.max(np.abs(truth))) if len(truth) else 0.0
             rms = float(np.sqrt(np.mean((dh[axis][ia][w] - truth[w]) ** 2))) if np.any(w) else None
             per_axis[axis] = {
-                "rms_error": rms, "amplitude": amp,
+                "rms_error": rms,
+                "amplitude": amp,
                 "rms_error_over_amplitude": (rms / amp) if (rms is not None and amp > 0) else None,
             }
         out["observer"] = per_axis
@@ -105,7 +107,9 @@ def compute_metrics(data: Any, fish_params: Any | None = None) -> dict[str, Any]
         f, b = fin["x"], fin["y"]
         finite = bool(np.all(np.isfinite(f)) and np.all(np.isfinite(b)))
         out["fin_within_limits"] = bool(
-            finite and np.all(f >= -1e-9) and np.all(f <= f_max + 1e-9)
+            finite
+            and np.all(f >= -1e-9)
+            and np.all(f <= f_max + 1e-9)
             and np.all(np.abs(b) <= b_max + 1e-9)
         )
         out["freq_saturated_fraction"] = float(np.mean(f >= f_max - 1e-9))
@@ -138,8 +142,10 @@ def format_summary(m: dict[str, Any]) -> str:
         f"max {mm(m.get('tracking_max_m'))}, final {mm(m.get('tracking_final_m'))}",
     ]
     st = m.get("settling_time_s")
-    lines.append(f"settled below {SETTLED_ERROR * 1000:.1f} mm from: "
-                 + ("never" if st is None else f"{st:.2f} s"))
+    lines.append(
+        f"settled below {SETTLED_ERROR * 1000:.1f} mm from: "
+        + ("never" if st is None else f"{st:.2f} s")
+    )
     obs = m.get("observer")
     if obs:
         parts = []
@@ -151,8 +157,10 @@ def format_summary(m: dict[str, Any]) -> str:
         )
     if "current_max_rel_error" in m:
         c = m["current_max_rel_error"]
-        lines.append("current estimate max error (t >= 5 s): "
-                     + ("n/a" if c is None else f"{100 * c:.1f} % of the true current"))
+        lines.append(
+            "current estimate max error (t >= 5 s): "
+            + ("n/a" if c is None else f"{100 * c:.1f} % of the true current")
+        )
     if "freq_saturated_fraction" in m:
         lines.append(
             f"fin within limits: {m['fin_within_limits']}; frequency saturated "

@@ -33,8 +33,13 @@ def exact_steady(params: FishParams, f: float, bias: float, seconds: float = 40.
 def agent_steady(params: FishParams, f: float, bias: float, seconds: float = 40.0) -> np.ndarray:
     model = AgentModel(params)
     tau = model.fin_wrench(f, bias)
-    sol = solve_ivp(lambda t, v: model.acceleration(v, tau, np.zeros(3)), (0, seconds),
-                    [0.08, 0, 0], rtol=1e-9, atol=1e-12)
+    sol = solve_ivp(
+        lambda t, v: model.acceleration(v, tau, np.zeros(3)),
+        (0, seconds),
+        [0.08, 0, 0],
+        rtol=1e-9,
+        atol=1e-12,
+    )
     return sol.y[:, -1]
 
 
@@ -45,6 +50,7 @@ def gap_table(params: FishParams | None = None) -> list[dict]:
         for bias in (0.0, 0.2, 0.4, math.pi / 4):
             ex = exact_steady(params, f, bias)
             ag = agent_steady(params, f, bias)
-            out.append({"f": f, "bias": bias, "exact": ex["mean"], "agent": ag,
-                        "ripple": ex["ripple"]})
+            out.append(
+                {"f": f, "bias": bias, "exact": ex["mean"], "agent": ag, "ripple": ex["ripple"]}
+            )
     return out

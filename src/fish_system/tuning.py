@@ -63,16 +63,38 @@ OPTIONAL = {"ki_x", "ki_psi", "kd_x", "k_iy", "q_int", "current_gamma"}
 MPC_FACTORS = (0.1, 0.3, 3.0, 10.0)
 #: Gains swept per family, in order (the others keep their defaults).
 SWEPT = {
-    "pid": ("kp_x", "kd_x", "ki_x", "kp_psi", "kd_psi", "ki_psi", "lookahead", "k_iy",
-            "crab_feedforward", "model_feedforward"),
-    "smc": ("lambda_x", "h_x", "k_x", "lambda_psi", "h_psi", "k_psi", "lookahead",
-            "crab_feedforward"),
+    "pid": (
+        "kp_x",
+        "kd_x",
+        "ki_x",
+        "kp_psi",
+        "kd_psi",
+        "ki_psi",
+        "lookahead",
+        "k_iy",
+        "crab_feedforward",
+        "model_feedforward",
+    ),
+    "smc": (
+        "lambda_x",
+        "h_x",
+        "k_x",
+        "lambda_psi",
+        "h_psi",
+        "k_psi",
+        "lookahead",
+        "crab_feedforward",
+    ),
     "mpc": ("dt_pred", "current_gamma", "r_x", "r_psi", "q_psi", "q_int", "crab_feedforward"),
 }
 #: Absolute grid for a gain whose current value is 0.
-ZERO_START = {"k_iy": (0.02, 0.05, 0.1, 0.2), "ki_x": (0.001, 0.003, 0.01, 0.03),
-              "ki_psi": (0.01, 0.03, 0.1, 0.3), "kd_x": (0.1, 0.3, 1.0),
-              "q_int": (0.003, 0.01, 0.03, 0.1, 0.3)}
+ZERO_START = {
+    "k_iy": (0.02, 0.05, 0.1, 0.2),
+    "ki_x": (0.001, 0.003, 0.01, 0.03),
+    "ki_psi": (0.01, 0.03, 0.1, 0.3),
+    "kd_x": (0.1, 0.3, 1.0),
+    "q_int": (0.003, 0.01, 0.03, 0.1, 0.3),
+}
 #: Grid of the MPC's prediction step [s] (Np = 60 of them: 3 s .. 30 s of horizon).
 DT_PRED_GRID = (0.05, 0.1, 0.2, 0.3, 0.5)
 
@@ -86,16 +108,44 @@ def paper_start(kind: str) -> dict[str, Any]:
     fam = family(kind)
     if fam == "pid":
         kp, ki, kd = PAPER_PID["kp"], PAPER_PID["ki"], PAPER_PID["kd"]
-        return {"kp_x": kp, "ki_x": ki, "kd_x": kd, "kp_psi": kp, "ki_psi": ki, "kd_psi": kd,
-                "lookahead": 0.35, "k_iy": 0.0, "crab_feedforward": False,
-                "model_feedforward": False}
+        return {
+            "kp_x": kp,
+            "ki_x": ki,
+            "kd_x": kd,
+            "kp_psi": kp,
+            "ki_psi": ki,
+            "kd_psi": kd,
+            "lookahead": 0.35,
+            "k_iy": 0.0,
+            "crab_feedforward": False,
+            "model_feedforward": False,
+        }
     if fam == "smc":
         c1, h, c2 = 1.25, 15.0, 1.06  # paper Section 4
-        return {"lambda_x": c1, "h_x": h, "k_x": c2, "lambda_psi": c1, "h_psi": h,
-                "k_psi": c2, "lookahead": 0.35, "crab_feedforward": False}
-    return {"q_x": 2.0, "q_y": 2.0, "q_psi": 2.0, "r_x": 10.0, "r_psi": 10.0, "rho": 10.0,
-            "n_c": 30, "n_p": 60, "dt_pred": 0.1, "crab_feedforward": False, "q_int": 0.0,
-            "current_gamma": 0.85}  # offset-free drift estimate at the paper's gamma (Eq 35)
+        return {
+            "lambda_x": c1,
+            "h_x": h,
+            "k_x": c2,
+            "lambda_psi": c1,
+            "h_psi": h,
+            "k_psi": c2,
+            "lookahead": 0.35,
+            "crab_feedforward": False,
+        }
+    return {
+        "q_x": 2.0,
+        "q_y": 2.0,
+        "q_psi": 2.0,
+        "r_x": 10.0,
+        "r_psi": 10.0,
+        "rho": 10.0,
+        "n_c": 30,
+        "n_p": 60,
+        "dt_pred": 0.1,
+        "crab_feedforward": False,
+        "q_int": 0.0,
+        "current_gamma": 0.85,
+    }  # offset-free drift estimate at the paper's gamma (Eq 35)
 
 
 def time_scaled(kind: str, start: Mapping[str, Any], lam: float) -> dict[str, Any]:
@@ -118,13 +168,13 @@ def time_scaled(kind: str, start: Mapping[str, Any], lam: float) -> dict[str, An
     return g
 
 
-def evaluate(kind: str, gains: Mapping[str, Any], duration: float | None = None
-             ) -> dict[str, Any]:
+def evaluate(kind: str, gains: Mapping[str, Any], duration: float | None = None) -> dict[str, Any]:
     """One tuning run (no bag): steady RMS / max tracking error, or inf if it fails."""
 
     t0 = time.perf_counter()
     scenario = load_scenario(TUNING_SCENARIO).with_overrides(
-        duration=TUNING_DURATION if duration is None else duration, controller=kind,
+        duration=TUNING_DURATION if duration is None else duration,
+        controller=kind,
         gains=dict(gains),
     )
     out: dict[str, Any] = {"kind": kind, "gains": dict(gains)}
@@ -151,7 +201,9 @@ def evaluate(kind: str, gains: Mapping[str, Any], duration: float | None = None
 
 
 def _run_many(
-    pool: ProcessPoolExecutor | None, kind: str, cands: list[dict[str, Any]],
+    pool: ProcessPoolExecutor | None,
+    kind: str,
+    cands: list[dict[str, Any]],
     duration: float | None,
 ) -> list[dict[str, Any]]:
     if pool is None:
@@ -185,8 +237,12 @@ def _fmt(v: Any) -> str:
 
 
 def tune(
-    kind: str, passes: int = 6, workers: int = 2, duration: float | None = None,
-    stream: Any = None, from_defaults: bool = False,
+    kind: str,
+    passes: int = 6,
+    workers: int = 2,
+    duration: float | None = None,
+    stream: Any = None,
+    from_defaults: bool = False,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Run the sweep for one kind; return (best gains, table rows). ``from_defaults``
     resumes a sweep: it starts from the kind's current defaults (the last sweep's result) and
@@ -196,30 +252,50 @@ def tune(
     pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
 
     def log(stage: str, what: str, res: dict[str, Any], kept: bool) -> None:
-        row = {"kind": kind, "stage": stage, "change": what, "rms_mm": 1e3 * res["rms"],
-               "max_mm": 1e3 * res["max"], "kept": kept, "error": res.get("error")}
+        row = {
+            "kind": kind,
+            "stage": stage,
+            "change": what,
+            "rms_mm": 1e3 * res["rms"],
+            "max_mm": 1e3 * res["max"],
+            "kept": kept,
+            "error": res.get("error"),
+        }
         rows.append(row)
-        print(f"{kind:8s} {stage:8s} {what:34s} rms {row['rms_mm']:8.2f} mm  max "
-              f"{row['max_mm']:8.2f} mm {'<- kept' if kept else ''}"
-              + (f"  [{res['error'][:60]}]" if res.get("error") else ""),
-              file=stream, flush=True)
+        print(
+            f"{kind:8s} {stage:8s} {what:34s} rms {row['rms_mm']:8.2f} mm  max "
+            f"{row['max_mm']:8.2f} mm {'<- kept' if kept else ''}"
+            + (f"  [{res['error'][:60]}]" if res.get("error") else ""),
+            file=stream,
+            flush=True,
+        )
 
     try:
         start = paper_start(kind)
         if from_defaults:
             defaults = dataclasses.asdict(default_gains(kind))
             start = {k: defaults[k] for k in start}
-        best = evaluate(kind, start, duration) if pool is None else _run_many(
-            pool, kind, [start], duration)[0]
-        log("defaults" if from_defaults else "paper",
-            "current defaults" if from_defaults else "paper's gains (Section 4)", best, True)
+        best = (
+            evaluate(kind, start, duration)
+            if pool is None
+            else _run_many(pool, kind, [start], duration)[0]
+        )
+        log(
+            "defaults" if from_defaults else "paper",
+            "current defaults" if from_defaults else "paper's gains (Section 4)",
+            best,
+            True,
+        )
         best_gains = dict(start)
-        scales = () if from_defaults else (
-            MPC_INPUT_SCALES if family(kind) == "mpc" else TIME_SCALES)[1:]
+        scales = (
+            ()
+            if from_defaults
+            else (MPC_INPUT_SCALES if family(kind) == "mpc" else TIME_SCALES)[1:]
+        )
         cands = [time_scaled(kind, start, s) for s in scales]
         for s, res in zip(scales, _run_many(pool, kind, cands, duration)):
             kept = res["rms"] < best["rms"]
-            label = (f"Kk x {s:g}" if family(kind) == "mpc" else f"time scale lambda = {s:g}")
+            label = f"Kk x {s:g}" if family(kind) == "mpc" else f"time scale lambda = {s:g}"
             if kept:
                 best, best_gains = res, dict(res["gains"])
             log("scale", label, res, kept)
@@ -241,9 +317,12 @@ def tune(
     finally:
         if pool is not None:
             pool.shutdown()
-    print(f"{kind:8s} best: rms {1e3 * best['rms']:.2f} mm, max {1e3 * best['max']:.2f} mm, "
-          f"gains {{{', '.join(f'{k}: {_fmt(v)}' for k, v in best_gains.items())}}}",
-          file=stream, flush=True)
+    print(
+        f"{kind:8s} best: rms {1e3 * best['rms']:.2f} mm, max {1e3 * best['max']:.2f} mm, "
+        f"gains {{{', '.join(f'{k}: {_fmt(v)}' for k, v in best_gains.items())}}}",
+        file=stream,
+        flush=True,
+    )
     return best_gains, rows
 
 
@@ -251,12 +330,21 @@ def markdown(results: Mapping[str, tuple[dict[str, Any], list[dict[str, Any]]]])
     """The sweep tables and the chosen gains as Markdown."""
     lines = []
     for kind, (gains, rows) in results.items():
-        lines += [f"### {kind}", "", "| stage | change | RMS [mm] | max [mm] | kept |",
-                  "|---|---|---:|---:|:-:|"]
+        lines += [
+            f"### {kind}",
+            "",
+            "| stage | change | RMS [mm] | max [mm] | kept |",
+            "|---|---|---:|---:|:-:|",
+        ]
         for r in rows:
-            lines.append(f"| {r['stage']} | {r['change']} | {r['rms_mm']:.2f} | "
-                         f"{r['max_mm']:.2f} | {'yes' if r['kept'] else ''} |")
+            lines.append(
+                f"| {r['stage']} | {r['change']} | {r['rms_mm']:.2f} | "
+                f"{r['max_mm']:.2f} | {'yes' if r['kept'] else ''} |"
+            )
         defaults = dataclasses.asdict(default_gains(kind))
-        lines += ["", "chosen: " + ", ".join(f"{k} = {_fmt(v)}" for k, v in gains.items()
-                                            if k in defaults), ""]
+        lines += [
+            "",
+            "chosen: " + ", ".join(f"{k} = {_fmt(v)}" for k, v in gains.items() if k in defaults),
+            "",
+        ]
     return "\n".join(lines)

@@ -28,11 +28,15 @@ def fish_env(domain_id: int) -> dict[str, str]:
     return env
 
 
-def _fish_run(args: list[str], env: dict[str, str], timeout: float = 120.0
-              ) -> subprocess.CompletedProcess[str]:
+def _fish_run(
+    args: list[str], env: dict[str, str], timeout: float = 120.0
+) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "launch_scripts.run", *args], env=env, capture_output=True,
-        text=True, timeout=timeout,
+        [sys.executable, "-m", "launch_scripts.run", *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
     )
 
 

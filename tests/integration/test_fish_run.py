@@ -50,8 +50,9 @@ def test_processes_lockstep_equals_core(
     tmp_path: Path, fish_env: dict, domain_id: int, fish_run: Callable
 ) -> None:
     out = tmp_path / "graph"
-    r = fish_run(["--duration", "4", "--out", str(out), "--domain-id", str(domain_id),
-                  "--quiet"], fish_env)
+    r = fish_run(
+        ["--duration", "4", "--out", str(out), "--domain-id", str(domain_id), "--quiet"], fish_env
+    )
     assert r.returncode == 0, r.stderr
     pids = _pids(r.stderr)
     assert set(pids) == {"plant", "disturbance", "observer", "guidance", "controller"}
@@ -63,16 +64,28 @@ def test_processes_lockstep_equals_core(
     assert g.metadata.topic_counts == {spec.name: 400 for spec in tp.ALL_TOPICS}
     for topic, cols in c.topics.items():
         for name, col in cols.items():
-            np.testing.assert_allclose(g[topic][name], col, rtol=0.0, atol=1e-9,
-                                       err_msg=f"{topic}.{name}")
+            np.testing.assert_allclose(
+                g[topic][name], col, rtol=0.0, atol=1e-9, err_msg=f"{topic}.{name}"
+            )
 
 
-def _start(out: Path, env: dict, domain_id: int, duration: float = 60.0
-           ) -> subprocess.Popen[str]:
+def _start(out: Path, env: dict, domain_id: int, duration: float = 60.0) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "launch_scripts.run", "--duration", repr(duration), "--out",
-         str(out), "--domain-id", str(domain_id)],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "launch_scripts.run",
+            "--duration",
+            repr(duration),
+            "--out",
+            str(out),
+            "--domain-id",
+            str(domain_id),
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
 
 
@@ -87,8 +100,9 @@ def _read_until(proc: subprocess.Popen[str], pattern: str) -> tuple[list[str], r
     raise AssertionError("fish-run ended before " + pattern + ":\n" + "".join(lines))
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
-                         ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize(
+    ("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"]
+)
 def test_signal_mid_run_stops_every_node_and_closes_the_bag(
     tmp_path: Path, fish_env: dict, domain_id: int, sig: int, code: int
 ) -> None:
@@ -164,21 +178,33 @@ def test_a_dying_node_is_named_and_fails_the_run(
             proc.wait()
     stderr = "".join(lines) + rest
     assert proc.returncode == 1, stderr
-    assert re.search(r"node 'controller' \(pid \d+.*was killed by SIGKILL at sim t", stderr), \
+    assert re.search(r"node 'controller' \(pid \d+.*was killed by SIGKILL at sim t", stderr), (
         stderr
+    )
     assert _wait_gone(list(pids.values()), timeout=1.0) == []
     assert read_bag(out).metadata.message_count > 0  # the bag was closed
 
 
 def test_node_process_refuses_out_of_range_parameter(fish_env: dict) -> None:
     r = subprocess.run(
-        [sys.executable, "-m", "fish_nodes.plant_node", "--ros-args", "-p",
-         "control_rate:=5000.0"],
-        env=fish_env, capture_output=True, text=True, timeout=60,
+        [
+            sys.executable,
+            "-m",
+            "fish_nodes.plant_node",
+            "--ros-args",
+            "-p",
+            "control_rate:=5000.0",
+        ],
+        env=fish_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert r.returncode == 2
-    assert "fish-plant: error: /fish/plant: parameter control_rate = 5000.0 Hz is outside " \
-           "its range: must be within [0, 1000] Hz" in r.stderr
+    assert (
+        "fish-plant: error: /fish/plant: parameter control_rate = 5000.0 Hz is outside "
+        "its range: must be within [0, 1000] Hz" in r.stderr
+    )
 
 
 def test_bad_option_exit_code(tmp_path: Path, fish_env: dict, fish_run: Callable) -> None:

@@ -48,25 +48,32 @@ def plant_main() -> None:
             eta, nu = initial_pose(scenario, scenario.build_trajectory())
             self.x = np.concatenate([eta, nu])
             self.fin = (0.0, 0.0)
-            self.pose_pub = self.create_publisher(PoseStamped, "state/pose",
-                                                  qos_profile(tp.POSE.qos))
-            self.twist_pub = self.create_publisher(TwistStamped, "state/twist",
-                                                   qos_profile(tp.TWIST.qos))
-            self.create_subscription(Vector3Stamped, "fin/command", self.on_fin,
-                                     qos_profile(tp.FIN.qos))
+            self.pose_pub = self.create_publisher(
+                PoseStamped, "state/pose", qos_profile(tp.POSE.qos)
+            )
+            self.twist_pub = self.create_publisher(
+                TwistStamped, "state/twist", qos_profile(tp.TWIST.qos)
+            )
+            self.create_subscription(
+                Vector3Stamped, "fin/command", self.on_fin, qos_profile(tp.FIN.qos)
+            )
             self.t0: float | None = None
             self.create_timer(self.dt, self.tick)
 
         def on_fin(self, msg: Vector3Stamped) -> None:
             f, b = msg.vector.x, msg.vector.y
             if math.isfinite(f) and math.isfinite(b):
-                self.fin = (min(max(f, 0.0), self.params.f_max),
-                            min(max(b, -self.params.bias_max), self.params.bias_max))
+                self.fin = (
+                    min(max(f, 0.0), self.params.f_max),
+                    min(max(b, -self.params.bias_max), self.params.bias_max),
+                )
 
         def tick(self) -> None:
             if self.t0 is None:  # start the clock once the graph listens (docs: bridge rules)
-                if (self.twist_pub.get_subscription_count() < 4
-                        or self.pose_pub.get_subscription_count() < 2):
+                if (
+                    self.twist_pub.get_subscription_count() < 4
+                    or self.pose_pub.get_subscription_count() < 2
+                ):
                     return
                 self.t0 = time.monotonic()
             else:
@@ -77,7 +84,8 @@ def plant_main() -> None:
                     c, s = math.cos(psi), math.sin(psi)
                     eta_dot = [c * nu[0] - s * nu[1], s * nu[0] + c * nu[1], nu[2]]
                     self.x = self.x + h * np.concatenate(
-                        [eta_dot, self.model.acceleration(nu, tau, np.zeros(3))])
+                        [eta_dot, self.model.acceleration(nu, tau, np.zeros(3))]
+                    )
             t = time.monotonic() - self.t0
             self.pose_pub.publish(to_pose_stamped(t, self.x[:3]))
             self.twist_pub.publish(to_twist_stamped(t, self.x[3:]))
@@ -100,15 +108,29 @@ def test_realtime_graph_drives_a_foreign_plant(
     tmp_path: Path, fish_env: dict, domain_id: int, fish_run: Callable
 ) -> None:
     out = tmp_path / "bag"
-    r = fish_run(["--realtime", "--plant-cmd", f"{sys.executable} {Path(__file__).resolve()}",
-                  "--duration", "4", "--out", str(out), "--domain-id", str(domain_id),
-                  "--quiet"], fish_env)
+    r = fish_run(
+        [
+            "--realtime",
+            "--plant-cmd",
+            f"{sys.executable} {Path(__file__).resolve()}",
+            "--duration",
+            "4",
+            "--out",
+            str(out),
+            "--domain-id",
+            str(domain_id),
+            "--quiet",
+        ],
+        fish_env,
+    )
     assert r.returncode == 0, r.stderr
     assert "disturbance pid" not in r.stderr  # no injector next to a real plant
     data = read_bag(out)
     # the truth topics are absent, everything else is there
-    assert set(data.topics) == {s.name for s in tp.ALL_TOPICS} - {tp.DIST_TRUE.name,
-                                                                 tp.CURRENT_TRUE.name}
+    assert set(data.topics) == {s.name for s in tp.ALL_TOPICS} - {
+        tp.DIST_TRUE.name,
+        tp.CURRENT_TRUE.name,
+    }
     assert "missing: observer error" in r.stdout
     pose = data[tp.POSE.name]
     assert 370 <= len(pose["t"]) <= 460  # 4 s at 100 Hz, and the stop takes a moment
@@ -122,8 +144,9 @@ def test_realtime_graph_drives_a_foreign_plant(
     assert np.all(np.abs(fin["y"]) <= math.pi / 4 + 1e-9)
     # the fish follows the reference
     ref = data[tp.REF_POSE.name]
-    common, ia, ib = np.intersect1d(np.round(pose["t"] * 1e9), np.round(ref["t"] * 1e9),
-                                    return_indices=True)
+    common, ia, ib = np.intersect1d(
+        np.round(pose["t"] * 1e9), np.round(ref["t"] * 1e9), return_indices=True
+    )
     assert len(common) >= 0.95 * len(pose["t"])
     err = np.hypot(pose["x"][ia] - ref["x"][ib], pose["y"][ia] - ref["y"][ib])
     assert err.max() < 0.1, f"max tracking error {err.max():.3f} m"  # start transient ~50 mm

@@ -24,8 +24,7 @@ def domain_id(monkeypatch: pytest.MonkeyPatch) -> int:
 def ros_context(domain_id: int) -> Iterator[rclpy.Context]:
     """A private, initialised Context on the test's domain (shut down afterwards)."""
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain_id,
-               signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(context=ctx, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
     try:
         yield ctx
     finally:

@@ -34,9 +34,11 @@ def _scenario(duration: float = DURATION) -> Any:
 def _graph(out: Path, *, realtime: bool = False, duration: float = DURATION) -> dict[str, Any]:
     s = _scenario(duration)
     return run_graph(
-        GraphParams.of(s, "sine"), out,
-        GraphOptions(engine="inprocess", realtime=realtime, domain_id=pick_domain_id(),
-                     progress=False),
+        GraphParams.of(s, "sine"),
+        out,
+        GraphOptions(
+            engine="inprocess", realtime=realtime, domain_id=pick_domain_id(), progress=False
+        ),
     )
 
 
@@ -98,8 +100,9 @@ def test_lockstep_equals_core(lockstep_run: tuple[Path, dict], core_bag: Path) -
     assert set(graph_data.topics) == set(core_data.topics)
     for topic, cols in core_data.topics.items():
         for name, col in cols.items():
-            np.testing.assert_allclose(graph_data[topic][name], col, rtol=0.0, atol=1e-9,
-                                       err_msg=f"{topic}.{name}")
+            np.testing.assert_allclose(
+                graph_data[topic][name], col, rtol=0.0, atol=1e-9, err_msg=f"{topic}.{name}"
+            )
     # the log times (header stamps) are identical, and so are the truth topics' bytes
     g, c = _raw(lockstep_run[0]), _raw(core_bag)
     for topic in c:
@@ -139,15 +142,17 @@ def test_baseline_law_through_the_graph_equals_core(tmp_path: Path) -> None:
     s = load_scenario("sine").with_overrides(duration=2.0, controller="dob_pid")
     run_core(s, tmp_path / "core", progress=False)
     metrics = run_graph(
-        GraphParams.of(s, "sine"), tmp_path / "graph",
+        GraphParams.of(s, "sine"),
+        tmp_path / "graph",
         GraphOptions(engine="inprocess", domain_id=pick_domain_id(), progress=False),
     )
     assert metrics["complete"] and metrics["controller"] == "dob_pid"
     g, c = read_bag(tmp_path / "graph"), read_bag(tmp_path / "core")
     for topic, cols in c.topics.items():
         for name, col in cols.items():
-            np.testing.assert_allclose(g[topic][name], col, rtol=0.0, atol=1e-9,
-                                       err_msg=f"{topic}.{name}")
+            np.testing.assert_allclose(
+                g[topic][name], col, rtol=0.0, atol=1e-9, err_msg=f"{topic}.{name}"
+            )
 
 
 def test_compare_through_the_inprocess_engine_equals_core(tmp_path: Path, domain_id: int) -> None:
@@ -160,9 +165,25 @@ def test_compare_through_the_inprocess_engine_equals_core(tmp_path: Path, domain
     tables = {}
     for engine in ("inprocess", "core"):
         out = tmp_path / engine
-        assert compare.main(["--engine", engine, "--controllers", "dob_asmc,dob_mpc",
-                             "--scenarios", "sine", "--duration", "7", "--no-ablations",
-                             "--no-figures", "--out", str(out)]) == 0
+        assert (
+            compare.main(
+                [
+                    "--engine",
+                    engine,
+                    "--controllers",
+                    "dob_asmc,dob_mpc",
+                    "--scenarios",
+                    "sine",
+                    "--duration",
+                    "7",
+                    "--no-ablations",
+                    "--no-figures",
+                    "--out",
+                    str(out),
+                ]
+            )
+            == 0
+        )
         with open(out / "results.csv") as fh:
             tables[engine] = {r["controller"]: r for r in csv.DictReader(fh)}
     for kind in ("dob_asmc", "dob_mpc"):

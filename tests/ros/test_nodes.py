@@ -71,10 +71,20 @@ def test_conversions_refuse_nan() -> None:
 @pytest.mark.parametrize(
     ("cls", "name", "value", "expect"),
     [
-        (PlantNode, "control_rate", 5000.0, r"control_rate = 5000\.0 Hz is outside its range: "
-         r"must be within \[0, 1000\] Hz"),
-        (DisturbanceNode, "duration", -1.0, r"duration = -1\.0 s is outside its range: must be "
-         r"within \[0, 3600\] s"),
+        (
+            PlantNode,
+            "control_rate",
+            5000.0,
+            r"control_rate = 5000\.0 Hz is outside its range: "
+            r"must be within \[0, 1000\] Hz",
+        ),
+        (
+            DisturbanceNode,
+            "duration",
+            -1.0,
+            r"duration = -1\.0 s is outside its range: must be "
+            r"within \[0, 3600\] s",
+        ),
         (ObserverNode, "observer_gain", 2000.0, r"observer_gain = 2000\.0 1/s is outside"),
         (GuidanceNode, "seed", -5, r"seed = -5 is outside its range: must be within \[-1, "),
         (ControllerNode, "duration", 5, r"duration = 5 has the wrong type: must be a double"),
@@ -132,8 +142,11 @@ def test_publishers_keep_the_writer_depth(ros_context: rclpy.Context) -> None:
         context=ros_context, parameter_overrides=[Parameter("lockstep", value=False)]
     )
     try:
-        pubs = {p.topic_name: p.qos_profile.depth for p in ctl.publishers
-                if p.topic_name.startswith("/fish/")}
+        pubs = {
+            p.topic_name: p.qos_profile.depth
+            for p in ctl.publishers
+            if p.topic_name.startswith("/fish/")
+        }
         subs = {s.topic_name: s.qos_profile.depth for s in ctl.subscriptions}
     finally:
         ctl.destroy_node()
@@ -151,12 +164,15 @@ def test_controller_holds_the_last_valid_command_on_nan(ros_context: rclpy.Conte
     # guidance): this peer stands in for all three
     for i in range(3):
         peer.create_subscription(
-            Vector3Stamped, "fin/command", fins.append if i == 0 else (lambda m: None),
+            Vector3Stamped,
+            "fin/command",
+            fins.append if i == 0 else (lambda m: None),
             qos_profile(tp.FIN.qos),
         )
     pub = {
-        spec.name: peer.create_publisher(MSG_TYPES[spec.msg_type], spec.name,
-                                         qos_profile(spec.qos))
+        spec.name: peer.create_publisher(
+            MSG_TYPES[spec.msg_type], spec.name, qos_profile(spec.qos)
+        )
         for spec in (tp.TWIST, tp.REF_TWIST, tp.DIST_HAT)
     }
     executor = make_executor(ros_context)
@@ -198,8 +214,10 @@ def test_recorder_refuses_nan_and_records_raw(
     from fish_system.bag import read_bag
 
     out = tmp_path / "bag"  # type: ignore[operator]
-    rec = RecorderNode(context=ros_context, parameter_overrides=[
-        Parameter("out", value=str(out)), Parameter("duration", value=1.0)])
+    rec = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[Parameter("out", value=str(out)), Parameter("duration", value=1.0)],
+    )
     peer = rclpy.create_node("peer", namespace="fish", context=ros_context)
     fin_pub = peer.create_publisher(Vector3Stamped, "fin/command", qos_profile(tp.FIN.qos))
     w_pub = peer.create_publisher(WrenchStamped, "control/wrench", qos_profile(tp.WRENCH.qos))
@@ -207,8 +225,10 @@ def test_recorder_refuses_nan_and_records_raw(
     executor.add_node(rec)
     executor.add_node(peer)
     try:
-        _spin(executor, lambda: fin_pub.get_subscription_count() > 0
-              and w_pub.get_subscription_count() > 0)
+        _spin(
+            executor,
+            lambda: fin_pub.get_subscription_count() > 0 and w_pub.get_subscription_count() > 0,
+        )
         fin_pub.publish(to_msg(tp.FIN, 0.01, (2.0, 0.1, 0.78)))
         bad = Vector3Stamped()
         bad.vector.x = math.nan

@@ -111,8 +111,9 @@ def test_tracking_error_is_the_constant_offset(full: tuple[Path, dict]) -> None:
     assert fig["fraction_below_limit_after_2s"] == 0.0  # 0.01 m > 0.0099 m
     assert fig["settling_time_s"] is None
     assert r["settling_time_s"] is None
-    assert_allclose(math.hypot(fig["along_track_rms_m"], fig["cross_track_rms_m"]), Y_OFFSET,
-                    rtol=1e-9)
+    assert_allclose(
+        math.hypot(fig["along_track_rms_m"], fig["cross_track_rms_m"]), Y_OFFSET, rtol=1e-9
+    )
     assert_allclose(fig["heading_error_rms_rad"], 0.0, atol=1e-12)
     assert_allclose(fig["limit_m"], 0.0099)
     assert fig["interpolated_reference"] is False
@@ -148,8 +149,7 @@ def test_velocity_errors_are_the_known_constants(full: tuple[Path, dict]) -> Non
     _, r = full
     err = r["figures"]["velocity_error"]
     for key in ("u_error_mps", "u_error_all_mps"):
-        assert_allclose([err[key][s] for s in ("min", "max", "mean", "rms")], U_OFFSET,
-                        rtol=1e-6)
+        assert_allclose([err[key][s] for s in ("min", "max", "mean", "rms")], U_OFFSET, rtol=1e-6)
     for key in ("v_error_mps", "v_error_all_mps"):
         assert_allclose(err[key]["rms"], V_LATERAL, rtol=1e-9)
     vel = r["figures"]["velocity"]
@@ -266,8 +266,9 @@ def test_plot_trajectories_overlays_runs(full: tuple[Path, dict], tmp_path: Path
     fig = Figure(figsize=(6, 4))
     ax = fig.add_subplot()
     missing = plot_trajectories(ax, {"a": data, "b": data, "none": pose_only})
-    assert [line.get_label() for line in ax.get_lines() if not line.get_label().startswith("_")
-            ] == ["reference", "a", "b"]
+    assert [
+        line.get_label() for line in ax.get_lines() if not line.get_label().startswith("_")
+    ] == ["reference", "a", "b"]
     assert missing == [f"trajectory of 'none': no {tp.POSE.name}; not drawn"]
     assert len(ax.child_axes) == 1  # the zoom inset
     assert ax.get_aspect() == 1.0
@@ -292,8 +293,9 @@ def test_cli_not_a_bag_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) ->
         assert len(err.splitlines()) == 1 and str(path) in err
 
 
-def test_cli_bad_params_exits_2(no_truth: tuple[Path, dict], tmp_path: Path,
-                                capsys: pytest.CaptureFixture) -> None:
+def test_cli_bad_params_exits_2(
+    no_truth: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     bad = tmp_path / "missing.yaml"
     bag = no_truth[1]["bag"]
     assert main([bag, "--out", str(tmp_path / "o"), "--params", str(bad)]) == 2
@@ -301,8 +303,9 @@ def test_cli_bad_params_exits_2(no_truth: tuple[Path, dict], tmp_path: Path,
     assert len(err.splitlines()) == 1 and str(bad) in err
 
 
-def test_cli_reports_missing_on_stderr(no_truth: tuple[Path, dict], tmp_path: Path,
-                                       capsys: pytest.CaptureFixture) -> None:
+def test_cli_reports_missing_on_stderr(
+    no_truth: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     assert main([no_truth[1]["bag"], "--out", str(tmp_path / "o")]) == 0
     cap = capsys.readouterr()
     assert tp.DIST_TRUE.name in cap.err and tp.CURRENT_TRUE.name in cap.err
@@ -313,7 +316,10 @@ def test_cli_reports_missing_on_stderr(no_truth: tuple[Path, dict], tmp_path: Pa
 def test_module_entry_point_exits_2(tmp_path: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "launch_scripts.analyze", str(tmp_path / "absent")],
-        capture_output=True, text=True, timeout=60, check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
     )
     assert proc.returncode == 2
     assert str(tmp_path / "absent") in proc.stderr

@@ -74,8 +74,15 @@ def test_unreachable_requests_saturate_within_limits(scale: float) -> None:
 
 @pytest.mark.parametrize(
     ("tau_x", "tau_psi"),
-    [(0.0, 0.0), (-0.0, -0.0), (-1.0, 0.0), (-1e300, 1e300), (1e300, -1e300), (5e-324, 0.0),
-     (0.0, 1e-300)],
+    [
+        (0.0, 0.0),
+        (-0.0, -0.0),
+        (-1.0, 0.0),
+        (-1e300, 1e300),
+        (1e300, -1e300),
+        (5e-324, 0.0),
+        (0.0, 1e-300),
+    ],
 )
 def test_degenerate_requests_never_nan(tau_x: float, tau_psi: float) -> None:
     res = INV.solve(tau_x, tau_psi, None, DT)
@@ -136,8 +143,9 @@ def test_slew_limits_relative_to_previous() -> None:
     assert_allclose([res.command.freq, res.command.bias], [f, b], rtol=1e-12)
 
 
-@pytest.mark.parametrize("bad", [(math.nan, 0.0), (0.0, math.nan), (math.inf, 0.0),
-                                 (0.0, -math.inf)])
+@pytest.mark.parametrize(
+    "bad", [(math.nan, 0.0), (0.0, math.nan), (math.inf, 0.0), (0.0, -math.inf)]
+)
 def test_fin_inverse_non_finite_raises(bad) -> None:
     with pytest.raises(NonFiniteError, match="not finite"):
         INV.solve(bad[0], bad[1], None, DT)
@@ -165,8 +173,15 @@ def _controller(gains: SmcGains | None = None) -> InverseSlidingModeController:
     return InverseSlidingModeController(MODEL, gains or SmcGains(), FinInverse(P))
 
 
-def _closed_loop(u_r: float, r_r: float, seconds: float, d=ZERO3, d_hat=ZERO3,
-                 gains: SmcGains | None = None, nu0=(0.05, 0.01, 0.01)):
+def _closed_loop(
+    u_r: float,
+    r_r: float,
+    seconds: float,
+    d=ZERO3,
+    d_hat=ZERO3,
+    gains: SmcGains | None = None,
+    nu0=(0.05, 0.01, 0.01),
+):
     """Controller at 100 Hz on v' = M^-1 (F(f, bias) + d - B(v) v), RK4 at 1 kHz, no ripple."""
     ctl = _controller(gains)
     st = ctl.initial_state()
@@ -200,7 +215,7 @@ def test_surfaces_converge_into_boundary_layer(turn_run) -> None:
     g = SmcGains()
     s, outs, nu = turn_run
     assert abs(s[0, 0]) > g.phi_u or abs(s[0, 1]) > g.phi_r  # started outside the layer
-    late = s[int(10.0 / DT):]
+    late = s[int(10.0 / DT) :]
     assert np.all(np.abs(late[:, 0]) < g.phi_u)
     assert np.all(np.abs(late[:, 1]) < g.phi_r)
     assert_allclose(nu[[0, 2]], [0.08, -0.05], atol=1e-6)
@@ -266,8 +281,9 @@ def test_reference_derivative_filter_tracks_a_ramp() -> None:
     st = ctl.initial_state()
     for k in range(400):
         t = k * DT
-        st, _ = ctl.step(st, np.array([0.05, 0.0, 0.0]), 0.05 + 0.002 * t, 0.01 * t,
-                         np.zeros(3), DT)
+        st, _ = ctl.step(
+            st, np.array([0.05, 0.0, 0.0]), 0.05 + 0.002 * t, 0.01 * t, np.zeros(3), DT
+        )
     assert_allclose([st.u_r_dot, st.r_r_dot], [0.002, 0.01], rtol=1e-4)
 
 
@@ -282,8 +298,9 @@ def test_controller_rejects_non_finite_input() -> None:
         ctl.step(st, np.zeros(3), 0.05, 0.0, np.array([0.0, 0.0, np.nan]), DT)
 
 
-@pytest.mark.parametrize("kw", [{"h_u": -1.0}, {"c2_r": -0.1}, {"phi_u": 0.0}, {"phi_r": -1.0},
-                                {"tau_d": math.nan}])
+@pytest.mark.parametrize(
+    "kw", [{"h_u": -1.0}, {"c2_r": -0.1}, {"phi_u": 0.0}, {"phi_r": -1.0}, {"tau_d": math.nan}]
+)
 def test_smc_gains_validated(kw) -> None:
     with pytest.raises(FishConfigError, match=next(iter(kw))):
         SmcGains(**kw)

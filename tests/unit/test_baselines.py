@@ -111,16 +111,19 @@ def test_path_errors_against_finite_differences():
     assert_allclose(u_d_dot, (rates[1][1] - rates[0][1]) / (2 * h), atol=1e-9)
     # a fish 30 mm ahead and 20 mm left of the reference point, 0.1 rad off, moving
     c, s = math.cos(psi_d), math.sin(psi_d)
-    eta = np.array([ref.p[0] + 0.03 * c - 0.02 * s, ref.p[1] + 0.03 * s + 0.02 * c,
-                    psi_d + 0.1])
+    eta = np.array([ref.p[0] + 0.03 * c - 0.02 * s, ref.p[1] + 0.03 * s + 0.02 * c, psi_d + 0.1])
     nu = np.array([0.07, -0.01, 0.02])
     e = path_errors(ref, eta, nu)
     assert_allclose([e.x_e, e.y_e, e.psi_e], [0.03, 0.02, 0.1], atol=1e-12)
     # rates: move the fish by Eq 1 and the reference by its own derivative
 
     def errs(dt: float) -> np.ndarray:
-        p = eta[:2] + dt * np.array([math.cos(eta[2]) * nu[0] - math.sin(eta[2]) * nu[1],
-                                     math.sin(eta[2]) * nu[0] + math.cos(eta[2]) * nu[1]])
+        p = eta[:2] + dt * np.array(
+            [
+                math.cos(eta[2]) * nu[0] - math.sin(eta[2]) * nu[1],
+                math.sin(eta[2]) * nu[0] + math.cos(eta[2]) * nu[1],
+            ]
+        )
         ee = path_errors(traj.sample(t + dt), np.r_[p, eta[2] + dt * nu[2]], nu)
         return np.array([ee.x_e, ee.y_e])
 
@@ -211,8 +214,9 @@ def test_mpc_drift_estimate_converges_to_the_current(tuning):
         r = loop.step()
     est = loop.system.control.v_c_hat
     assert_allclose(est, r.v_f_true, atol=0.05 * float(np.hypot(*r.v_f_true)))
-    off = ClosedLoop(tuning.with_overrides(duration=1.0, controller="dob_mpc",
-                                           gains={"current_gamma": 0.0}))
+    off = ClosedLoop(
+        tuning.with_overrides(duration=1.0, controller="dob_mpc", gains={"current_gamma": 0.0})
+    )
     for _ in range(off.n_steps):
         off.step()
     assert np.all(off.system.control.v_c_hat == 0.0)
@@ -230,14 +234,28 @@ def test_qp_matches_slsqp_with_active_constraints(params):
     Ad = A.toarray()
     lo_rows = np.isfinite(l)
     hi_rows = np.isfinite(u)
-    cons = [{"type": "ineq", "fun": lambda z: Ad[lo_rows] @ z - l[lo_rows],
-             "jac": lambda z: Ad[lo_rows]},
-            {"type": "ineq", "fun": lambda z: u[hi_rows] - Ad[hi_rows] @ z,
-             "jac": lambda z: -Ad[hi_rows]}]
+    cons = [
+        {
+            "type": "ineq",
+            "fun": lambda z: Ad[lo_rows] @ z - l[lo_rows],
+            "jac": lambda z: Ad[lo_rows],
+        },
+        {
+            "type": "ineq",
+            "fun": lambda z: u[hi_rows] - Ad[hi_rows] @ z,
+            "jac": lambda z: -Ad[hi_rows],
+        },
+    ]
     z0 = np.zeros(mpc.n_var)
-    z0[0:mpc.n_w:2] = 0.5
-    ref = minimize(lambda z: 0.5 * z @ Pd @ z + q @ z, z0, jac=lambda z: Pd @ z + q,
-                   constraints=cons, method="SLSQP", options={"ftol": 1e-14, "maxiter": 1000})
+    z0[0 : mpc.n_w : 2] = 0.5
+    ref = minimize(
+        lambda z: 0.5 * z @ Pd @ z + q @ z,
+        z0,
+        jac=lambda z: Pd @ z + q,
+        constraints=cons,
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 1000},
+    )
     assert ref.success, ref.message
     z = np.r_[sol.w.ravel(), sol.slack]
     az = A @ z
@@ -260,7 +278,7 @@ def test_qp_matches_closed_form_when_constraints_inactive(params):
         x, out = xi0.copy(), []
         for k in range(gains.n_p):
             j = min(k, gains.n_c - 1)
-            x = lin.A[k] @ x + lin.B[k] @ wv[NU * j:NU * j + NU] + lin.c[k]
+            x = lin.A[k] @ x + lin.B[k] @ wv[NU * j : NU * j + NU] + lin.c[k]
             out.append(x[:3] - np.array([0.0, 0.0, lin.psi_target[k + 1]]))
         return np.concatenate(out)
 

@@ -17,15 +17,25 @@ CHECK = (
 
 
 def _run(pkg: str, **env: str) -> str:
-    base = {k: v for k, v in os.environ.items()
-            if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-    out = subprocess.run([sys.executable, "-c", CHECK.format(pkg=pkg)], env={**base, **env},
-                         capture_output=True, text=True, timeout=60, check=True)
+    base = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    }
+    out = subprocess.run(
+        [sys.executable, "-c", CHECK.format(pkg=pkg)],
+        env={**base, **env},
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
     return out.stdout.strip()
 
 
-@pytest.mark.parametrize("pkg", ["fish_plant", "fish_controller", "fish_observer",
-                                 "fish_msgs_py", "launch_scripts"])
+@pytest.mark.parametrize(
+    "pkg", ["fish_plant", "fish_controller", "fish_observer", "fish_msgs_py", "launch_scripts"]
+)
 def test_one_blas_thread_by_default(pkg):
     assert _run(pkg) == "1 1"
 

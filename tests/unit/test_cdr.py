@@ -34,15 +34,27 @@ def _reference(spec: tp.TopicSpec, ns: int, a: float, b: float, c: float, frame:
     v3 = T["geometry_msgs/msg/Vector3"]
     if spec.msg_type == tp.POSE_STAMPED:
         qx, qy, qz, qw = yaw_to_quaternion(c)
-        msg = T[spec.msg_type](header=header, pose=T["geometry_msgs/msg/Pose"](
-            position=T["geometry_msgs/msg/Point"](x=a, y=b, z=0.0),
-            orientation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)))
+        msg = T[spec.msg_type](
+            header=header,
+            pose=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=a, y=b, z=0.0),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
+            ),
+        )
     elif spec.msg_type == tp.TWIST_STAMPED:
-        msg = T[spec.msg_type](header=header, twist=T["geometry_msgs/msg/Twist"](
-            linear=v3(x=a, y=b, z=0.0), angular=v3(x=0.0, y=0.0, z=c)))
+        msg = T[spec.msg_type](
+            header=header,
+            twist=T["geometry_msgs/msg/Twist"](
+                linear=v3(x=a, y=b, z=0.0), angular=v3(x=0.0, y=0.0, z=c)
+            ),
+        )
     elif spec.msg_type == tp.WRENCH_STAMPED:
-        msg = T[spec.msg_type](header=header, wrench=T["geometry_msgs/msg/Wrench"](
-            force=v3(x=a, y=b, z=0.0), torque=v3(x=0.0, y=0.0, z=c)))
+        msg = T[spec.msg_type](
+            header=header,
+            wrench=T["geometry_msgs/msg/Wrench"](
+                force=v3(x=a, y=b, z=0.0), torque=v3(x=0.0, y=0.0, z=c)
+            ),
+        )
     else:
         msg = T[spec.msg_type](header=header, vector=v3(x=a, y=b, z=c))
     return bytes(STORE.serialize_cdr(msg, spec.msg_type))
@@ -69,13 +81,23 @@ def test_unpack_reads_any_frame_id(spec: tp.TopicSpec, frame: str) -> None:
 def test_unpack_big_endian_and_xcdr2() -> None:
     codec = StampedCodec(tp.TWIST_STAMPED, "base_link")
     frame = b"base_link\x00"
-    be = (b"\x00\x00\x00\x00" + struct.pack(">iII", 3, 5, len(frame)) + frame + b"\x00\x00"
-          + struct.pack(">6d", 1, 2, 3, 4, 5, 6))
+    be = (
+        b"\x00\x00\x00\x00"
+        + struct.pack(">iII", 3, 5, len(frame))
+        + frame
+        + b"\x00\x00"
+        + struct.pack(">6d", 1, 2, 3, 4, 5, 6)
+    )
     assert codec.unpack(be) == (3 * 10**9 + 5, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))
     # XCDR2 aligns float64 to 4: 12 + 10 = 22 -> 24 (same here); use a 3-byte frame: 15 -> 16
     frame = b"ab\x00"
-    x2 = (b"\x00\x07\x00\x00" + struct.pack("<iII", 1, 2, len(frame)) + frame + b"\x00"
-          + struct.pack("<6d", 1, 2, 3, 4, 5, 6))
+    x2 = (
+        b"\x00\x07\x00\x00"
+        + struct.pack("<iII", 1, 2, len(frame))
+        + frame
+        + b"\x00"
+        + struct.pack("<6d", 1, 2, 3, 4, 5, 6)
+    )
     assert codec.unpack(x2) == (10**9 + 2, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))
 
 

@@ -19,7 +19,9 @@ SINE = Path(__file__).resolve().parents[2] / "src" / "fish_system" / "scenarios"
 def fish_run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "launch_scripts.run", "--engine", "core", "--quiet", *args],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
 
 

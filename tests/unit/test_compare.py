@@ -17,14 +17,27 @@ pytestmark = pytest.mark.unit
 
 def test_two_controllers_one_short_scenario(tmp_path: Path, capsys: pytest.CaptureFixture):
     out = tmp_path / "cmp"
-    rc = compare_cli.main(["--controllers", "pid,dob_asmc", "--scenarios", "tuning", "--duration", "6",
-                 "--no-ablations", "--out", str(out)])
+    rc = compare_cli.main(
+        [
+            "--controllers",
+            "pid,dob_asmc",
+            "--scenarios",
+            "tuning",
+            "--duration",
+            "6",
+            "--no-ablations",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     with (out / "results.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert list(rows[0]) == [c[0] for c in C.COLUMNS]
-    assert [(r["scenario"], r["controller"]) for r in rows] == [("tuning", "pid"),
-                                                                ("tuning", "dob_asmc")]
+    assert [(r["scenario"], r["controller"]) for r in rows] == [
+        ("tuning", "pid"),
+        ("tuning", "dob_asmc"),
+    ]
     for r in rows:
         assert float(r["rms_mm"]) > 0.0 and float(r["max_mm"]) >= float(r["rms_mm"])
         assert float(r["ctrl_ms"]) > 0.0
@@ -46,8 +59,14 @@ def test_two_controllers_one_short_scenario(tmp_path: Path, capsys: pytest.Captu
 def test_ablations_end_to_end(tmp_path: Path):
     """Fig. 4 and Fig. 5 on a short run: the jobs, the reductions and the figures."""
     out = tmp_path / "abl"
-    summary = C.compare(controllers=["dob_asmc"], scenarios=["tuning"], out=out,
-                        duration=7.0, switch_time=1.5, ablation_scenario="tuning")
+    summary = C.compare(
+        controllers=["dob_asmc"],
+        scenarios=["tuning"],
+        out=out,
+        duration=7.0,
+        switch_time=1.5,
+        ablation_scenario="tuning",
+    )
     abl = summary["ablations"]
     assert abl["window_from_s"] == 6.5
     f4, f5 = abl["fig4"], abl["fig5"]
@@ -55,9 +74,11 @@ def test_ablations_end_to_end(tmp_path: Path):
     for v in (*f4["rms_mm"].values(), *f5["rms_mm"].values()):
         assert v is not None and v > 0.0
     assert f4["reduction_pct"] == pytest.approx(
-        100.0 * (1.0 - f4["rms_mm"]["switch"] / f4["rms_mm"]["off"]))
+        100.0 * (1.0 - f4["rms_mm"]["switch"] / f4["rms_mm"]["off"])
+    )
     assert f5["reduction_pct"] == pytest.approx(
-        100.0 * (1.0 - f5["rms_mm"]["asmc"] / f5["rms_mm"]["smc"]))
+        100.0 * (1.0 - f5["rms_mm"]["asmc"] / f5["rms_mm"]["smc"])
+    )
     for name in ("fig04_observer_ablation.png", "fig05_smc_vs_asmc.png", "fig_tuning.png"):
         assert (out / name).is_file()
     md = (out / "results.md").read_text()
@@ -68,8 +89,7 @@ def test_ablation_jobs_switch_observer_and_disturbance():
     sine = load_scenario("sine")
     jobs = C.build_jobs(["dob_smc"], [sine], switch_time=15.0)
     roles = {j.role: j.scenario for j in jobs}
-    assert set(roles) == {"table", "fig4_switch", "fig4_off", "fig4_on", "fig5_smc",
-                          "fig5_asmc"}
+    assert set(roles) == {"table", "fig4_switch", "fig4_off", "fig4_on", "fig5_smc", "fig5_asmc"}
     sw = roles["fig4_switch"]
     assert sw.controller == "dob_asmc" and sw.seed == sine.seed
     assert not sw.observer_active(14.99) and sw.observer_active(15.0)
@@ -84,9 +104,16 @@ def test_ablation_jobs_switch_observer_and_disturbance():
 
 
 def test_ranking_and_paper_differences():
-    rows = [{"scenario": "s", "controller": c, "rms_mm": v} for c, v in
-            (("pid", 5.0), ("dob_asmc", 3.0), ("dob_mpc", 4.0), ("dob_pid", 6.0),
-             ("smc", None))]
+    rows = [
+        {"scenario": "s", "controller": c, "rms_mm": v}
+        for c, v in (
+            ("pid", 5.0),
+            ("dob_asmc", 3.0),
+            ("dob_mpc", 4.0),
+            ("dob_pid", 6.0),
+            ("smc", None),
+        )
+    ]
     order = C.ranking(rows)["s"]
     assert order == ["dob_asmc", "dob_mpc", "pid", "dob_pid", "smc"]
     assert C.paper_differences(order) == ["PID beats DOB-PID"]
@@ -96,8 +123,9 @@ def test_ranking_and_paper_differences():
 
 
 def test_unknown_controller_and_bad_options(tmp_path: Path, capsys: pytest.CaptureFixture):
-    rc = compare_cli.main(["--controllers", "pid,lqr", "--scenarios", "tuning", "--out",
-                 str(tmp_path / "x")])
+    rc = compare_cli.main(
+        ["--controllers", "pid,lqr", "--scenarios", "tuning", "--out", str(tmp_path / "x")]
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert "unknown controller(s) ['lqr']" in err and "dob_mpc" in err
@@ -107,5 +135,8 @@ def test_unknown_controller_and_bad_options(tmp_path: Path, capsys: pytest.Captu
     busy = tmp_path / "busy"
     busy.mkdir()
     (busy / "f").write_text("x")
-    assert compare_cli.main(["--controllers", "pid", "--scenarios", "tuning", "--out", str(busy)]) == 2
+    assert (
+        compare_cli.main(["--controllers", "pid", "--scenarios", "tuning", "--out", str(busy)])
+        == 2
+    )
     assert "not empty" in capsys.readouterr().err

@@ -46,7 +46,7 @@ def test_integer_window_removes_beat_and_harmonic(freq: float) -> None:
     ts = np.arange(400) * DT
     out = _run(flt, [_beat(t, freq) for t in ts], [freq] * len(ts))[:, 0]
     full = int(w)  # from the w-th sample on the window holds one full beat
-    assert np.abs(out[full - 1:]).max() < 1e-9 * 1.5
+    assert np.abs(out[full - 1 :]).max() < 1e-9 * 1.5
     assert np.abs(out[: full // 2]).max() > 0.1  # before that it does not (test is not vacuous)
 
 
@@ -100,10 +100,10 @@ def test_angle_unwrap_across_pi(rate_sign: float) -> None:
     assert max(abs(np.diff([r[0] for r in raw]))) > 6.0  # the input does wrap
     out = _run(flt, raw, [freq] * len(ts))
     w = 40
-    delayed = psi[w - 1:] - rate_sign * 0.4 * (w - 1) / 2 * DT
-    assert_allclose(out[w - 1:, 0], delayed, rtol=0, atol=1e-12)
+    delayed = psi[w - 1 :] - rate_sign * 0.4 * (w - 1) / 2 * DT
+    assert_allclose(out[w - 1 :, 0], delayed, rtol=0, atol=1e-12)
     assert np.abs(np.diff(out[:, 0])).max() <= 0.4 * DT + 1e-12
-    assert_allclose(out[w - 1:, 1], 0.01 * (np.arange(w - 1, 300) - (w - 1) / 2), atol=1e-12)
+    assert_allclose(out[w - 1 :, 1], 0.01 * (np.arange(w - 1, 300) - (w - 1) / 2), atol=1e-12)
 
 
 def test_non_angle_component_is_not_unwrapped() -> None:

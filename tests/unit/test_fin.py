@@ -74,8 +74,9 @@ def test_mean_equals_numeric_cycle_average(freq: float) -> None:
         exact = mean_fin_wrench(P, freq, bias)
         numeric = numeric_cycle_average(P, freq, bias)
         scale = abs(exact[0])
-        assert_allclose(exact, numeric, rtol=1e-6, atol=1e-12 * scale,
-                        err_msg=f"f={freq} Hz, bias={bias} rad")
+        assert_allclose(
+            exact, numeric, rtol=1e-6, atol=1e-12 * scale, err_msg=f"f={freq} Hz, bias={bias} rad"
+        )
 
 
 def test_numeric_average_converges_from_coarse_grid() -> None:
@@ -88,12 +89,15 @@ def test_mean_wrench_closed_form_values() -> None:
     f, b = 2.0, 0.3
     w = 2 * math.pi * f
     amp = 0.5 * P.fin_gain * A_DELTA * w * w * j1(A_DELTA)
-    assert_allclose(mean_fin_wrench(P, f, b),
-                    [amp * math.cos(b), amp * math.sin(b), -P.c_t * amp * math.sin(b)],
-                    rtol=1e-14)
+    assert_allclose(
+        mean_fin_wrench(P, f, b),
+        [amp * math.cos(b), amp * math.sin(b), -P.c_t * amp * math.sin(b)],
+        rtol=1e-14,
+    )
     # quadratic in the frequency
-    assert_allclose(mean_fin_wrench(P, 3.0, b), (3.0 / 2.0) ** 2 * mean_fin_wrench(P, 2.0, b),
-                    rtol=1e-14)
+    assert_allclose(
+        mean_fin_wrench(P, 3.0, b), (3.0 / 2.0) ** 2 * mean_fin_wrench(P, 2.0, b), rtol=1e-14
+    )
 
 
 # --- sign conventions ------------------------------------------------------------------------
@@ -158,5 +162,9 @@ def test_taylor_equals_exact_in_the_small_amplitude_limit() -> None:
     """For a tiny beat amplitude both forms agree to O(a^2, d0^2)."""
     p = FishParams(delta_a=0.01)
     for bias in (0.0, 0.005, -0.01):
-        assert_allclose(taylor_fin_wrench(p, 2.0, bias), mean_fin_wrench(p, 2.0, bias),
-                        rtol=1e-4, atol=1e-12 * mean_fin_wrench(p, 2.0, 0.0)[0])
+        assert_allclose(
+            taylor_fin_wrench(p, 2.0, bias),
+            mean_fin_wrench(p, 2.0, bias),
+            rtol=1e-4,
+            atol=1e-12 * mean_fin_wrench(p, 2.0, 0.0)[0],
+        )

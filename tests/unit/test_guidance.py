@@ -25,12 +25,16 @@ DT = 0.01
 U_D = 0.08  # m/s, the default reference path speed
 
 
-def _straight(t: float, heading: float = 0.0, speed: float = U_D,
-              origin=(0.0, 0.0)) -> RefSample:
+def _straight(t: float, heading: float = 0.0, speed: float = U_D, origin=(0.0, 0.0)) -> RefSample:
     """Straight line through origin along heading at constant speed."""
     e = np.array([math.cos(heading), math.sin(heading)])
-    return RefSample(t=t, p=np.asarray(origin, float) + speed * t * e, dp=speed * e,
-                     ddp=np.zeros(2), dddp=np.zeros(2))
+    return RefSample(
+        t=t,
+        p=np.asarray(origin, float) + speed * t * e,
+        dp=speed * e,
+        ddp=np.zeros(2),
+        dddp=np.zeros(2),
+    )
 
 
 # --- on the reference -----------------------------------------------------------------------
@@ -82,8 +86,9 @@ def test_eq16_rotation_eq18_and_eq22_los_form() -> None:
     gains = GuidanceGains(r_max=10.0)  # r_r unclipped here; the clip is tested below
     g = Guidance(gains, P)
     psi = 0.6
-    ref = RefSample(t=0.0, p=np.array([0.7, 2.4]), dp=np.array([U_D, 0.0]), ddp=np.zeros(2),
-                    dddp=np.zeros(2))
+    ref = RefSample(
+        t=0.0, p=np.array([0.7, 2.4]), dp=np.array([U_D, 0.0]), ddp=np.zeros(2), dddp=np.zeros(2)
+    )
     eta = np.array([1.0, 2.0, psi])
     _, out = g.step(g.initial_state(), eta, np.array([0.06, 0.0, 0.0]), ref, DT)
     ex, ey = 0.3, -0.4
@@ -100,8 +105,9 @@ def test_eq16_rotation_eq18_and_eq22_los_form() -> None:
     assert_allclose(out.r_r, r_r, rtol=1e-13)
     assert_allclose(out.z1, [ex, ey], rtol=1e-14)  # Eq 24
     # default r_max = 0.09 rad/s clips the same demand
-    _, out = Guidance(GuidanceGains(), P).step(GuidanceState(v_f_hat=np.zeros(2)), eta,
-                                               np.array([0.06, 0.0, 0.0]), ref, DT)
+    _, out = Guidance(GuidanceGains(), P).step(
+        GuidanceState(v_f_hat=np.zeros(2)), eta, np.array([0.06, 0.0, 0.0]), ref, DT
+    )
     assert out.r_r == math.copysign(0.09, r_r)
 
 
@@ -156,8 +162,13 @@ def test_steady_turn_sway_balances_agent_model() -> None:
 
 
 # --- current estimate (kinematic law) --------------------------------------------------------
-def _current_run(gains: GuidanceGains, current: np.ndarray, seconds: float,
-                 psi: float = 0.4, nu=(0.07, 0.01, 0.0)):
+def _current_run(
+    gains: GuidanceGains,
+    current: np.ndarray,
+    seconds: float,
+    psi: float = 0.4,
+    nu=(0.07, 0.01, 0.0),
+):
     """Constant heading: ground velocity = J(psi) nu + current, poses built exactly."""
     g = Guidance(gains, P)
     st = g.initial_state()
@@ -186,8 +197,12 @@ def test_current_estimate_converges_exponentially() -> None:
         k = int(round(t / DT))
         exact = current * (1.0 - (1.0 - gamma * DT) ** k)
         assert_allclose(hist[k], exact, rtol=1e-9, atol=1e-13)
-        assert_allclose(hist[k], current * (1.0 - math.exp(-gamma * t)),
-                        atol=5e-3 * np.linalg.norm(current), err_msg=f"t={t}")
+        assert_allclose(
+            hist[k],
+            current * (1.0 - math.exp(-gamma * t)),
+            atol=5e-3 * np.linalg.norm(current),
+            err_msg=f"t={t}",
+        )
     # Fig. 7: the estimate reaches the current within ~3 s (here 1 - e^{-0.85*6} = 99.4 % at 6)
     assert np.linalg.norm(hist[-1] - current) < 0.01 * np.linalg.norm(current)
 
@@ -207,10 +222,19 @@ def test_current_estimate_on_a_turning_fish_uses_raw_velocity() -> None:
     for k in range(int(round(8.0 / DT)) + 1):
         t = k * DT
         psi = psi0 + r * t
-        p = p0 + (u / r) * np.array([math.sin(psi) - math.sin(psi0),
-                                     math.cos(psi0) - math.cos(psi)]) + current * t
-        st, out = g.step(st, np.array([p[0], p[1], psi]), np.array([0.05, 0.02, 0.0]),
-                         _straight(t, psi), DT, nu_raw=np.array([u, 0.0, r]))
+        p = (
+            p0
+            + (u / r) * np.array([math.sin(psi) - math.sin(psi0), math.cos(psi0) - math.cos(psi)])
+            + current * t
+        )
+        st, out = g.step(
+            st,
+            np.array([p[0], p[1], psi]),
+            np.array([0.05, 0.02, 0.0]),
+            _straight(t, psi),
+            DT,
+            nu_raw=np.array([u, 0.0, r]),
+        )
     assert_allclose(out.v_f_hat, current, rtol=0, atol=1e-6)
 
 
@@ -224,8 +248,7 @@ def test_current_estimate_rate_follows_gamma() -> None:
 
 def test_no_adaptation_when_disabled() -> None:
     current = np.array([0.03, 0.0])
-    assert_allclose(_current_run(GuidanceGains(adapt_current=False), current, 1.0), 0.0,
-                    atol=0)
+    assert_allclose(_current_run(GuidanceGains(adapt_current=False), current, 1.0), 0.0, atol=0)
 
 
 def test_projection_bounds_the_current_estimate() -> None:
@@ -240,19 +263,23 @@ def test_projection_bounds_the_current_estimate() -> None:
 
 
 # --- errors ---------------------------------------------------------------------------------
-@pytest.mark.parametrize("bad", [
-    (np.array([np.nan, 0.0, 0.0]), np.zeros(3)),
-    (np.array([0.0, 0.0, np.inf]), np.zeros(3)),
-    (np.zeros(3), np.array([0.0, np.nan, 0.0])),
-])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        (np.array([np.nan, 0.0, 0.0]), np.zeros(3)),
+        (np.array([0.0, 0.0, np.inf]), np.zeros(3)),
+        (np.zeros(3), np.array([0.0, np.nan, 0.0])),
+    ],
+)
 def test_non_finite_input_raises(bad) -> None:
     g = Guidance(GuidanceGains(), P)
     with pytest.raises(NonFiniteError, match="not finite"):
         g.step(g.initial_state(), bad[0], bad[1], _straight(0.0), DT)
 
 
-@pytest.mark.parametrize("name", ["k_x", "k_psi", "k_y", "lookahead", "c1", "gamma",
-                                  "v_f_max", "u_max", "r_max"])
+@pytest.mark.parametrize(
+    "name", ["k_x", "k_psi", "k_y", "lookahead", "c1", "gamma", "v_f_max", "u_max", "r_max"]
+)
 def test_negative_gain_is_config_error(name: str) -> None:
     with pytest.raises(FishConfigError, match=name):
         GuidanceGains(**{name: -0.1})

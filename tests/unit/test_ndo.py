@@ -35,8 +35,9 @@ def _rk4(nu: np.ndarray, tau: np.ndarray, d: np.ndarray, h: float) -> np.ndarray
     return nu + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _observe(gain: float, seconds: float, d: np.ndarray = D_TRUE,
-             nu0=(0.05, 0.01, 0.01)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _observe(
+    gain: float, seconds: float, d: np.ndarray = D_TRUE, nu0=(0.05, 0.01, 0.01)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Times, d_hat and nu of the NDO fed every 10 ms from the agent model at 1 kHz."""
     ndo = DisturbanceObserver(MODEL, gain)
     st = ndo.initial_state()
@@ -97,14 +98,22 @@ def test_error_decays_as_exp_minus_kt(paper_gain_run) -> None:
         ratio = np.linalg.norm(D_TRUE - dh[k]) / np.linalg.norm(D_TRUE)
         assert_allclose(ratio, math.exp(-K * t), atol=1e-2, err_msg=f"t={t} s")
         # component-wise, every axis decays alike (d_tilde' = -K d_tilde, Eq 13)
-        assert_allclose(D_TRUE - dh[k], D_TRUE * math.exp(-K * t),
-                        atol=1e-2 * np.linalg.norm(D_TRUE), err_msg=f"t={t} s")
+        assert_allclose(
+            D_TRUE - dh[k],
+            D_TRUE * math.exp(-K * t),
+            atol=1e-2 * np.linalg.norm(D_TRUE),
+            err_msg=f"t={t} s",
+        )
 
 
 def _equilibrium(d: np.ndarray) -> np.ndarray:
     """nu* with B(nu*) nu* = tau + d: the fish has settled, v' = 0."""
-    sol = fsolve(lambda n: MODEL.b_times_v(n) - TAU - d, np.array([0.1, 0.0, 0.0]),
-                 xtol=1e-14, full_output=True)
+    sol = fsolve(
+        lambda n: MODEL.b_times_v(n) - TAU - d,
+        np.array([0.1, 0.0, 0.0]),
+        xtol=1e-14,
+        full_output=True,
+    )
     assert sol[2] == 1, sol[3]
     return sol[0]
 
@@ -119,8 +128,13 @@ def test_error_is_exactly_exponential_at_equilibrium(gain: float) -> None:
     for k in range(401):
         st, d_hat = ndo.step(st, nu_star, TAU, DT_OBS)
         if k in (0, 100, 200, 400):
-            assert_allclose(D_TRUE - d_hat, D_TRUE * math.exp(-gain * k * DT_OBS),
-                            rtol=0, atol=1e-9 * np.linalg.norm(D_TRUE), err_msg=f"k={k}")
+            assert_allclose(
+                D_TRUE - d_hat,
+                D_TRUE * math.exp(-gain * k * DT_OBS),
+                rtol=0,
+                atol=1e-9 * np.linalg.norm(D_TRUE),
+                err_msg=f"k={k}",
+            )
 
 
 def test_larger_gain_converges_faster() -> None:

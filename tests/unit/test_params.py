@@ -32,10 +32,13 @@ def test_default_file_loads_and_matches_yaml() -> None:
     for key, value in data.items():
         assert_allclose(getattr(p, key), value, rtol=0, atol=0, err_msg=key)
     # Table 1 values (paper) survive loading
-    assert_allclose([p.mass, p.length, p.izz, p.fin_area, p.tail_length],
-                    [3.68, 0.45, 0.0123, 0.0062, 0.258], rtol=0, atol=0)
-    assert_allclose([p.f_max, p.bias_max, p.delta_a], [3.3, math.pi / 4, math.pi / 4],
-                    rtol=1e-15)
+    assert_allclose(
+        [p.mass, p.length, p.izz, p.fin_area, p.tail_length],
+        [3.68, 0.45, 0.0123, 0.0062, 0.258],
+        rtol=0,
+        atol=0,
+    )
+    assert_allclose([p.f_max, p.bias_max, p.delta_a], [3.3, math.pi / 4, math.pi / 4], rtol=1e-15)
 
 
 def test_explicit_path_loads_same_values(tmp_path: Path) -> None:
@@ -163,5 +166,6 @@ def test_explicit_k_t_is_used() -> None:
     assert p.thrust_efficiency == 0.01
     assert_allclose(p.fin_gain, 0.01 * p.m_t * p.tail_length**2, rtol=1e-15)
     # negative k_t also means "calibrate"
-    assert_allclose(FishParams(k_t=-1.0).thrust_efficiency, FishParams().thrust_efficiency,
-                    rtol=1e-15)
+    assert_allclose(
+        FishParams(k_t=-1.0).thrust_efficiency, FishParams().thrust_efficiency, rtol=1e-15
+    )

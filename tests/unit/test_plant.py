@@ -55,12 +55,19 @@ def test_rk4_step_matches_dop853(plant: ExactPlant) -> None:
     cmd = (2.7, 0.3)
     d = np.array([0.01, -0.005, 0.001])
     cur = np.array([0.02, -0.01])
-    s0 = plant.initial_state([0.1, -0.2, 0.3], [0.05, 0.01, 0.02], phi0=0.4,
-                             freq0=cmd[0], bias0=cmd[1])
+    s0 = plant.initial_state(
+        [0.1, -0.2, 0.3], [0.05, 0.01, 0.02], phi0=0.4, freq0=cmd[0], bias0=cmd[1]
+    )
     s = _run(plant, s0, cmd, 2.0, d, cur)[-1]
     assert_allclose(s.t, 2.0, rtol=1e-12)
-    sol = solve_ivp(lambda t, x: plant.rhs(x, cmd[0], cmd[1], d, cur), (0.0, 2.0), s0.x,
-                    method="DOP853", rtol=1e-10, atol=1e-12)
+    sol = solve_ivp(
+        lambda t, x: plant.rhs(x, cmd[0], cmd[1], d, cur),
+        (0.0, 2.0),
+        s0.x,
+        method="DOP853",
+        rtol=1e-10,
+        atol=1e-12,
+    )
     assert sol.success
     ref = sol.y[:, -1]
     assert_allclose(s.eta, ref[0:3], rtol=0, atol=1e-8)
@@ -82,8 +89,7 @@ def test_rhs_velocity_part_is_agent_model_without_fin(plant: ExactPlant) -> None
         d = rng.normal(0.0, 0.05, 3)
         x = [0.0, 0.0, rng.uniform(-3, 3), *nu, rng.uniform(0, TWO_PI)]
         xdot = plant.rhs(x, 0.0, rng.uniform(-0.7, 0.7), d, (0.0, 0.0))
-        assert_allclose(xdot[3:6], agent.acceleration(nu, np.zeros(3), d), rtol=1e-12,
-                        atol=1e-15)
+        assert_allclose(xdot[3:6], agent.acceleration(nu, np.zeros(3), d), rtol=1e-12, atol=1e-15)
         assert xdot[6] == 0.0
 
 
@@ -93,8 +99,9 @@ def test_rhs_kinematics_eq1_with_current(plant: ExactPlant) -> None:
     cur = (0.03, -0.04)
     xdot = plant.rhs(x, 0.0, 0.0, (0.0, 0.0, 0.0), cur)
     c, s = math.cos(psi), math.sin(psi)
-    assert_allclose(xdot[0:3], [0.1 * c - 0.02 * s + 0.03, 0.1 * s + 0.02 * c - 0.04, 0.05],
-                    rtol=1e-14)
+    assert_allclose(
+        xdot[0:3], [0.1 * c - 0.02 * s + 0.03, 0.1 * s + 0.02 * c - 0.04, 0.05], rtol=1e-14
+    )
 
 
 # --- cruise (Fig. 9) --------------------------------------------------------------------------
@@ -145,8 +152,9 @@ def test_phase_continuous_across_frequency_change(plant: ExactPlant) -> None:
         assert_allclose(new.freq, freq, rtol=1e-14)
         step = abs(math.remainder(new.x[6] - s.x[6], TWO_PI))
         max_dphi = max(max_dphi, step)
-        ddelta = abs(fin_angle(new.x[6], new.bias, P.delta_a) - fin_angle(s.x[6], s.bias,
-                                                                          P.delta_a))
+        ddelta = abs(
+            fin_angle(new.x[6], new.bias, P.delta_a) - fin_angle(s.x[6], s.bias, P.delta_a)
+        )
         max_ddelta = max(max_ddelta, ddelta)
         s = new
     assert max_dphi <= TWO_PI * P.f_max * DT + 1e-12
@@ -160,8 +168,9 @@ def test_still_fish_drifts_exactly_with_current(plant: ExactPlant) -> None:
     s0 = plant.initial_state(eta0, [0.0, 0.0, 0.0], phi0=1.0, freq0=0.0, bias0=0.2)
     run = _run(plant, s0, (0.0, 0.2), 5.0, cur=cur)
     for s in run[::50]:
-        assert_allclose(s.eta, eta0 + np.array([cur[0] * s.t, cur[1] * s.t, 0.0]),
-                        rtol=0, atol=1e-12)
+        assert_allclose(
+            s.eta, eta0 + np.array([cur[0] * s.t, cur[1] * s.t, 0.0]), rtol=0, atol=1e-12
+        )
         assert_allclose(s.nu, 0.0, atol=0)
 
 
@@ -202,8 +211,11 @@ def test_slew_limits_respected(plant: ExactPlant) -> None:
 
 @pytest.mark.parametrize(
     ("cmd", "target"),
-    [((10.0, 2.0), (3.3, math.pi / 4)), ((-4.0, -5.0), (0.0, -math.pi / 4)),
-     ((1e9, -1e9), (3.3, -math.pi / 4))],
+    [
+        ((10.0, 2.0), (3.3, math.pi / 4)),
+        ((-4.0, -5.0), (0.0, -math.pi / 4)),
+        ((1e9, -1e9), (3.3, -math.pi / 4)),
+    ],
 )
 def test_out_of_range_command_clipped(plant: ExactPlant, cmd, target) -> None:
     s = plant.initial_state([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], freq0=1.0, bias0=0.0)

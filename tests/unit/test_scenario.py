@@ -362,8 +362,9 @@ def test_fish_params_default_and_file(tmp_path: Path) -> None:
 
 def test_build_trajectory_resolves_csv_paths(tmp_path: Path, monkeypatch: Any) -> None:
     seen: list[dict] = []
-    monkeypatch.setattr(scenario_mod, "make_trajectory",
-                        lambda spec: seen.append(spec) or "trajectory")
+    monkeypatch.setattr(
+        scenario_mod, "make_trajectory", lambda spec: seen.append(spec) or "trajectory"
+    )
     s = load_scenario(write(tmp_path, minimal()))
     assert s.build_trajectory() == "trajectory"
     assert seen[-1] == minimal()["trajectory"]
