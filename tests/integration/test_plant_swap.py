@@ -30,7 +30,7 @@ def plant_main() -> None:
     from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
 
-    from fish_nodes.base import qos_profile, to_pose_stamped, to_twist_stamped
+    from fish_nodes.msgs import qos_profile, to_pose_stamped, to_twist_stamped
     from fish_plant.agent_model import AgentModel
     from fish_system.closed_loop import initial_pose
     from fish_system.graph_config import GraphParams

@@ -17,17 +17,11 @@ from rclpy.serialization import deserialize_message, serialize_message
 from fish_msgs_py import topics as tp
 from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.errors import FishConfigError
-from fish_nodes.base import (
-    COMMON_PARAMS,
-    MSG_TYPES,
-    from_msg,
-    make_executor,
-    qos_profile,
-    to_msg,
-)
+from fish_nodes.base import COMMON_PARAMS, make_executor
 from fish_nodes.controller_node import ControllerNode
 from fish_nodes.disturbance_node import DisturbanceNode
 from fish_nodes.guidance_node import GuidanceNode
+from fish_nodes.msgs import MSG_TYPES, from_msg, qos_profile, to_msg
 from fish_nodes.observer_node import ObserverNode
 from fish_nodes.plant_node import PlantNode
 from fish_nodes.recorder_node import RecorderNode
