@@ -1,15 +1,26 @@
 # Two commands for a newcomer: `make run` and `make test` (see README).
 VENV ?= .venv
+CORE_VENV ?= .venv-core
 PYTHON ?= python3
 STAMP := $(VENV)/.installed
+CORE_STAMP := $(CORE_VENV)/.installed
+LINTED := src launch_scripts tests
 
+# the full install: numeric core, the ROS 2 Jazzy wheels and the test tools
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e ".[test]"
+	$(VENV)/bin/pip install -q -e ".[ros,test]"
 	touch $(STAMP)
 
-.PHONY: install run test lint bench
+# the numeric core without ROS: proves the unit tier needs no rclpy
+$(CORE_STAMP): pyproject.toml
+	$(PYTHON) -m venv $(CORE_VENV)
+	$(CORE_VENV)/bin/pip install -q --upgrade pip
+	$(CORE_VENV)/bin/pip install -q -e ".[test]"
+	touch $(CORE_STAMP)
+
+.PHONY: install run test test-core lint bench
 install: $(STAMP)
 
 run: $(STAMP)
@@ -18,8 +29,15 @@ run: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q -p no:cacheprovider tests
 
+test-core: $(CORE_STAMP)
+	@if $(CORE_VENV)/bin/python -c "import rclpy" 2>/dev/null; then \
+		echo "$(CORE_VENV) has rclpy: not a ROS-free environment" >&2; exit 1; fi
+	$(CORE_VENV)/bin/python -m pytest -q -p no:cacheprovider -m unit tests/unit
+
 lint: $(STAMP)
-	$(VENV)/bin/ruff check src launch_scripts tests
+	$(VENV)/bin/ruff check $(LINTED)
+	$(VENV)/bin/ruff format --check $(LINTED)
+	$(VENV)/bin/mypy
 
 bench: $(STAMP)
 	$(VENV)/bin/python -m launch_scripts.bench $(ARGS)

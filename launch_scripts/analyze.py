@@ -15,6 +15,7 @@ from fish_system.metrics import format_summary
 
 # --- CLI --------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
+    """The command line: BAG_DIR, --out, --params."""
     p = argparse.ArgumentParser(prog="fish-analyze", description=__doc__.splitlines()[0])
     p.add_argument("bag_dir", type=Path, metavar="BAG_DIR", help="rosbag2 bag directory")
     p.add_argument(
@@ -30,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Analyse one bag; 0 report written, 2 bad input (one line on stderr naming the path)."""
     args = build_parser().parse_args(argv)
     try:
         result = analyze_bag(args.bag_dir, args.out, params=args.params)

@@ -12,13 +12,13 @@ import time
 from pathlib import Path
 
 from fish_msgs_py import topics as tp
-from fish_system.bag import TWIST_STAMPED, BagRecorder, read_bag, typestore
+from fish_system.bag import BagRecorder, read_bag, typestore
 
 
 def sample_cdr() -> bytes:
     """CDR bytes of one TwistStamped on /fish/state/twist (input of the raw benchmark)."""
     types = typestore().types
-    msg = types[TWIST_STAMPED](
+    msg = types[tp.TWIST_STAMPED](
         header=types["std_msgs/msg/Header"](
             stamp=types["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id=tp.BASE_LINK
         ),
@@ -27,7 +27,7 @@ def sample_cdr() -> bytes:
             angular=types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.02),
         ),
     )
-    return bytes(typestore().serialize_cdr(msg, TWIST_STAMPED))
+    return bytes(typestore().serialize_cdr(msg, tp.TWIST_STAMPED))
 
 
 def write_run(bag: BagRecorder, n_steps: int) -> None:

@@ -57,12 +57,13 @@ def _run(
     total = time.perf_counter() - t0
     if r.returncode != 0:
         raise SystemExit(f"bench: {' '.join(cmd)} failed ({r.returncode}):\n{r.stderr}")
-    m = json.loads((out / "metrics.json").read_text())
+    m: dict[str, Any] = json.loads((out / "metrics.json").read_text())
     m["process_wall_s"] = total
     return m
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the benchmarks and print their table; the exit code is 0 (targets are reported)."""
     p = argparse.ArgumentParser(prog="bench", description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=30.0, help="lockstep runs [s of sim time]")
     p.add_argument("--realtime-duration", type=float, default=60.0, help="real-time run [s]")

@@ -29,6 +29,7 @@ def _graph_runner(engine: str) -> Runner:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line (see :mod:`fish_system.comparison` for what each option does)."""
     p = argparse.ArgumentParser(prog="fish-compare", description=__doc__.splitlines()[0])
     p.add_argument(
         "--controllers",
@@ -60,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the comparison; 0 all runs done, 1 some run failed, 2 bad option."""
     args = build_parser().parse_args(argv)
     try:
         if args.workers < 1:

@@ -25,10 +25,12 @@ import json
 import os
 import random
 import shlex
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections import deque
 from collections.abc import Callable
@@ -36,14 +38,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from fish_msgs_py import graph
 from fish_msgs_py.errors import FishConfigError
 from fish_system.bag import read_bag
-from fish_system.graph_config import GraphParams
 from fish_system.metrics import compute_metrics
-from fish_system.scenario import Scenario, load_scenario
+from fish_system.ros_params import BAG_PARAMS_FILE, node_values, run_parameters, write_params_file
+from fish_system.scenario import Scenario
 
 EXIT_NODE_FAILED = 1
 EXIT_SIGNAL_BASE = 128
@@ -62,7 +62,7 @@ class GraphRunError(RuntimeError):
 
 @dataclass
 class GraphOptions:
-    """How to run the graph (the scenario itself comes as :class:`GraphParams`)."""
+    """How to run the graph (the scenario itself is given apart)."""
 
     engine: str = "processes"  # "processes" or "inprocess"
     realtime: bool = False
@@ -117,45 +117,28 @@ def graph_env(domain_id: int, base: dict[str, str] | None = None) -> dict[str, s
 
 
 # --- node parameters -----------------------------------------------------------------------------
-def node_parameters(params: GraphParams, *, lockstep: bool) -> dict[str, Any]:
-    """The parameters every node of the run gets (typed: floats stay floats)."""
-    out: dict[str, Any] = {
-        "scenario": params.scenario,
-        "controller": params.controller,
-        "duration": float(params.duration),
-        "seed": int(params.seed),
-        "control_rate": float(params.control_rate),
-        "lockstep": bool(lockstep),
-        "expect_recorder": True,
-    }
-    if params.trajectory:
-        out["trajectory"] = params.trajectory
-    return out
+def params_file_args(path: Path) -> list[str]:
+    """``--ros-args --params-file PATH``: how every node of the run gets its parameters."""
+    return ["--ros-args", "--params-file", str(path)]
 
 
-def ros_args(values: dict[str, Any]) -> list[str]:
-    """``--ros-args -p name:=value ...`` with YAML-safe values (strings quoted)."""
-    args = ["--ros-args"]
-    for name, v in values.items():
+def plant_env(values: dict[str, Any], params_file: Path) -> dict[str, str]:
+    """The plant's parameters as FISH_* environment variables.
+
+    For a plant that parses no ROS arguments (e.g. a serial bridge's launcher): arrays
+    comma-separated, nested names joined with ``_``; ``FISH_PARAMS_FILE`` names the whole file.
+    """
+
+    def text(v: Any) -> str:
         if isinstance(v, bool):
-            text = "true" if v else "false"
-        elif isinstance(v, float):
-            text = repr(v)
-        elif isinstance(v, int):
-            text = str(v)
-        else:
-            text = "'" + str(v).replace("'", "''") + "'"
-        args += ["-p", f"{name}:={text}"]
-    return args
+            return "true" if v else "false"
+        if isinstance(v, (list, tuple)):
+            return ",".join(text(x) for x in v)
+        return str(v)
 
-
-def plant_env(values: dict[str, Any]) -> dict[str, str]:
-    """The same parameters as FISH_* environment variables (for a plant that is no ROS node
-    parser, e.g. a serial bridge's launcher)."""
-    return {
-        f"FISH_{k.upper()}": ("true" if v else "false") if isinstance(v, bool) else str(v)
-        for k, v in values.items()
-    }
+    env = {f"FISH_{k.upper().replace('.', '_')}": text(v) for k, v in values.items()}
+    env["FISH_PARAMS_FILE"] = str(params_file)
+    return env
 
 
 # --- children ------------------------------------------------------------------------------------
@@ -189,6 +172,7 @@ class Child:
 
     @property
     def pid(self) -> int:
+        """Process id of the node."""
         return self.proc.pid
 
     def pump(self, stream: Any, forward: bool = True) -> None:
@@ -221,8 +205,11 @@ class Child:
 
 
 def spawn(name: str, argv: list[str], env: dict[str, str]) -> Child:
-    """Start a node process in its own session (the terminal's Ctrl-C reaches only fish-run,
-    which stops the nodes in order); it gets SIGTERM if fish-run dies."""
+    """Start a node process in its own session, output piped (non-blocking).
+
+    Its own session: the terminal's Ctrl-C reaches only fish-run, which stops the nodes in
+    order. The child gets SIGTERM if fish-run dies (PR_SET_PDEATHSIG).
+    """
     proc = subprocess.Popen(
         argv,
         stdin=subprocess.DEVNULL,
@@ -241,12 +228,11 @@ def spawn(name: str, argv: list[str], env: dict[str, str]) -> Child:
 class _Run:
     """One graph run: start, supervise, stop. Use :func:`run_graph`."""
 
-    def __init__(self, params: GraphParams, out: Path, options: GraphOptions) -> None:
-        self.params = params
+    def __init__(self, scenario: Scenario, out: Path, options: GraphOptions) -> None:
         self.out = out
         self.opt = options
         self.stream = options.stream or sys.stderr
-        self.scenario = params.resolve()
+        self.scenario = scenario
         self.lockstep = not options.realtime
         self.rate = float(self.scenario.control_rate)
         self.n_steps = int(round(self.scenario.duration * self.rate))
@@ -264,11 +250,15 @@ class _Run:
         self._last_change = time.monotonic()
         self._realtime_end: float | None = None
         self._may_exit: set[str] = set()  # children stopped on purpose before the end
+        self._params_dir: Path | None = None  # temporary directory of the parameters file
 
     # --- start ------------------------------------------------------------------------------
     def start(self) -> None:
-        """Spawn the node processes (before this process starts any DDS thread), then create
-        the recorder (and, inprocess, the nodes) in a private Context."""
+        """Spawn the node processes, then create the recorder in a private Context.
+
+        The children start before this process starts any DDS thread; with the inprocess
+        engine the nodes are created in that Context too.
+        """
         import rclpy
         from rclpy.signals import SignalHandlerOptions
 
@@ -276,7 +266,10 @@ class _Run:
 
         self.domain_id = self.opt.domain_id if self.opt.domain_id is not None else pick_domain_id()
         env = graph_env(self.domain_id)
-        values = node_parameters(self.params, lockstep=self.lockstep)
+        sections = run_parameters(self.scenario, lockstep=self.lockstep, expect_recorder=True)
+        self._params_dir = Path(tempfile.mkdtemp(prefix="fish-run-"))
+        self.params_file = write_params_file(self._params_dir / BAG_PARAMS_FILE, sections)
+        pf_args = params_file_args(self.params_file)
         members = self._members()
         self.stop_request = ShutdownRequest()
         self.stop_request.install()
@@ -285,10 +278,12 @@ class _Run:
             self._set_rt_priority(self.opt.rt_priority)  # inherited by the children
         for spec in members:
             if spec is graph.PLANT and self.opt.plant_cmd:
-                argv = [*shlex.split(self.opt.plant_cmd), *ros_args(values)]
-                self.children.append(spawn("plant", argv, {**env, **plant_env(values)}))
+                argv = [*shlex.split(self.opt.plant_cmd), *pf_args]
+                plant_values = node_values(sections, graph.PLANT.name)
+                extra = plant_env(plant_values, self.params_file)
+                self.children.append(spawn("plant", argv, {**env, **extra}))
             elif self.opt.engine == "processes":
-                argv = [sys.executable, "-m", spec.module, *ros_args(values), *child_args]
+                argv = [sys.executable, "-m", spec.module, *pf_args, *child_args]
                 self.children.append(spawn(spec.name, argv, env))
         mode = "lockstep" if self.lockstep else "real time"
         pids = ", ".join(f"{c.name} pid {c.pid}" for c in self.children) or "none"
@@ -309,19 +304,22 @@ class _Run:
         self.executor = make_executor(self.context)
         from fish_nodes.recorder_node import RecorderNode
 
-        self.recorder = self._make_node(RecorderNode, {**values, "out": str(self.out)})
+        self.recorder = self._make_node(RecorderNode, {"out": str(self.out)})
+        shutil.copyfile(self.params_file, self.out / BAG_PARAMS_FILE)  # the bag keeps it
         if self.opt.engine == "inprocess":
             for spec in members:
                 if spec is graph.PLANT and self.opt.plant_cmd:
                     continue
-                self.nodes.append(self._make_node(_node_class(spec), values))
+                self.nodes.append(self._make_node(_node_class(spec)))
         from fish_nodes.base import freeze_heap
 
         freeze_heap()
 
     def _set_rt_priority(self, priority: int) -> None:
-        """SCHED_FIFO for this process and the node processes it starts (needs CAP_SYS_NICE);
-        the nodes sleep in their executors between steps, so they cannot starve the host."""
+        """SCHED_FIFO for this process and the node processes it starts (needs CAP_SYS_NICE).
+
+        The nodes sleep in their executors between steps, so they cannot starve the host.
+        """
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError, ValueError) as exc:
@@ -336,11 +334,14 @@ class _Run:
         with_disturbance = not self.opt.plant_cmd  # the real fish has real disturbances
         return list(graph.members(recorder=False, disturbance=with_disturbance))
 
-    def _make_node(self, cls: type, values: dict[str, Any]) -> Any:
-        from rclpy.parameter import Parameter
+    def _make_node(self, cls: type, overrides: dict[str, Any] | None = None) -> Any:
+        from rclpy.parameter import Parameter  # optional ROS extra
 
-        overrides = [Parameter(k, value=v) for k, v in values.items()]
-        node = cls(context=self.context, parameter_overrides=overrides)
+        node = cls(
+            context=self.context,
+            cli_args=params_file_args(self.params_file),
+            parameter_overrides=[Parameter(k, value=v) for k, v in (overrides or {}).items()],
+        )
         self.executor.add_node(node)
         return node
 
@@ -489,9 +490,11 @@ class _Run:
             c.pump(self.stream, forward=self.opt.verbose)
 
     def _drain(self, until: float, quiet: float = 0.5) -> None:
-        """Spin until the recorder got nothing new for ``quiet`` seconds (or ``until``); once
-        every topic has reached the state's count (the last step is complete), a fifth of
-        that is enough."""
+        """Spin until the recorder got nothing new for ``quiet`` seconds (or until ``until``).
+
+        Once every topic has reached the state's count (the last step is complete), a fifth of
+        ``quiet`` is enough.
+        """
         if self.recorder is None:
             return
         rec = self.recorder
@@ -519,6 +522,9 @@ class _Run:
                 node.destroy_node()
         self.nodes = []
         self.recorder = None
+        if self._params_dir is not None:
+            shutil.rmtree(self._params_dir, ignore_errors=True)
+            self._params_dir = None
         if self.context is not None:
             self.context.try_shutdown()
             self.context = None
@@ -554,11 +560,14 @@ def _node_class(spec: graph.NodeSpec) -> type:
 
 
 def run_graph(
-    params: GraphParams, out: Path, options: GraphOptions | None = None
+    scenario: Scenario, out: Path, options: GraphOptions | None = None
 ) -> dict[str, Any]:
-    """Run the graph of ``params`` into bag ``out``; return the metrics (core runner's keys,
-    plus ``engine``, ``wall_time_s``, ``real_time_factor``, ``startup_s``, ``topic_counts``,
-    ``complete``, ``interrupted`` and, in real time, ``realtime``).
+    """Run the graph of ``scenario`` into bag ``out``; return the metrics.
+
+    Returns:
+        The core runner's metrics plus ``engine``, ``wall_time_s``, ``real_time_factor``,
+        ``startup_s``, ``topic_counts``, ``complete``, ``interrupted`` and, in real time,
+        ``realtime``.
 
     Raises:
         GraphRunError: a node failed, the graph did not start or stalled (bag closed first).
@@ -569,7 +578,7 @@ def run_graph(
         raise FishConfigError(f"engine {opt.engine!r} must be 'processes' or 'inprocess'")
     if out.exists():
         raise FishConfigError(f"output directory {out} exists already; choose another --out")
-    run = _Run(params, out, opt)
+    run = _Run(scenario, out, opt)
     outcome = "failed"
     notes: list[str] = []
     try:
@@ -634,16 +643,10 @@ def run_graph(
 
 
 def scenario_runner(engine: str) -> Callable[[Scenario, Path], dict[str, Any]]:
-    """A ``fish_system.comparison.Runner`` through the graph engine ``engine`` (lockstep).
-
-    The scenario is written next to the bag (``<out>.yaml``) and the graph started from it.
-    """
+    """A ``fish_system.comparison.Runner`` through the graph engine ``engine`` (lockstep)."""
 
     def run(scenario: Scenario, out: Path) -> dict[str, Any]:
         out.parent.mkdir(parents=True, exist_ok=True)
-        path = out.parent / f"{out.name}.yaml"
-        path.write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False))
-        params = GraphParams.of(load_scenario(path), str(path))
-        return run_graph(params, out, GraphOptions(engine=engine, progress=False))
+        return run_graph(scenario, out, GraphOptions(engine=engine, progress=False))
 
     return run

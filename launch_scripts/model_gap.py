@@ -9,6 +9,7 @@ from fish_system.model_gap import gap_table
 
 
 def main() -> None:
+    """Print the gap table of :func:`fish_system.model_gap.gap_table`."""
     print("f [Hz] bias [rad] | exact u, v, r (beat-averaged) | agent u, v, r | diff | ripple")
     for row in gap_table():
         e, a, rp = row["exact"], row["agent"], row["ripple"]

@@ -17,16 +17,20 @@ import argparse
 import signal
 import sys
 from pathlib import Path
+from typing import Any
 
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError, NonFiniteError
 from fish_system.bag import default_out_dir
+from fish_system.closed_loop import build_system
+from fish_system.core_runner import run_core
 from fish_system.metrics import format_summary
-from fish_system.scenario import load_scenario, scenario_path
+from fish_system.scenario import load_scenario
 
 ENGINES = ("processes", "inprocess", "core")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``fish-run`` command line (synopsis in the module docstring)."""
     p = argparse.ArgumentParser(prog="fish-run", description=__doc__.splitlines()[0])
     p.add_argument(
         "--engine",
@@ -72,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _print_graph_lines(metrics: dict) -> None:
+def _print_graph_lines(metrics: dict[str, Any]) -> None:
     rt = metrics.get("realtime")
     if rt:
 
@@ -98,6 +102,12 @@ def _print_graph_lines(metrics: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``fish-run``: run the scenario, record the bag, print the summary.
+
+    Returns:
+        The exit code (module docstring): 0 done, 1 a node failed or the bag misses messages,
+        2 bad scenario or option, 128 + signal number when stopped by SIGINT / SIGTERM.
+    """
     args = build_parser().parse_args(argv)
     try:
         if args.engine == "core" and (args.realtime or args.plant_cmd):
@@ -128,20 +138,15 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         if args.engine == "core":
-            from fish_system.core_runner import run_core
-
             metrics = run_core(scenario, out, progress=not args.quiet)
         else:
-            from fish_system.closed_loop import build_system
-            from fish_system.graph_config import GraphParams
-            from launch_scripts.graph_runner import GraphOptions, GraphRunError, run_graph
+            from launch_scripts.graph_runner import (  # optional ROS extra
+                GraphOptions,
+                GraphRunError,
+                run_graph,
+            )
 
             build_system(scenario)  # refuse a bad scenario here, not in five nodes
-            params = GraphParams.of(
-                scenario,
-                str(scenario_path(args.scenario)),
-                trajectory=str(args.trajectory.resolve()) if args.trajectory else "",
-            )
             options = GraphOptions(
                 engine=args.engine,
                 realtime=args.realtime,
@@ -152,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
                 rt_priority=args.rt_priority,
             )
             try:
-                metrics = run_graph(params, out, options)
+                metrics = run_graph(scenario, out, options)
             except GraphRunError as exc:
                 print(f"fish-run: error: {exc}", file=sys.stderr)
                 print(f"bag (up to the failure): {out}", file=sys.stderr)

@@ -9,11 +9,12 @@ import argparse
 import sys
 import time
 
-from fish_controller.baselines import BASELINES
+from fish_controller.registry import BASELINES
 from fish_system.tuning import TUNING_DURATION, markdown, tune
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Tune the baselines named by ``--kinds``; return the exit code (2 on a bad kind)."""
     p = argparse.ArgumentParser(prog="tune_baselines", description=__doc__.splitlines()[0])
     p.add_argument(
         "--kinds",

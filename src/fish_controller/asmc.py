@@ -1,4 +1,9 @@
-"""Adaptive inverse sliding mode control (Section 3.3) driving the fin inverse (Section 3.4).
+"""Inverse sliding mode on surge and yaw rate (Section 3.3, Eq 30) driving the fin inverse.
+
+The paper's adaptive inverse sliding mode control (ASMC) is a cascade of blocks
+(docs/design.md, sections 6-7); this module is its sliding-mode part. The adaptation, the
+current estimate (Eq 35, or the kinematic current law), lives in the guidance
+(:mod:`fish_controller.guidance`), which hands this law the velocity correction u_r, r_r.
 
 Why not Eq 30 literally: Eq 30 asks for a full 3-DOF wrench through J^-1 of a 3x3, but the
 single fin makes only two independent components, and its sway force is tied to its yaw
@@ -19,7 +24,7 @@ With the NDO error e_d = d - d_hat, each surface obeys s' = -h s - c2 sat(s/phi)
 so |s| converges to within phi, or to |e_d| / (m h) when that is larger, whenever the fin is
 not saturated. The paper's c2 = 1.06 and h = 15 act on its position-level surface at 10x the
 speed and 50x the force of this fish: the gains here are the same reaching law scaled to the
-fish's authority and to the half-beat delay of the tail-beat average (see GUIDANCE below).
+fish's authority and to the half-beat delay of the tail-beat average (docs/design.md, gains).
 """
 
 from __future__ import annotations
@@ -35,8 +40,8 @@ from fish_plant.agent_model import AgentModel
 
 
 @dataclass(frozen=True)
-class SmcGains:
-    """Reaching-law gains of the surge and yaw sliding surfaces."""
+class InverseSlidingModeGains:
+    """Reaching-law gains of the surge and yaw sliding surfaces (Eq 30; paper c2, h)."""
 
     h_u: float = 0.5  # 1/s, surge surface bandwidth (open loop 0.27 1/s; tuning scenario)
     h_r: float = 3.0  # 1/s, yaw-rate surface bandwidth (open loop 2.8 1/s)
@@ -47,6 +52,7 @@ class SmcGains:
     tau_d: float = 0.3  # s, derivative filter of u_r, r_r (two beats at 3.3 Hz)
 
     def __post_init__(self) -> None:
+        """Every gain finite and >= 0, the boundary layers > 0 (FishConfigError names it)."""
         for name in ("h_u", "h_r", "c2_u", "c2_r", "phi_u", "phi_r", "tau_d"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
@@ -58,7 +64,9 @@ class SmcGains:
 
 
 @dataclass(frozen=True)
-class SmcState:
+class InverseSlidingModeState:
+    """The law's memory: last references, their filtered derivatives, the last command."""
+
     last_u_r: float | None = None
     last_r_r: float | None = None
     u_r_dot: float = 0.0  # m/s^2, filtered derivative of u_r
@@ -67,7 +75,9 @@ class SmcState:
 
 
 @dataclass(frozen=True)
-class SmcOutput:
+class InverseSlidingModeOutput:
+    """What the law computed at one step."""
+
     tau: np.ndarray  # (3,) virtual control on the fin's manifold [N, N, N m]
     sliding_surface: np.ndarray  # (2,) s_u [m/s], s_r [rad/s]
     fin: FinInverseResult
@@ -78,27 +88,46 @@ def sat(x: float) -> float:
     return min(1.0, max(-1.0, x))
 
 
-class InverseSlidingModeController:
-    """Sliding mode on (u, r) plus fin inverse; one ``step`` per control period."""
+class InverseSlidingMode:
+    """Sliding mode on (u, r) plus fin inverse (Eq 30 on u, r); one ``step`` per period."""
 
-    def __init__(self, model: AgentModel, gains: SmcGains, fin_inverse: FinInverse) -> None:
+    def __init__(
+        self, model: AgentModel, gains: InverseSlidingModeGains, fin_inverse: FinInverse
+    ) -> None:
+        """The law on the agent model (Eq 3) driving ``fin_inverse``."""
         self.model = model
         self.gains = gains
         self.fin_inverse = fin_inverse
 
-    def initial_state(self, command: FinCommand | None = None) -> SmcState:
-        return SmcState(last_command=command)
+    def initial_state(self, command: FinCommand | None = None) -> InverseSlidingModeState:
+        """No reference seen yet; ``command`` is the one the servo slew starts from."""
+        return InverseSlidingModeState(last_command=command)
 
     def step(
         self,
-        state: SmcState,
+        state: InverseSlidingModeState,
         nu: np.ndarray,
         u_r: float,
         r_r: float,
         d_hat: np.ndarray,
         dt: float,
-    ) -> tuple[SmcState, SmcOutput]:
-        """tau and the fin command from the averaged velocity nu, references and d_hat."""
+    ) -> tuple[InverseSlidingModeState, InverseSlidingModeOutput]:
+        """The virtual control tau and the fin command from nu, the references and d_hat.
+
+        Args:
+            state: the law's state before this step.
+            nu: (3,) tail-beat averaged velocity u, v [m/s], r [rad/s].
+            u_r: surge reference [m/s] (Eq 22).
+            r_r: yaw-rate reference [rad/s] (Eq 22).
+            d_hat: (3,) disturbance estimate [N, N, N m] (Eq 9), subtracted (Eq 30).
+            dt: control period [s].
+
+        Returns:
+            The new state and this step's output.
+
+        Raises:
+            NonFiniteError: an input is NaN or infinite.
+        """
         nu = np.asarray(nu, dtype=float)
         d_hat = np.asarray(d_hat, dtype=float)
         if not (
@@ -127,12 +156,12 @@ class InverseSlidingModeController:
         tau_u = p.m11 * (u_r_dot - g.h_u * s_u - g.c2_u * sat(s_u / g.phi_u)) + bv[0] - d_hat[0]
         tau_r = p.m33 * (r_r_dot - g.h_r * s_r - g.c2_r * sat(s_r / g.phi_r)) + bv[2] - d_hat[2]
         fin = self.fin_inverse.solve(tau_u, tau_r, state.last_command, dt)
-        out = SmcOutput(
+        out = InverseSlidingModeOutput(
             tau=fin.tau_requested,
             sliding_surface=np.array([s_u, s_r]),
             fin=fin,
         )
-        return SmcState(
+        return InverseSlidingModeState(
             last_u_r=u_r,
             last_r_r=r_r,
             u_r_dot=u_r_dot,

@@ -1,8 +1,9 @@
-"""Baseline controllers of the paper's comparison (Section 4, Figs. 5 and 12-14).
+"""The PID and SMC baselines of the paper's comparison (Section 4, Figs. 5 and 12-14).
 
-Five baselines, each a controller block with the ``ControllerBlock.step`` signature, each
-driving the same :class:`~fish_controller.fin_inverse.FinInverse` (Section 3.4) under the same
-fin limits and servo slew as the paper's DOB-ASMC:
+Five baselines, each a controller block with the one interface of
+:class:`~fish_controller.blocks.ControllerBlock`, each driving the same
+:class:`~fish_controller.fin_inverse.FinInverse` (Section 3.4) under the same fin limits and
+servo slew as the paper's DOB-ASMC (their entries: :mod:`fish_controller.registry`):
 
 ==========  ==========================================================  =================
 kind        law                                                         NDO estimate
@@ -14,73 +15,32 @@ kind        law                                                         NDO esti
 ``dob_mpc`` LTV MPC along the reference (:mod:`fish_controller.mpc`)    in the prediction
 ==========  ==========================================================  =================
 
-What every baseline acts on (docs/baselines.md):
-
-- the reference sample eta_d(t) and its derivatives straight from the trajectory (the
-  reference pose x_d, y_d, psi_d of Eq 17 that the guidance publishes is the same point,
-  because the baselines have no current estimate: v_f_hat = 0 throughout);
-- the pose eta as measured (its beat ripple is below 1 mm and 5 mrad) and the velocity nu
-  averaged over one tail beat (the same ``TailBeatFilter`` as the DOB-ASMC, NOTES.md: the raw
-  yaw rate ripples by as much as steering needs);
-- NOT the velocity correction u_r, r_r of Eq 22 and NOT the adaptive current estimate of
-  Eq 35 (both are the paper's contribution); the ``u_r``, ``r_r`` arguments are ignored.
-
-Errors are taken in the path frame, Eq 16 with psi replaced by psi_d (the frame the MPC
-linearises in, and the cross-track error of line-of-sight guidance):
-  x_e = cos(psi_d) (x - x_d) + sin(psi_d) (y - y_d)      (along-track, + = ahead)
-  y_e = -sin(psi_d) (x - x_d) + cos(psi_d) (y - y_d)     (cross-track, + = left of the path)
-  psi_e = psi - psi_d                                     (Eq 18)
-and, from Eq 1 and the rotating path frame (the analogue of Eq 19),
-  x_e' = u cos psi_e - v sin psi_e - u_d + r_d y_e
-  y_e' = u sin psi_e + v cos psi_e - r_d x_e.
-The fish is underactuated (one fin, sway tied to yaw: Fy = -tau_psi / c_t), so the lateral
-error is steered through the heading, by the classic line-of-sight law (Fossen 2011, Sec.
-10.3.2; not in the paper, which gives no baseline structure):
-  psi_los = psi_d - beta_ss - atan((y_e + k_iy Y) / Delta),   Y' = y_e   (ILOS if k_iy > 0)
-where beta_ss is the model's steady-turn crab angle at (u_d, r_d) if ``crab_feedforward``
-(the fish slides outwards in a turn by up to 17 degrees, ``guidance.steady_turn_sway``).
+What every baseline acts on, the path-frame errors and the line-of-sight heading they share:
+:mod:`fish_controller.baseline_block` (docs/baselines.md).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from fish_controller.blocks import CONTROLLER_FACTORIES, ControlStep
-from fish_controller.fin_inverse import FinCommand, FinInverse, FinInverseResult
-from fish_controller.guidance import steady_turn_sway
+from fish_controller.asmc import sat
+from fish_controller.baseline_block import (
+    BaselineBlock,
+    check_gains,
+    crab_angle,
+    los_heading,
+    path_errors,
+)
 from fish_controller.trajectories import RefSample, Trajectory
-from fish_msgs_py.errors import FishConfigError, NonFiniteError
-from fish_plant.agent_model import AgentModel
-from fish_plant.filters import TailBeatFilter
+from fish_msgs_py.errors import FishConfigError
 from fish_plant.params import FishParams
-
-#: Baseline kinds this module registers in ``CONTROLLER_FACTORIES``.
-BASELINES = ("pid", "dob_pid", "smc", "dob_smc", "dob_mpc")
-
 
 # ---------------------------------------------------------------------------------------------
 # gains
 # ---------------------------------------------------------------------------------------------
-def _check_gains(obj: Any, what: str) -> None:
-    """Every float field finite and >= 0, every bool field a bool (FishConfigError names it)."""
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if f.type in ("bool", bool):
-            if not isinstance(value, bool):
-                raise FishConfigError(f"{what} gain {f.name}={value!r} must be true or false")
-            continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise FishConfigError(f"{what} gain {f.name}={value!r} must be a number")
-        if not (math.isfinite(value) and value >= 0.0):
-            raise FishConfigError(f"{what} gain {f.name}={value!r} must be finite and >= 0")
-
-
 #: The paper's PID gains (Section 4), used as the sweep's starting point. They are read as
 #: gains per unit inertia (tau = M (Kp e + Ki int e + Kd e')), so that they carry over to this
 #: fish's M (m11 = 4.04 kg, m33 = 0.0352 kg m^2) instead of to its force authority.
@@ -108,7 +68,8 @@ class PidGains:
     i_limit: float = 0.5  # -, |integral term| <= i_limit x the fin's authority (anti-windup)
 
     def __post_init__(self) -> None:
-        _check_gains(self, "PID")
+        """Every gain finite and >= 0, the switches bool, lookahead > 0 (FishConfigError)."""
+        check_gains(self, "PID")
         if self.lookahead <= 0.0:
             raise FishConfigError(f"PID gain lookahead={self.lookahead} m must be > 0")
 
@@ -134,7 +95,8 @@ class SmcGains:
     crab_feedforward: bool = True  # steady-turn crab angle in psi_los (sweep)
 
     def __post_init__(self) -> None:
-        _check_gains(self, "SMC")
+        """Every gain finite and >= 0, the switch bool, lookahead and phi > 0 (FishConfigError)."""
+        check_gains(self, "SMC")
         if self.lookahead <= 0.0 or self.phi_x <= 0.0 or self.phi_psi <= 0.0:
             raise FishConfigError(
                 f"SMC gains lookahead={self.lookahead} m, phi_x={self.phi_x} m/s, "
@@ -143,172 +105,8 @@ class SmcGains:
 
 
 # ---------------------------------------------------------------------------------------------
-# errors along the reference
-# ---------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class PathErrors:
-    """Errors relative to the reference point in the path frame (module docstring)."""
-
-    x_e: float  # m
-    y_e: float  # m
-    psi_e: float  # rad, psi - psi_d wrapped to (-pi, pi]
-    x_e_dot: float  # m/s
-    y_e_dot: float  # m/s
-    psi_d: float  # rad, Eq 17
-    u_d: float  # m/s
-    u_d_dot: float  # m/s^2
-    r_d: float  # rad/s, corrected formula below Eq 19
-    r_d_dot: float  # rad/s^2
-
-
-def reference_rates(ref: RefSample) -> tuple[float, float, float, float, float]:
-    """(psi_d, u_d, u_d', r_d, r_d') of a reference sample (Eq 17, below Eq 19)."""
-    a, b = float(ref.dp[0]), float(ref.dp[1])
-    c, d = float(ref.ddp[0]), float(ref.ddp[1])
-    e, f = float(ref.dddp[0]), float(ref.dddp[1])
-    u2 = a * a + b * b
-    if u2 < 1e-12:
-        raise FishConfigError(
-            f"reference speed {math.sqrt(u2):.3g} m/s at t={ref.t:.2f} s is ~0: psi_d (Eq 17) "
-            "is undefined"
-        )
-    u_d = math.sqrt(u2)
-    r_d = (a * d - b * c) / u2
-    u_d_dot = (a * c + b * d) / u_d
-    r_d_dot = (a * f - b * e) / u2 - 2.0 * r_d * (a * c + b * d) / u2
-    return math.atan2(b, a), u_d, u_d_dot, r_d, r_d_dot
-
-
-def path_errors(ref: RefSample, eta: np.ndarray, nu: np.ndarray) -> PathErrors:
-    """Path-frame errors and their rates from pose eta, velocity nu and the reference."""
-    psi_d, u_d, u_d_dot, r_d, r_d_dot = reference_rates(ref)
-    ex, ey = float(eta[0]) - float(ref.p[0]), float(eta[1]) - float(ref.p[1])
-    cd, sd = math.cos(psi_d), math.sin(psi_d)
-    x_e = cd * ex + sd * ey
-    y_e = -sd * ex + cd * ey
-    psi_e = math.remainder(float(eta[2]) - psi_d, 2.0 * math.pi)
-    u, v = float(nu[0]), float(nu[1])
-    ce, se = math.cos(psi_e), math.sin(psi_e)
-    return PathErrors(
-        x_e=x_e,
-        y_e=y_e,
-        psi_e=psi_e,
-        x_e_dot=u * ce - v * se - u_d + r_d * y_e,
-        y_e_dot=u * se + v * ce - r_d * x_e,
-        psi_d=psi_d,
-        u_d=u_d,
-        u_d_dot=u_d_dot,
-        r_d=r_d,
-        r_d_dot=r_d_dot,
-    )
-
-
-def crab_angle(params: FishParams, u_d: float, r_d: float) -> tuple[float, float]:
-    """(beta_ss [rad], v_ss [m/s]): steady-turn sideslip of the agent model at (u_d, r_d)."""
-    v_ss = steady_turn_sway(params, u_d, r_d)
-    return math.atan2(v_ss, u_d), v_ss
-
-
-@dataclass(frozen=True)
-class LosHeading:
-    """Line-of-sight heading target and the error to it (module docstring)."""
-
-    psi_los: float  # rad
-    error: float  # rad, psi - psi_los wrapped
-    error_dot: float  # rad/s, r - psi_los' (beta_ss' neglected: it follows the slow r_d)
-    target_rate: float  # rad/s, psi_los'
-
-
-def los_heading(
-    e: PathErrors,
-    psi: float,
-    r: float,
-    lookahead: float,
-    beta_ss: float,
-    y_int: float = 0.0,
-    k_iy: float = 0.0,
-) -> LosHeading:
-    """psi_los = psi_d - beta_ss - atan((y_e + k_iy Y) / Delta) and its error."""
-    y_eff = e.y_e + k_iy * y_int
-    psi_los = e.psi_d - beta_ss - math.atan(y_eff / lookahead)
-    y_eff_dot = e.y_e_dot + k_iy * e.y_e
-    target_rate = e.r_d - lookahead * y_eff_dot / (lookahead * lookahead + y_eff * y_eff)
-    err = math.remainder(psi - psi_los, 2.0 * math.pi)
-    return LosHeading(
-        psi_los=psi_los, error=err, error_dot=r - target_rate, target_rate=target_rate
-    )
-
-
-# ---------------------------------------------------------------------------------------------
 # blocks
 # ---------------------------------------------------------------------------------------------
-class BaselineBlock:
-    """Common frame of every baseline: beat filter, reference, law, fin inverse.
-
-    A subclass implements ``law(t, eta, nu_avg, d_hat, ref) -> (tau_x, tau_psi, info)``;
-    the block subtracts nothing itself: whether d_hat is used is the law's business
-    (``use_observer``). ``solve_time`` of the ControlStep is the law's own compute time.
-    """
-
-    def __init__(
-        self, params: FishParams, rate: float, trajectory: Trajectory, use_observer: bool
-    ) -> None:
-        if not (math.isfinite(rate) and rate > 0.0):
-            raise FishConfigError(f"control rate {rate} Hz must be > 0")
-        self.params = params
-        self.model = AgentModel(params)
-        self.dt = 1.0 / rate
-        self.trajectory = trajectory
-        self.use_observer = bool(use_observer)
-        self.fin_inverse = FinInverse(params)
-        self.filter = TailBeatFilter(3, rate)
-        self.initial_command = FinCommand(freq=0.0, bias=0.0, amplitude=params.delta_a)
-        self._last = self.initial_command
-        self._last_fin: FinInverseResult | None = None
-        self.nu_raw = np.zeros(3)
-
-    def law(
-        self, t: float, eta: np.ndarray, nu: np.ndarray, d_hat: np.ndarray, ref: RefSample
-    ) -> tuple[float, float, float | None]:
-        """(tau_x [N], tau_psi [N m], solver time [s] or None)."""
-        raise NotImplementedError
-
-    def step(
-        self,
-        t: float,
-        nu: np.ndarray,
-        u_r: float,
-        r_r: float,
-        d_hat: np.ndarray,
-        eta: np.ndarray | None = None,
-        ref_pose: np.ndarray | None = None,
-    ) -> ControlStep:
-        """tau and fin command at t; ``u_r``, ``r_r`` (Eq 22) and ``ref_pose`` are unused."""
-        del u_r, r_r, ref_pose
-        if eta is None:
-            raise FishConfigError("baseline controllers need the pose eta (position errors)")
-        eta = np.asarray(eta, dtype=float)
-        nu = np.asarray(nu, dtype=float)
-        d_hat = np.asarray(d_hat, dtype=float)
-        if not (
-            np.all(np.isfinite(eta)) and np.all(np.isfinite(nu)) and np.all(np.isfinite(d_hat))
-        ):
-            raise NonFiniteError(
-                f"controller input not finite: eta={eta.tolist()}, nu={nu.tolist()}, "
-                f"d_hat={d_hat.tolist()}"
-            )
-        self.nu_raw = nu  # the un-averaged velocity of this sample (the MPC's drift estimate)
-        nu_avg = self.filter.step(nu, self._last.freq)
-        ref = self.trajectory.sample(t)
-        tau_x, tau_psi, solve_time = self.law(t, eta, nu_avg, d_hat, ref)
-        fin = self.fin_inverse.solve(tau_x, tau_psi, self._last, self.dt)
-        self._last = fin.command
-        self._last_fin = fin
-        return ControlStep(
-            tau=fin.tau_requested, command=fin.command, fin=fin, solve_time=solve_time
-        )
-
-
 class PidBlock(BaselineBlock):
     """PID (and DOB-PID): surge from the along-track error, yaw from the LOS heading error.
 
@@ -328,6 +126,7 @@ class PidBlock(BaselineBlock):
         trajectory: Trajectory,
         use_observer: bool,
     ) -> None:
+        """The PID block; ``use_observer`` subtracts d_hat (DOB-PID)."""
         super().__init__(params, rate, trajectory, use_observer)
         self.gains = gains
         self.i_x = 0.0  # m s
@@ -337,6 +136,7 @@ class PidBlock(BaselineBlock):
     def law(
         self, t: float, eta: np.ndarray, nu: np.ndarray, d_hat: np.ndarray, ref: RefSample
     ) -> tuple[float, float, float | None]:
+        """(tau_x, tau_psi, None) of the class docstring's law."""
         g, p, dt = self.gains, self.params, self.dt
         e = path_errors(ref, eta, nu)
         beta, v_ss = crab_angle(p, e.u_d, e.r_d) if g.crab_feedforward else (0.0, 0.0)
@@ -378,11 +178,6 @@ class PidBlock(BaselineBlock):
         return tau_x, tau_psi, None
 
 
-def sat(x: float) -> float:
-    """Boundary-layer saturation (replaces sgn)."""
-    return min(1.0, max(-1.0, x))
-
-
 class SmcBlock(BaselineBlock):
     """Conventional SMC (and DOB-SMC) on the position and heading errors directly.
 
@@ -406,12 +201,14 @@ class SmcBlock(BaselineBlock):
         trajectory: Trajectory,
         use_observer: bool,
     ) -> None:
+        """The SMC block; ``use_observer`` subtracts d_hat (DOB-SMC)."""
         super().__init__(params, rate, trajectory, use_observer)
         self.gains = gains
 
     def law(
         self, t: float, eta: np.ndarray, nu: np.ndarray, d_hat: np.ndarray, ref: RefSample
     ) -> tuple[float, float, float | None]:
+        """(tau_x, tau_psi, None) of the class docstring's law."""
         g, p = self.gains, self.params
         e = path_errors(ref, eta, nu)
         beta = crab_angle(p, e.u_d, e.r_d)[0] if g.crab_feedforward else 0.0
@@ -445,99 +242,30 @@ class SmcBlock(BaselineBlock):
 
 
 # ---------------------------------------------------------------------------------------------
-# defaults per kind and the registry
+# tuned gains of the dob_* variants
 # ---------------------------------------------------------------------------------------------
-#: Default gains per baseline kind: the best of the tuning sweep (launch_scripts/
-#: tune_baselines.py on the ``tuning`` scenario only; table in docs/baselines.md).
-DEFAULT_GAINS: dict[str, Any] = {
-    "pid": PidGains(),
-    "dob_pid": PidGains(
-        kp_x=0.59625,
-        ki_x=0.1275,
-        kd_x=0.2,
-        kp_psi=19.08,
-        ki_psi=1.02,
-        kd_psi=0.025,
-        lookahead=0.35,
-        k_iy=0.1,
-        crab_feedforward=True,
-        model_feedforward=False,
-    ),
-    "smc": SmcGains(),
-    "dob_smc": SmcGains(
-        lambda_x=5.0,
-        h_x=0.9375,
-        k_x=0.06625,
-        lambda_psi=2.5,
-        h_psi=3.75,
-        k_psi=0.0165625,
-        lookahead=0.35,
-        crab_feedforward=True,
-    ),
-}
-
-
-def gains_class(kind: str) -> type:
-    """The gains dataclass of a baseline kind."""
-    if kind in ("pid", "dob_pid"):
-        return PidGains
-    if kind in ("smc", "dob_smc"):
-        return SmcGains
-    if kind == "dob_mpc":
-        from fish_controller.mpc import MpcGains
-
-        return MpcGains
-    raise FishConfigError(f"controller '{kind}' is not a baseline; baselines: {list(BASELINES)}")
-
-
-def default_gains(kind: str) -> Any:
-    """The tuned default gains of a baseline kind."""
-    if kind == "dob_mpc":
-        from fish_controller.mpc import DEFAULT_MPC_GAINS
-
-        return DEFAULT_MPC_GAINS
-    gains_class(kind)  # raises for an unknown kind
-    return DEFAULT_GAINS[kind]
-
-
-def baseline_gains(kind: str, gains: Mapping[str, Any]) -> Any:
-    """The kind's defaults with ``gains`` replacing some; unknown names are a FishConfigError."""
-    cls = gains_class(kind)
-    known = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(gains) - set(known))
-    if unknown:
-        raise FishConfigError(
-            f"controller.gains: unknown gain(s) {unknown} for controller '{kind}'; "
-            f"known: {sorted(known)}"
-        )
-    return dataclasses.replace(default_gains(kind), **dict(gains))
-
-
-def make_baseline(
-    kind: str, params: FishParams, gains: Mapping[str, Any], rate: float, trajectory: Trajectory
-) -> BaselineBlock:
-    """A baseline block of ``kind`` with validated gains."""
-    g = baseline_gains(kind, gains)
-    use_observer = kind.startswith("dob_")
-    if kind in ("pid", "dob_pid"):
-        return PidBlock(params, g, rate, trajectory, use_observer)
-    if kind in ("smc", "dob_smc"):
-        return SmcBlock(params, g, rate, trajectory, use_observer)
-    from fish_controller.mpc import MpcBlock
-
-    return MpcBlock(params, g, rate, trajectory, use_observer)
-
-
-def _factory(kind: str) -> Callable[..., BaselineBlock]:
-    def factory(
-        params: FishParams, gains: Mapping[str, Any], rate: float, trajectory: Trajectory
-    ) -> BaselineBlock:
-        return make_baseline(kind, params, gains, rate, trajectory)
-
-    factory.__name__ = f"make_{kind}"
-    factory.__doc__ = f"Factory of the '{kind}' baseline (CONTROLLER_FACTORIES)."
-    return factory
-
-
-for _kind in BASELINES:
-    CONTROLLER_FACTORIES[_kind] = _factory(_kind)
+#: dob_pid's gains: the best of the tuning sweep (launch_scripts/tune_baselines.py on the
+#: ``tuning`` scenario only; table in docs/baselines.md). ``pid`` has the PidGains defaults.
+DOB_PID_GAINS = PidGains(
+    kp_x=0.59625,
+    ki_x=0.1275,
+    kd_x=0.2,
+    kp_psi=19.08,
+    ki_psi=1.02,
+    kd_psi=0.025,
+    lookahead=0.35,
+    k_iy=0.1,
+    crab_feedforward=True,
+    model_feedforward=False,
+)
+#: dob_smc's gains, from the same sweep. ``smc`` has the SmcGains defaults.
+DOB_SMC_GAINS = SmcGains(
+    lambda_x=5.0,
+    h_x=0.9375,
+    k_x=0.06625,
+    lambda_psi=2.5,
+    h_psi=3.75,
+    k_psi=0.0165625,
+    lookahead=0.35,
+    crab_feedforward=True,
+)

@@ -36,6 +36,8 @@ class FinCommand:
 
 @dataclass(frozen=True)
 class FinInverseResult:
+    """One solve of the fin inverse: the command and how much of the request it meets."""
+
     command: FinCommand
     tau_requested: np.ndarray  # (3,) the virtual wrench on the fin's manifold
     tau_achieved: np.ndarray  # (3,) mean wrench of the command
@@ -48,6 +50,7 @@ class FinInverse:
     """Closed-form inverse of the averaged fin map with saturation and servo slew."""
 
     def __init__(self, params: FishParams, yaw_weight: float = 4.0) -> None:
+        """The inverse for the fin of ``params`` (a0 of the module docstring)."""
         # yaw_weight: weight of the side-force (yaw) error against the surge error when the
         # request is out of reach; > 1 gives heading priority, since heading makes the path
         # and a surge surplus is corrected by the along-track feedback (docs/design.md).

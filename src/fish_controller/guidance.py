@@ -37,20 +37,17 @@ class GuidanceGains:
     lookahead: float = 0.35  # m, if > 0 replaces k_y by k_psi / (lookahead u_d) (LOS form);
     # 0.35 m (0.8 body lengths) = lateral bandwidth u_d / lookahead ~ 0.2 1/s, below the
     # ~0.3 1/s where the fin's side force moves the fish the wrong way first (docs/design.md)
-    sigma_y: float = 0.0  # 1/s, ILOS gain: 0.2 cut the tuning RMS 17 % but tripled its final error
     c1: float = 1.25  # 1/s, Eq 27/35 (Section 4)
     gamma: float = 0.85  # 1/s, Eq 35 (Section 4)
     v_f_max: float = 0.1  # m/s, Assumption 1 bound: about the fish's cruise speed
     u_max: float = 0.12  # m/s, surge reference limit: just below cruise at f_max (0.125 m/s)
     r_max: float = 0.09  # rad/s, yaw-rate reference limit: 90 % of the tightest turn's rate
-    tau_beta: float = 3.0  # s, low-pass of the measured sideslip angle (if use_sideslip)
-    use_sideslip: bool = False  # feed back the measured sideslip (non-minimum phase: off)
-    sideslip_feedforward: bool = True  # add the steady-turn crab angle of the reference
-    lag_sideslip: bool = False  # lag that crab angle by m22 / Y_v (tried: worse, docs)
-    adapt_current: bool = True
+    sideslip_feedforward: bool = True  # errors in the frame of the reference turn's crab angle
+    adapt_current: bool = True  # run the current estimate (False: v_f_hat stays 0)
     current_law: str = "kinematic"  # "kinematic" (measurable error) or "paper" (Eq 35)
 
     def __post_init__(self) -> None:
+        """current_law one of the two laws, every number finite and >= 0 (FishConfigError)."""
         if self.current_law not in ("kinematic", "paper"):
             raise FishConfigError(
                 f"current_law={self.current_law!r} must be 'kinematic' or 'paper'"
@@ -60,7 +57,6 @@ class GuidanceGains:
             "k_psi",
             "k_y",
             "lookahead",
-            "sigma_y",
             "c1",
             "gamma",
             "v_f_max",
@@ -77,12 +73,9 @@ class GuidanceState:
     """Current estimate v_f_hat (world, m/s) and the last z1 for its derivative."""
 
     v_f_hat: np.ndarray  # (2,)
-    last_z1: np.ndarray | None = None
-    last_p: np.ndarray | None = None
+    last_z1: np.ndarray | None = None  # (2,) m, z1 of the previous sample (Eq 35's z1')
+    last_p: np.ndarray | None = None  # (2,) m, position of the previous sample
     last_water: np.ndarray | None = None  # (2,) J(psi) v at the previous sample
-    beta: float | None = None  # rad, low-passed sideslip angle
-    beta_ff: float | None = None  # rad, lagged feedforward crab angle
-    y_int: float = 0.0  # m s, integral of the cross-track error (ILOS)
 
 
 @dataclass(frozen=True)
@@ -112,7 +105,7 @@ def steady_turn_sway(params: FishParams, u: float, r: float) -> float:
     b = -m11 u r - (N_r + N_rr |r|) r / c_t; g is decreasing, its root has the sign of b.
     """
     p = params
-    c = p.y_v + p.n_v * 0.0 - (p.m11 - p.m22) * u / p.c_t
+    c = p.y_v - (p.m11 - p.m22) * u / p.c_t
     b = -p.m11 * u * r - (p.n_r + p.n_rr * abs(r)) * r / p.c_t
     if c <= 0.0:
         c = 1e-9
@@ -127,7 +120,7 @@ def water_velocity_world(psi: float, nu: np.ndarray) -> np.ndarray:
 
 
 def clip_norm(v: np.ndarray, bound: float) -> np.ndarray:
-    """v projected onto the disc |v| <= bound (Assumption 1's bound on the current)."""
+    """The vector v projected onto the disc |v| <= bound (Assumption 1's bound on v_f)."""
     norm = float(np.hypot(v[0], v[1]))
     return v * (bound / norm) if norm > bound else v
 
@@ -151,17 +144,20 @@ def kinematic_current_step(
     """
     ground = (np.asarray(p_now, float) - np.asarray(p_last, float)) / dt
     water = water_now if water_last is None else 0.5 * (water_now + water_last)
-    return v_f_hat + dt * gamma * (ground - water - v_f_hat)
+    v_new: np.ndarray = v_f_hat + dt * gamma * (ground - water - v_f_hat)
+    return v_new
 
 
 class Guidance:
     """Velocity correction and current adaptation; ``step`` is one control period."""
 
-    def __init__(self, gains: GuidanceGains, params: FishParams | None = None) -> None:
+    def __init__(self, gains: GuidanceGains, params: FishParams) -> None:
+        """Guidance with ``gains`` on the fish ``params`` (its steady-turn crab angle)."""
         self.gains = gains
         self.params = params
 
     def initial_state(self) -> GuidanceState:
+        """No current estimated yet, no previous sample."""
         return GuidanceState(v_f_hat=np.zeros(2))
 
     def step(
@@ -171,12 +167,26 @@ class Guidance:
         nu: np.ndarray,
         ref: RefSample,
         dt: float,
-        adapt: bool = True,
         nu_raw: np.ndarray | None = None,
     ) -> tuple[GuidanceState, GuidanceOutput]:
-        """One guidance step from the pose eta = [x, y, psi], the beat-averaged velocity
-        nu = [u, v, r] and the reference sample at this step's time. ``nu_raw`` (the
-        un-averaged velocity of this sample, default nu) feeds the current estimate."""
+        """One guidance step (module docstring).
+
+        Args:
+            state: the state before this step.
+            eta: (3,) pose x, y [m], psi [rad].
+            nu: (3,) tail-beat averaged velocity u, v [m/s], r [rad/s].
+            ref: the reference sample at this step's time.
+            dt: control period [s].
+            nu_raw: (3,) un-averaged velocity of this sample, which feeds the current
+                estimate (default nu).
+
+        Returns:
+            The new state and this step's output.
+
+        Raises:
+            NonFiniteError: eta or nu is NaN or infinite.
+            FishConfigError: the reference speed through the water is ~0 (Eq 17 undefined).
+        """
         g = self.gains
         eta = np.asarray(eta, dtype=float)
         nu = np.asarray(nu, dtype=float)
@@ -197,30 +207,12 @@ class Guidance:
         r_d = (w[0] * w_dot[1] - w[1] * w_dot[0]) / (u_d * u_d)  # corrected r_d below Eq 19
         x, y, psi = float(eta[0]), float(eta[1]), float(eta[2])
         # sideslip: the fin's side force makes the fish crab (v ~ 0.3 u in the tightest turn),
-        # so the errors are taken in the frame of the course chi = psi + beta, the direction
-        # the fish actually moves through the water (Eq 16-22 with psi -> chi).
-        u_m = float(nu[0])
-        beta_now = math.atan2(float(nu[1]), u_m) if u_m > 0.02 else 0.0
-        # low-passed (tau_beta): the sway answers the fin's side force in the wrong direction
-        # first (non-minimum phase), so only the slow crab angle is fed back
-        if state.beta is None or g.tau_beta <= 0.0:
-            beta = beta_now if g.tau_beta > 0.0 or state.beta is None else beta_now
-        else:
-            a = dt / (g.tau_beta + dt)
-            beta = state.beta + a * (beta_now - state.beta)
-        if not g.use_sideslip:
-            beta = 0.0
-        beta_ff = state.beta_ff
-        if g.sideslip_feedforward and self.params is not None:
-            # the crab angle the reference turn needs (model feedforward, no feedback delay),
-            # lagged by the sway time constant m22 / Y_v as the real sideslip builds up
-            target = math.atan2(steady_turn_sway(self.params, u_d, r_d), u_d)
-            if beta_ff is None:
-                beta_ff = target
-            else:
-                tau_v = self.params.m22 / max(self.params.y_v, 1e-9) if g.lag_sideslip else 0.0
-                beta_ff += dt / (tau_v + dt) * (target - beta_ff)
-            beta += beta_ff
+        # so the errors are taken in the frame of the course chi = psi + beta (Eq 16-22 with
+        # psi -> chi), beta the crab angle the reference turn needs on the agent model (a
+        # feedforward: the measured sideslip answers the fin the wrong way first)
+        beta = 0.0
+        if g.sideslip_feedforward:
+            beta += math.atan2(steady_turn_sway(self.params, u_d, r_d), u_d)
         chi = psi + beta
         ex, ey = x - ref.p[0], y - ref.p[1]
         c, s = math.cos(chi), math.sin(chi)
@@ -233,14 +225,8 @@ class Guidance:
         # heading error, k_psi sin(psi_e + atan(k_y u_d y_e / k_psi)): identical to first order,
         # but a large y_e then asks at most a 90-degree correction instead of an unbounded
         # yaw rate (line-of-sight form, lookahead k_psi / (k_y u_d)).
-        y_int = state.y_int
         if g.lookahead > 0.0:  # k_y u_d / k_psi = 1 / lookahead: a speed-independent LOS
-            # integral LOS (Borhaug, Pavlov & Pettersen 2008): the integral of the cross-track
-            # error takes out what the model's crab angle and the current estimate miss
-            ye_i = y_e + g.sigma_y * y_int
-            los = math.atan(ye_i / g.lookahead)
-            if g.sigma_y > 0.0:
-                y_int += dt * u_d * y_e / math.sqrt(ye_i * ye_i + g.lookahead**2)
+            los = math.atan(y_e / g.lookahead)
         else:
             los = math.atan(g.k_y * u_d * y_e / g.k_psi) if g.k_psi > 0.0 else 0.0
         r_r = r_d - g.k_psi * math.sin(psi_e + los)
@@ -250,7 +236,7 @@ class Guidance:
         nr = nu if nu_raw is None else np.asarray(nu_raw, dtype=float)
         water_now = water_velocity_world(psi, nr)
         v_new = v_f_hat
-        if g.adapt_current and adapt and state.last_p is not None:
+        if g.adapt_current and state.last_p is not None:
             if g.current_law == "kinematic":
                 # the measurable current error (kinematic_current_step, docs/design.md)
                 v_new = kinematic_current_step(
@@ -273,12 +259,4 @@ class Guidance:
             z1=z1,
             v_f_hat=v_new,
         )
-        return GuidanceState(
-            v_f_hat=v_new,
-            last_z1=z1,
-            last_p=p_now,
-            beta=beta,
-            beta_ff=beta_ff,
-            y_int=y_int,
-            last_water=water_now,
-        ), out
+        return GuidanceState(v_f_hat=v_new, last_z1=z1, last_p=p_now, last_water=water_now), out

@@ -6,8 +6,8 @@ rho = 10. The formulation here (docs/baselines.md) is the textbook tracking MPC 
 belong to (increment-weighted inputs, one slack variable on softened constraints):
 
 State and input. xi = [x_e, y_e, psi_e, u, v, r] with the path-frame errors of
-:mod:`fish_controller.baselines` and the tail-beat-averaged velocity; input w = [w_x, w_psi],
-the surge force and yaw torque as fractions of the fin's authority,
+:mod:`fish_controller.baseline_block` and the tail-beat-averaged velocity; input
+w = [w_x, w_psi], the surge force and yaw torque as fractions of the fin's authority,
   tau_x = F_max w_x,   tau_psi = T_max w_psi,   T_max = c_t F_max sin(bias_max),
 acting through the fin's coupling as the wrench [tau_x, -tau_psi / c_t, tau_psi] (Section 3.4).
 
@@ -57,7 +57,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from fish_controller.baselines import BaselineBlock, path_errors
+from fish_controller.baseline_block import BaselineBlock, path_errors
 from fish_controller.guidance import (
     clip_norm,
     kinematic_current_step,
@@ -85,7 +85,7 @@ DISCRETE_HALVINGS = 2
 #: default h = 0.2 s, about the yaw time constant m33 / N_r = 0.35 s); on all 60 it triples
 #: the solve time (measured with h = 0.1 s, docs/baselines.md).
 ENVELOPE_EVERY = 2
-OSQP_SETTINGS = {
+OSQP_SETTINGS: dict[str, object] = {
     "eps_abs": 1e-4,
     "eps_rel": 1e-4,
     "max_iter": 4000,
@@ -126,6 +126,7 @@ class MpcGains:
     v_c_max: float = 0.1  # m/s, bound of that estimate (Assumption 1; GuidanceGains.v_f_max)
 
     def __post_init__(self) -> None:
+        """Bools bool, integers >= 1, numbers finite >= 0, n_c <= n_p (FishConfigError)."""
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if f.type in ("bool", bool):
@@ -170,6 +171,8 @@ class Linearisation:
 
 @dataclass(frozen=True)
 class MpcSolution:
+    """One QP solve: the plan and OSQP's report."""
+
     w: np.ndarray  # (Nc, 2) planned normalised inputs
     slack: float
     status: str
@@ -192,6 +195,7 @@ class LtvMpc:
     def __init__(
         self, params: FishParams, gains: MpcGains, settings: dict[str, object] | None = None
     ) -> None:
+        """The QP's fixed structure; ``settings`` override OSQP_SETTINGS."""
         self.params = params
         self.gains = gains
         self.model = AgentModel(params)
@@ -219,6 +223,7 @@ class LtvMpc:
 
     @property
     def i_eps(self) -> int:
+        """Index of the slack eps among the decision variables."""
         return self.n_var - 1
 
     def input_index(self, k: int) -> int:
@@ -354,7 +359,9 @@ class LtvMpc:
             )
         r_w = (wv[:, 0] * ddp[:, 1] - wv[:, 1] * ddp[:, 0]) / (u_w * u_w)
         if g.crab_feedforward:
-            v_ss = np.array([steady_turn_sway(p, float(a), float(b)) for a, b in zip(u_w, r_w)])
+            v_ss = np.array(
+                [steady_turn_sway(p, float(a), float(b)) for a, b in zip(u_w, r_w, strict=True)]
+            )
             beta = np.arctan2(v_ss, u_w)
         else:
             beta = np.zeros_like(u_w)
@@ -429,9 +436,11 @@ class LtvMpc:
     def predict(
         self, lin: Linearisation, xi0: np.ndarray, zeta0: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(f, G) with [xi, zeta]_{k+1} = f[k] + G[k] W for k = 0..Np-1, shapes (Np, 8) and
-        (Np, 8, 2Nc); zeta_{k+1} = zeta_k + h (x_e, y_e)_k is the integral of the position
-        error (zeta0: its measured value, default 0)."""
+        """(f, G) with [xi, zeta]_{k+1} = f[k] + G[k] W for k = 0..Np-1.
+
+        Shapes (Np, 8) and (Np, 8, 2Nc); zeta_{k+1} = zeta_k + h (x_e, y_e)_k is the integral
+        of the position error (zeta0: its measured value, default 0).
+        """
         h = self.gains.dt_pred
         f = np.zeros((self.n_p, NX + NZ))
         G = np.zeros((self.n_p, NX + NZ, self.n_w))
@@ -458,12 +467,12 @@ class LtvMpc:
         zeta0: np.ndarray | None = None,
     ) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray]:
         """(P, q, A, l, u) of the condensed QP (OSQP form: min 1/2 z'Pz + q'z, l <= Az <= u)."""
-        Px, q, Ax, l, u = self.qp_values(lin, xi0, w_prev, zeta0)
+        Px, q, Ax, lo, hi = self.qp_values(lin, xi0, w_prev, zeta0)
         P = self._P_csc.copy()
         P.data = Px
         A = self._A_csc.copy()
         A.data = Ax
-        return P, q, A, l, u
+        return P, q, A, lo, hi
 
     def qp_values(
         self,
@@ -494,9 +503,9 @@ class LtvMpc:
         vals = self._entry_vals.copy()
         vals[self._env_pos] = G[self._env_src]
         free = f[self._env_k, self._env_state]
-        l = np.r_[self._l_in, self._env_lo - free, 0.0]  # -inf stays -inf
-        u = np.r_[self._u_in, self._env_hi - free, math.inf]
-        return Px, q, vals[self._A_order], l, u
+        lo = np.r_[self._l_in, self._env_lo - free, 0.0]  # -inf stays -inf
+        hi = np.r_[self._u_in, self._env_hi - free, math.inf]
+        return Px, q, vals[self._A_order], lo, hi
 
     def solve(
         self,
@@ -507,12 +516,12 @@ class LtvMpc:
     ) -> MpcSolution:
         """Solve the QP with OSQP (set up on the first call, then updated and warm-started)."""
         if self._solver is None:
-            P, q, A, l, u = self.qp_data(lin, xi0, w_prev, zeta0)
+            P, q, A, lo, hi = self.qp_data(lin, xi0, w_prev, zeta0)
             self._solver = osqp.OSQP()
-            self._solver.setup(P, q, A, l, u, **self.settings)
+            self._solver.setup(P, q, A, lo, hi, **self.settings)
         else:
-            Px, q, Ax, l, u = self.qp_values(lin, xi0, w_prev, zeta0)
-            self._solver.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
+            Px, q, Ax, lo, hi = self.qp_values(lin, xi0, w_prev, zeta0)
+            self._solver.update(q=q, l=lo, u=hi, Px=Px, Ax=Ax)
         res = self._solver.solve(raise_error=False)
         status = str(res.info.status)
         x = res.x
@@ -536,8 +545,11 @@ class LtvMpc:
 def _tagged_csc(
     rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, shape: tuple[int, int]
 ) -> tuple[np.ndarray, sp.csc_matrix]:
-    """(order, M): CSC matrix M of the entries, explicit zeros kept, and the entry number of
-    every CSC slot, so that new values v (in entry order) go in as ``M.data = v[order]``."""
+    """(order, M): CSC matrix M of the entries, explicit zeros kept, and each slot's entry.
+
+    ``order`` is the entry number of every CSC slot, so that new values v (in entry order) go
+    in as ``M.data = v[order]``.
+    """
     tag = sp.coo_matrix(
         (np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=shape
     ).tocsc()
@@ -567,6 +579,7 @@ class MpcBlock(BaselineBlock):
         trajectory: Trajectory,
         use_observer: bool,
     ) -> None:
+        """The MPC block; ``use_observer`` puts d_hat into the prediction (DOB-MPC)."""
         super().__init__(params, rate, trajectory, use_observer)
         self.gains = gains
         self.mpc = LtvMpc(params, gains)
@@ -584,6 +597,7 @@ class MpcBlock(BaselineBlock):
     def law(
         self, t: float, eta: np.ndarray, nu: np.ndarray, d_hat: np.ndarray, ref: RefSample
     ) -> tuple[float, float, float | None]:
+        """(tau_x, tau_psi, QP time or None): the plan's input at t (a new QP when due)."""
         g = self.gains
         solve_time: float | None = None
         e = path_errors(ref, eta, nu)

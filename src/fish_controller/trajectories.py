@@ -162,7 +162,7 @@ class Trajectory(ABC):
         u2 = s.dp[0] ** 2 + s.dp[1] ** 2
         if u2 == 0.0:
             return math.inf
-        return abs(s.dp[0] * s.ddp[1] - s.dp[1] * s.ddp[0]) / u2**1.5
+        return float(abs(s.dp[0] * s.ddp[1] - s.dp[1] * s.ddp[0]) / u2**1.5)
 
     def yaw_rate(self, t: float) -> float:
         """Reference yaw rate r_d = (x' y'' - y' x'') / u_d^2 [rad/s].
@@ -180,7 +180,7 @@ class Trajectory(ABC):
                 f"trajectory '{self.name}' stands still at t={t} s: speed 0 m/s, "
                 "yaw rate (below Eq 19) undefined"
             )
-        return (s.dp[0] * s.ddp[1] - s.dp[1] * s.ddp[0]) / u2
+        return float((s.dp[0] * s.ddp[1] - s.dp[1] * s.ddp[0]) / u2)
 
 
 # ----------------------------------------------------------------------------------------
@@ -193,7 +193,7 @@ _CurveDerivs = tuple[_Pair, _Pair, _Pair, _Pair]
 
 
 def _polar(tau: Any, r: Any, r1: Any, r2: Any, r3: Any, m: Any) -> _CurveDerivs:
-    """c = r(tau) (cos tau, sin tau) and its tau-derivatives to third order.
+    """The curve c = r(tau) (cos tau, sin tau) and its tau-derivatives to third order.
 
     With u = (cos, sin), n = (-sin, cos): c' = r' u + r n, c'' = (r'' - r) u + 2 r' n,
     c''' = (r''' - 3 r') u + (3 r'' - r) n.
@@ -267,7 +267,7 @@ class _TimeScaledCurve(Trajectory):
 
     # --- time scaling ----------------------------------------------------------------------
     def _scaling(self, d1: _Pair, d2: _Pair, d3: _Pair, m: Any) -> tuple[Any, Any, Any]:
-        """g = V/|c'|, g' = dg/dtau, g'' = d2g/dtau2 from c', c'', c''' (module docstring)."""
+        """Speed factor g = V/|c'| and g', g'' (d/dtau) from c', c'', c''' (module docstring)."""
         (c1x, c1y), (c2x, c2y), (c3x, c3y) = d1, d2, d3
         q = c1x * c1x + c1y * c1y
         rq = 2.0 * (c1x * c2x + c1y * c2y) / q  # q'/q
@@ -326,7 +326,7 @@ class _TimeScaledCurve(Trajectory):
         self._n = n_new
 
     def tau(self, t: float) -> float:
-        """Curve parameter tau(t) [rad] of the constant-speed parametrisation."""
+        """Curve parameter tau [rad] at time t of the constant-speed parametrisation."""
         t = float(t)
         if not t >= 0.0:  # also rejects NaN
             raise FishConfigError(
@@ -427,6 +427,7 @@ class SineTrajectory(_TimeScaledCurve):
         rotation: float = 0.0,
         t_max: float = 600.0,
     ) -> None:
+        """The curve of the class docstring (Args there)."""
         self.amplitude = _real(self.name, "amplitude", amplitude, "m", positive=True)
         # |c'| = a sqrt(1 + cos^2 tau) >= a
         super().__init__(speed, tau0, origin, rotation, t_max, min_dc=self.amplitude)
@@ -465,6 +466,7 @@ class SpiralTrajectory(_TimeScaledCurve):
         rotation: float = 0.0,
         t_max: float = 600.0,
     ) -> None:
+        """The curve of the class docstring (Args there)."""
         self.r0 = _real(self.name, "r0", r0, "m", positive=True)
         self.k = _real(self.name, "k", k, "m/rad", positive=True)
         # |c'|^2 = r^2 + k^2 >= k^2
@@ -501,6 +503,7 @@ class CloverleafTrajectory(_TimeScaledCurve):
         rotation: float = 0.0,
         t_max: float = 600.0,
     ) -> None:
+        """The curve of the class docstring (Args there)."""
         self.radius = _real(self.name, "radius", radius, "m", positive=True)
         super().__init__(speed, tau0, origin, rotation, t_max, min_dc=self.radius)
 
@@ -532,6 +535,7 @@ class CsvTrajectory(Trajectory):
     name = "csv"
 
     def __init__(self, path: str | Path, origin: Any = None, rotation: float = 0.0) -> None:
+        """The curve of the class docstring (Args there)."""
         self.path = Path(path)
         owner = f"csv trajectory {str(self.path)!r}"
         self.rotation = _real(owner, "rotation", rotation, "rad")
@@ -791,11 +795,11 @@ if __name__ == "__main__":  # micro-benchmark: python -m fish_controller.traject
             for x in times:  # warm up (and extend any table)
                 tr.sample(x)
             n_rep = 5
-            best = min(
-                timeit.repeat(
-                    lambda tr=tr, times=times: [tr.sample(x) for x in times],
-                    number=1,
-                    repeat=n_rep,
-                )
-            )
+
+            def sample_all(tr: Trajectory = tr, times: list[float] = times) -> None:
+                """Sample every time once (the timed call)."""
+                for x in times:
+                    tr.sample(x)
+
+            best = min(timeit.repeat(sample_all, number=1, repeat=n_rep))
             print(f"{tr.name:10s} sample(): {1e6 * best / len(times):6.2f} us/call")

@@ -43,7 +43,8 @@ def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
         NonFiniteError: a component is NaN or infinite.
         ValueError: the quaternion is zero.
     """
-    check_finite("quaternion", (x, y, z, w))
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(w)):
+        check_finite("quaternion", (x, y, z, w))  # raises, naming the component
     if x == 0.0 and y == 0.0 and z == 0.0 and w == 0.0:
         msg = "quaternion (0, 0, 0, 0) has no orientation"
         raise ValueError(msg)

@@ -106,7 +106,7 @@ class StampJoin:
             slot = self._pending[key] = [_MISSING] * self._n
         slot[index] = value
         if self.ordered:
-            out = []
+            out: list[tuple[Any, list[Any]]] = []
             while True:
                 slot = self._pending.get(self.next_key)
                 if slot is None or _incomplete(slot):
@@ -149,6 +149,7 @@ class YawUnwrap:
         self._offset = 0.0
 
     def __call__(self, psi: float) -> float:
+        """The continuous yaw [rad] for the wrapped sample psi [rad]."""
         if self._last is not None:
             jump = psi + self._offset - self._last
             while jump > math.pi:

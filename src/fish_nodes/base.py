@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import signal
@@ -20,7 +21,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import rclpy
 from rcl_interfaces.msg import (
@@ -45,6 +46,7 @@ from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
+from fish_controller.registry import REGISTRY
 from fish_msgs_py.cdr import ClockCodec, PlanarCodec
 from fish_msgs_py.errors import FishConfigError
 from fish_msgs_py.graph import NAMESPACE, STATE_TOPICS, NodeSpec, readers, relative_name
@@ -54,49 +56,85 @@ from fish_msgs_py.topics import (
     TopicSpec,
 )
 from fish_nodes.msgs import MSG_TYPES, qos_profile
-from fish_system.graph_config import GraphParams, build_node_system, controller_uses_pose
-
+from fish_plant.params import FishParams
+from fish_system.ros_params import fish_params_of
 
 # --- parameters ----------------------------------------------------------------------------------
+ParamValue = bool | int | float | str | tuple[float, ...] | tuple[bool, ...]
+
+
 @dataclass(frozen=True)
 class ParamSpec:
-    """One node parameter: typed default, description, unit and (for numbers) range."""
+    """One node parameter: typed default, description, unit and (for numbers) range.
+
+    A tuple default declares an array parameter (``double[]`` or ``bool[]``); ``size`` then
+    fixes its length.
+    """
 
     name: str
-    default: bool | int | float | str
+    default: ParamValue
     description: str
     unit: str = ""
     lo: float | None = None
     hi: float | None = None
+    size: int | None = None
 
     def descriptor(self) -> ParameterDescriptor:
+        """The rclpy descriptor: type, description with the unit, range (read-only)."""
         unit = f" [{self.unit}]" if self.unit else ""
         d = ParameterDescriptor(
             name=self.name, description=f"{self.description}{unit}", read_only=True
         )
-        if isinstance(self.default, bool):
-            d.type = ParameterType.PARAMETER_BOOL
-        elif isinstance(self.default, int):
-            d.type = ParameterType.PARAMETER_INTEGER
+        d.type = _param_type(self.default)
+        if isinstance(self.default, int) and not isinstance(self.default, bool):
             if self.lo is not None and self.hi is not None:
                 d.integer_range = [
                     IntegerRange(from_value=int(self.lo), to_value=int(self.hi), step=1)
                 ]
-        elif isinstance(self.default, float):
-            d.type = ParameterType.PARAMETER_DOUBLE
-            if self.lo is not None and self.hi is not None:
-                d.floating_point_range = [
-                    FloatingPointRange(from_value=self.lo, to_value=self.hi, step=0.0)
-                ]
-        else:
-            d.type = ParameterType.PARAMETER_STRING
+        elif isinstance(self.default, float) and self.lo is not None and self.hi is not None:
+            d.floating_point_range = [
+                FloatingPointRange(from_value=self.lo, to_value=self.hi, step=0.0)
+            ]
         if self.lo is not None and self.hi is not None:
             unit_text = f" {self.unit}" if self.unit else ""
             d.additional_constraints = f"{self.lo:g} .. {self.hi:g}{unit_text}"
         return d
 
+    @property
+    def ros_default(self) -> Any:
+        """The default as rclpy declares it (arrays as lists)."""
+        return list(self.default) if isinstance(self.default, tuple) else self.default
 
-_TYPE_NAMES = {bool: "bool", int: "integer", float: "double", str: "string"}
+
+def _param_type(default: ParamValue) -> int:
+    if isinstance(default, bool):
+        return int(ParameterType.PARAMETER_BOOL)
+    if isinstance(default, int):
+        return int(ParameterType.PARAMETER_INTEGER)
+    if isinstance(default, float):
+        return int(ParameterType.PARAMETER_DOUBLE)
+    if isinstance(default, str):
+        return int(ParameterType.PARAMETER_STRING)
+    if default and all(isinstance(x, bool) for x in default):
+        return int(ParameterType.PARAMETER_BOOL_ARRAY)
+    return int(ParameterType.PARAMETER_DOUBLE_ARRAY)
+
+
+def gain_params(prefix: str, cls: Any) -> tuple[ParamSpec, ...]:
+    """One typed parameter ``<prefix>.<field>`` per field of gains dataclass ``cls``."""
+    out = []
+    for f in dataclasses.fields(cls):
+        out.append(
+            ParamSpec(
+                f"{prefix}.{f.name}",
+                cast(ParamValue, f.default),  # every gains field has a typed default
+                f"{cls.__name__}.{f.name} (units and source: {cls.__module__})",
+            )
+        )
+    return tuple(out)
+
+
+_TYPE_NAMES = {bool: "bool", int: "integer", float: "double", str: "string", tuple: "array"}
 
 
 def declare(node: Node, spec: ParamSpec) -> Any:
@@ -107,7 +145,7 @@ def declare(node: Node, spec: ParamSpec) -> Any:
             the node, the parameter, the value, the limit and the unit.
     """
     try:
-        return node.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+        value = node.declare_parameter(spec.name, spec.ros_default, spec.descriptor()).value
     except InvalidParameterValueException:
         given = _override(node, spec.name)
         unit = f" {spec.unit}" if spec.unit else ""
@@ -125,6 +163,12 @@ def declare(node: Node, spec: ParamSpec) -> Any:
         ) from None
     except ParameterException as exc:
         raise FishConfigError(f"{node.get_fully_qualified_name()}: {exc}") from None
+    if spec.size is not None and len(value) != spec.size:
+        raise FishConfigError(
+            f"{node.get_fully_qualified_name()}: parameter {spec.name} = {list(value)!r} must "
+            f"have {spec.size} values ({spec.description})"
+        )
+    return tuple(value) if isinstance(spec.default, tuple) else value
 
 
 def _override(node: Node, name: str) -> Any:
@@ -132,23 +176,16 @@ def _override(node: Node, name: str) -> Any:
     return None if param is None else param.value
 
 
-#: Parameters every fish node declares (neutral defaults keep the scenario's values).
+#: Parameters every fish node declares (the ``/**`` section of the run's parameters file,
+#: fish_system.ros_params). Ranges: the scenario schema's (fish_system.scenario).
 COMMON_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("scenario", "sine", "shipped scenario name or path of a scenario YAML file"),
-    ParamSpec("controller", "", "control law, '' = the scenario's (dob_asmc or asmc)"),
-    ParamSpec("trajectory", "", "CSV reference (t,x,y) replacing the scenario's, '' = keep"),
-    ParamSpec("duration", 0.0, "run length, 0.0 = the scenario's", "s", 0.0, 3600.0),
     ParamSpec(
-        "seed", -1, "seed of the random disturbances, -1 = the scenario's", "", -1, 2**31 - 1
+        "fish_params_file",
+        "",
+        "FishParams YAML shared by every node ('' = the packaged fish_params.yaml)",
     ),
-    ParamSpec(
-        "control_rate",
-        0.0,
-        "control rate, 0.0 = the scenario's (else 10 .. 1000)",
-        "Hz",
-        0.0,
-        1000.0,
-    ),
+    ParamSpec("control_rate", 100.0, "control rate", "Hz", 10.0, 1000.0),
+    ParamSpec("duration", 30.0, "run length (the plant stops after it)", "s", 0.0, 3600.0),
     ParamSpec(
         "lockstep",
         True,
@@ -159,6 +196,11 @@ COMMON_PARAMS: tuple[ParamSpec, ...] = (
         "expect_recorder",
         False,
         "a recorder is part of the graph: writers also wait for its subscriptions before step 0",
+    ),
+    ParamSpec(
+        "controller",
+        "dob_asmc",
+        f"control law of the graph (decides who reads the pose): one of {', '.join(REGISTRY)}",
     ),
 )
 
@@ -176,6 +218,7 @@ class Output:
         self.pack = self.codec.pack
 
     def send(self, ns: int, a: float, b: float, c: float) -> None:
+        """Publish planar values (a, b, c) stamped ``ns`` [ns] as one CDR message."""
         self.pub.publish(self.pack(ns, a, b, c))
 
 
@@ -196,7 +239,7 @@ class FishNode(Node):
     """
 
     SPEC: ClassVar[NodeSpec]
-    #: Node-specific parameters (declared before the scenario is resolved).
+    #: Node-specific parameters (declared after the common ones).
     EXTRA_PARAMS: ClassVar[tuple[ParamSpec, ...]] = ()
     #: How long the start gate waits before it logs what it still waits for.
     GATE_WARN_S: ClassVar[float] = 10.0
@@ -206,30 +249,35 @@ class FishNode(Node):
     def __init__(
         self, node_name: str | None = None, *, namespace: str = NAMESPACE, **kwargs: Any
     ) -> None:
+        """Declare the common and the node's parameters; set up the start gate."""
         super().__init__(node_name or self.SPEC.name, namespace=namespace, **kwargs)
-        values = {s.name: declare(self, s) for s in (*COMMON_PARAMS, *self.EXTRA_PARAMS)}
-        self.param_values = values
-        self.graph_params = GraphParams(
-            scenario=values["scenario"],
-            controller=values["controller"],
-            trajectory=values["trajectory"],
-            duration=values["duration"],
-            seed=values["seed"],
-            control_rate=values["control_rate"],
-            observer_gain=float(values.get("observer_gain", 0.0)),
-        )
-        self.scenario = self.graph_params.resolve()
+        values = {s.name: declare(self, s) for s in COMMON_PARAMS}
+        controller = str(values["controller"])
+        if controller not in REGISTRY:
+            raise FishConfigError(
+                f"{self.get_fully_qualified_name()}: parameter controller = {controller!r} is "
+                f"not a known control law: must be one of {', '.join(REGISTRY)}"
+            )
+        for s in (*self.EXTRA_PARAMS, *self.extra_params(controller)):
+            values[s.name] = declare(self, s)
+        unknown = sorted(n for n in self._parameter_overrides if not self.has_parameter(n))
+        if unknown:
+            raise FishConfigError(
+                f"{self.get_fully_qualified_name()}: unknown parameter(s) {', '.join(unknown)} "
+                f"(a typo, or meant for another node); this node declares: "
+                f"{', '.join(sorted(values))}"
+            )
+        self.param_values: dict[str, Any] = values
         self.lockstep: bool = bool(values["lockstep"])
         self.expect_recorder: bool = bool(values["expect_recorder"])
-        #: a baseline law runs: the controller also reads pose and reference pose
-        self.pose_controller = controller_uses_pose(self.scenario.controller)
-        self.rate = float(self.scenario.control_rate)
+        #: the control law reads the pose (a baseline): the controller joins pose topics too
+        self.pose_controller = REGISTRY[controller].needs_pose
+        self.rate = float(values["control_rate"])
         self.grid = StepGrid(self.rate)
         self.dt = self.grid.dt
-        self.n_steps = int(round(self.scenario.duration * self.rate))
+        self.n_steps = int(round(float(values["duration"]) * self.rate))
         self.ready = False
         self.bad_inputs = 0
-        self._system: Any = None
         self._gate_pubs: list[tuple[Publisher, int, TopicSpec]] = []
         self._gate_subs: list[tuple[Subscription, TopicSpec]] = []
         self._deferred: list[tuple[TopicSpec, Callable[[bytes], None], int | None]] = []
@@ -239,13 +287,18 @@ class FishNode(Node):
             0.01, self._check_gate, clock=RclClock(clock_type=ClockType.STEADY_TIME)
         )
 
-    # --- blocks -----------------------------------------------------------------------------
+    def extra_params(self, controller: str) -> tuple[ParamSpec, ...]:
+        """Parameters that depend on the control law (the gains of the controller node)."""
+        return ()
+
     @property
-    def system(self) -> Any:
-        """All blocks of the scenario (``fish_system.closed_loop.System``), built once."""
-        if self._system is None:
-            self._system = build_node_system(self.scenario)
-        return self._system
+    def fish_params(self) -> FishParams:
+        """The shared FishParams of ``fish_params_file`` (loaded on first use)."""
+        if self._fish_params is None:
+            self._fish_params = fish_params_of(self.param_values)
+        return self._fish_params
+
+    _fish_params: FishParams | None = None
 
     # --- endpoints --------------------------------------------------------------------------
     def add_output(self, spec: TopicSpec, *, wait: bool = True) -> Output:
@@ -411,6 +464,7 @@ class ShutdownRequest:
         self.signum: int | None = None
 
     def install(self, signals: Iterable[int] = (signal.SIGINT, signal.SIGTERM)) -> None:
+        """Make ``signals`` set the flag (replaces their handlers in this process)."""
         for s in signals:
             signal.signal(s, self._handle)
 
@@ -421,6 +475,7 @@ class ShutdownRequest:
 
     @property
     def requested(self) -> bool:
+        """True once a signal has arrived."""
         return self.signum is not None
 
 

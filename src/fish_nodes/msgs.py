@@ -3,8 +3,10 @@
 - :data:`MSG_TYPES`: the rclpy class of each contract message type.
 - :func:`qos_profile`: a contract :class:`~fish_msgs_py.topics.QosSpec` as an rclpy
   ``QoSProfile``.
-- numpy <-> geometry_msgs conversions (``to_pose_stamped`` / ``from_pose_stamped`` ...), stamps
-  through :mod:`fish_msgs_py.convert`; what a plant bridge written in Python would use.
+- numpy <-> geometry_msgs conversions driven by the field layouts of the contract
+  (:mod:`fish_msgs_py.layouts`): :func:`to_msg` / :func:`from_msg` of a topic, and
+  ``to_pose_stamped`` / ``from_pose_stamped`` ... of a type (:class:`StampedConverter`);
+  stamps through :mod:`fish_msgs_py.convert`. What a plant bridge written in Python would use.
 """
 
 from __future__ import annotations
@@ -18,13 +20,15 @@ from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from fish_msgs_py.convert import (
-    NS_PER_S,
-    check_finite,
-    quaternion_to_yaw,
-    seconds_from_stamp,
-    stamp_from_seconds,
-    yaw_to_quaternion,
+from fish_msgs_py.convert import NS_PER_S, check_finite, seconds_from_stamp, stamp_from_seconds
+from fish_msgs_py.layouts import (
+    POSE_LAYOUT,
+    TWIST_LAYOUT,
+    VECTOR3_LAYOUT,
+    WRENCH_LAYOUT,
+    MessageLayout,
+    get_fields,
+    set_field,
 )
 from fish_msgs_py.topics import (
     BASE_LINK,
@@ -68,77 +72,96 @@ def qos_profile(spec: QosSpec, depth: int | None = None) -> QoSProfile:
 
 
 # --- numpy <-> geometry_msgs ---------------------------------------------------------------------
-def _stamp(header: Any, t: float, frame_id: str) -> None:
-    header.stamp.sec, header.stamp.nanosec = stamp_from_seconds(t)
-    header.frame_id = frame_id
+class StampedConverter:
+    """numpy <-> rclpy message of one stamped type, ``setattr`` / ``getattr`` along its layout.
+
+    The planar values (a, b, c) and the fields carrying them are those of the type's
+    :class:`~fish_msgs_py.layouts.MessageLayout`, the same the raw codec and the bag writer
+    use, so ``serialize_message(converter.to_msg(...))`` holds the codec's bytes.
+
+    Args:
+        layout: layout of a type with planar values (not Clock).
+        frame_id: ``header.frame_id`` :meth:`to_msg` writes unless given another.
+
+    Raises:
+        ValueError: the layout has no planar values.
+    """
+
+    def __init__(self, layout: MessageLayout, frame_id: str) -> None:
+        """Bind the converter to ``layout`` and its default frame."""
+        frame_path = layout.frame_id
+        if not layout.planar or frame_path is None:
+            msg = f"{layout.msg_type} carries no stamped planar values (a, b, c)"
+            raise ValueError(msg)
+        self._frame_path = frame_path
+        self.layout = layout
+        self.frame_id = frame_id
+        self.msg_class = MSG_TYPES[layout.msg_type]
+
+    def to_msg(self, t: float, values: Sequence[float], frame_id: str | None = None) -> Any:
+        """The message at t [s since run start] with planar ``values`` (a, b, c).
+
+        Raises:
+            NonFiniteError: a value is not finite (named ``pose[i]``, ``twist[i]`` ...).
+            ValueError: ``t`` < 0 or beyond an int32 of seconds.
+        """
+        layout = self.layout
+        check_finite(layout.body, values)
+        msg = self.msg_class()
+        stamp = get_fields(msg, (layout.stamp,))[0]
+        stamp.sec, stamp.nanosec = stamp_from_seconds(t)
+        set_field(msg, self._frame_path, self.frame_id if frame_id is None else frame_id)
+        fields = layout.encode([float(values[i]) for i in range(len(layout.planar))])
+        for path, value in zip(layout.carried, fields, strict=True):
+            set_field(msg, path, value)
+        for path in layout.constants:
+            set_field(msg, path, 0.0)
+        return msg
+
+    def from_msg(self, msg: Any) -> tuple[float, np.ndarray]:
+        """(t [s], planar values [a, b, c]) of a message (a pose's psi in [-pi, pi])."""
+        stamp = get_fields(msg, (self.layout.stamp,))[0]
+        return seconds_from_stamp(stamp.sec, stamp.nanosec), np.array(self.layout.read(msg))
 
 
-def _time(header: Any) -> float:
-    return seconds_from_stamp(header.stamp.sec, header.stamp.nanosec)
+_POSE = StampedConverter(POSE_LAYOUT, WORLD)
+_TWIST = StampedConverter(TWIST_LAYOUT, BASE_LINK)
+_WRENCH = StampedConverter(WRENCH_LAYOUT, BASE_LINK)
+_VECTOR3 = StampedConverter(VECTOR3_LAYOUT, CAUDAL_FIN)
+_CONVERTERS = {c.layout.msg_type: c for c in (_POSE, _TWIST, _WRENCH, _VECTOR3)}
+
+#: PoseStamped <-> (t [s], eta = (x [m], y [m], psi [rad])), frame ``world`` by default.
+to_pose_stamped, from_pose_stamped = _POSE.to_msg, _POSE.from_msg
+#: TwistStamped <-> (t [s], (vx, vy [m/s], wz [rad/s])), frame ``base_link`` by default.
+to_twist_stamped, from_twist_stamped = _TWIST.to_msg, _TWIST.from_msg
+#: WrenchStamped <-> (t [s], (fx, fy [N], tz [N m])), frame ``base_link`` by default.
+to_wrench_stamped, from_wrench_stamped = _WRENCH.to_msg, _WRENCH.from_msg
+#: Vector3Stamped <-> (t [s], (x, y, z)), frame ``caudal_fin`` by default (the fin command:
+#: f [Hz], bias delta0, amplitude deltaA [rad]).
+to_vector3_stamped, from_vector3_stamped = _VECTOR3.to_msg, _VECTOR3.from_msg
 
 
-def to_pose_stamped(t: float, eta: Sequence[float], frame_id: str = WORLD) -> PoseStamped:
-    """PoseStamped of eta = (x [m], y [m], psi [rad]) at t [s since run start]."""
-    check_finite("pose", eta)
-    msg = PoseStamped()
-    _stamp(msg.header, t, frame_id)
-    msg.pose.position.x, msg.pose.position.y = float(eta[0]), float(eta[1])
-    q = msg.pose.orientation
-    q.x, q.y, q.z, q.w = yaw_to_quaternion(float(eta[2]))
-    return msg
+def _converter(spec: TopicSpec) -> StampedConverter:
+    try:
+        return _CONVERTERS[spec.msg_type]
+    except KeyError:
+        msg = f"{spec.name}: {spec.msg_type} carries no planar values; known: {list(_CONVERTERS)}"
+        raise ValueError(msg) from None
 
 
-def from_pose_stamped(msg: PoseStamped) -> tuple[float, np.ndarray]:
-    """(t [s], eta = [x, y, psi]) of a PoseStamped (psi in [-pi, pi])."""
-    p, q = msg.pose.position, msg.pose.orientation
-    return _time(msg.header), np.array([p.x, p.y, quaternion_to_yaw(q.x, q.y, q.z, q.w)])
+def to_msg(spec: TopicSpec, t: float, values: Sequence[float]) -> Any:
+    """The message of topic ``spec`` at t [s] with the planar values (bag.COLUMNS but t).
+
+    Raises:
+        NonFiniteError: a value is not finite.
+        ValueError: ``t`` < 0, or a type without planar values.
+    """
+    return _converter(spec).to_msg(t, values, spec.frame_id)
 
 
-def to_twist_stamped(t: float, nu: Sequence[float], frame_id: str = BASE_LINK) -> TwistStamped:
-    """TwistStamped of (vx, vy [m/s], wz [rad/s]) at t [s]."""
-    check_finite("twist", nu)
-    msg = TwistStamped()
-    _stamp(msg.header, t, frame_id)
-    msg.twist.linear.x, msg.twist.linear.y = float(nu[0]), float(nu[1])
-    msg.twist.angular.z = float(nu[2])
-    return msg
-
-
-def from_twist_stamped(msg: TwistStamped) -> tuple[float, np.ndarray]:
-    """(t [s], [vx, vy, wz]) of a TwistStamped."""
-    lin, ang = msg.twist.linear, msg.twist.angular
-    return _time(msg.header), np.array([lin.x, lin.y, ang.z])
-
-
-def to_wrench_stamped(t: float, w: Sequence[float], frame_id: str = BASE_LINK) -> WrenchStamped:
-    """WrenchStamped of (fx, fy [N], tz [N m]) at t [s]."""
-    check_finite("wrench", w)
-    msg = WrenchStamped()
-    _stamp(msg.header, t, frame_id)
-    msg.wrench.force.x, msg.wrench.force.y = float(w[0]), float(w[1])
-    msg.wrench.torque.z = float(w[2])
-    return msg
-
-
-def from_wrench_stamped(msg: WrenchStamped) -> tuple[float, np.ndarray]:
-    """(t [s], [fx, fy, tz]) of a WrenchStamped."""
-    f, tq = msg.wrench.force, msg.wrench.torque
-    return _time(msg.header), np.array([f.x, f.y, tq.z])
-
-
-def to_vector3_stamped(t: float, v: Sequence[float], frame_id: str = CAUDAL_FIN) -> Vector3Stamped:
-    """Vector3Stamped of (x, y, z) at t [s] (the fin command: f [Hz], bias, amplitude [rad])."""
-    check_finite("vector", v)
-    msg = Vector3Stamped()
-    _stamp(msg.header, t, frame_id)
-    msg.vector.x, msg.vector.y, msg.vector.z = float(v[0]), float(v[1]), float(v[2])
-    return msg
-
-
-def from_vector3_stamped(msg: Vector3Stamped) -> tuple[float, np.ndarray]:
-    """(t [s], [x, y, z]) of a Vector3Stamped."""
-    v = msg.vector
-    return _time(msg.header), np.array([v.x, v.y, v.z])
+def from_msg(spec: TopicSpec, msg: Any) -> tuple[float, np.ndarray]:
+    """(t [s], planar values) of a message of topic ``spec`` (a pose's psi in [-pi, pi])."""
+    return _converter(spec).from_msg(msg)
 
 
 def to_clock(t: float) -> Clock:
@@ -146,23 +169,3 @@ def to_clock(t: float) -> Clock:
     msg = Clock()
     msg.clock.sec, msg.clock.nanosec = stamp_from_seconds(t)
     return msg
-
-
-_TO = {
-    POSE_STAMPED: to_pose_stamped, TWIST_STAMPED: to_twist_stamped,
-    WRENCH_STAMPED: to_wrench_stamped, VECTOR3_STAMPED: to_vector3_stamped,
-}  # fmt: skip
-_FROM = {
-    POSE_STAMPED: from_pose_stamped, TWIST_STAMPED: from_twist_stamped,
-    WRENCH_STAMPED: from_wrench_stamped, VECTOR3_STAMPED: from_vector3_stamped,
-}  # fmt: skip
-
-
-def to_msg(spec: TopicSpec, t: float, values: Sequence[float]) -> Any:
-    """The message of topic ``spec`` with the planar values (the columns of bag.COLUMNS)."""
-    return _TO[spec.msg_type](t, values, spec.frame_id)
-
-
-def from_msg(spec: TopicSpec, msg: Any) -> tuple[float, np.ndarray]:
-    """(t [s], planar values) of a message of topic ``spec``."""
-    return _FROM[spec.msg_type](msg)

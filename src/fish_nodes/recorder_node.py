@@ -46,7 +46,7 @@ class RecorderNode(FishNode):
     SPEC = graph.RECORDER
     EXTRA_PARAMS = (
         ParamSpec(
-            "out", "", "bag directory to create (must not exist), '' = bags/<date-time>_<scenario>"
+            "out", "", "bag directory to create (must not exist), '' = bags/<date-time>_record"
         ),
         ParamSpec(
             "flush_period",
@@ -63,7 +63,7 @@ class RecorderNode(FishNode):
         super().__init__(**kwargs)
         out = self.param_values["out"]
         if not out:
-            out = str(default_out_dir(self.scenario.name))
+            out = str(default_out_dir("record"))
         self.out = Path(out)
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.bag = BagRecorder(self.out)
@@ -154,8 +154,11 @@ class RecorderNode(FishNode):
         self._next_progress = (m // RECORD_PROGRESS_EVERY + 1) * RECORD_PROGRESS_EVERY
 
     def _flush(self) -> None:
-        """Flush the bag; from the timer and from the message callback, whichever comes
-        first after ``flush_period`` (a backlog of messages can starve the timer)."""
+        """Flush the bag, ``flush_period`` after the last flush.
+
+        Called by the timer and by the message callback, whichever comes first (a backlog of
+        messages can starve the timer).
+        """
         self._last_flush_ns = time.perf_counter_ns()
         if not self.bag.closed:
             self.bag.flush()
@@ -163,6 +166,7 @@ class RecorderNode(FishNode):
     # --- reports ----------------------------------------------------------------------------
     @property
     def state_count(self) -> int:
+        """Number of states (/fish/state/pose messages) recorded so far."""
         return self.counts[_POSE_I]
 
     @property
@@ -171,6 +175,7 @@ class RecorderNode(FishNode):
         return 0.0 if self.last_state_ns is None else self.last_state_ns / 1e9
 
     def topic_counts(self) -> dict[str, int]:
+        """Messages recorded so far per topic name, every topic of ALL_TOPICS (0 if none)."""
         return {spec.name: c for spec, c in zip(ALL_TOPICS, self.counts)}
 
     def missing_publishers(self) -> list[str]:
@@ -218,8 +223,10 @@ class RecorderNode(FishNode):
             self.bag.close()
 
     def destroy_node(self) -> None:
+        """Finish the bag, then destroy the node and its endpoints."""
         self.close()
-        super().destroy_node()
+        # untyped in rclpy; untyped_calls_exclude misses super() calls (python/mypy#16653)
+        super().destroy_node()  # type: ignore[no-untyped-call]
 
 
 def _warm_up_typestore() -> None:
@@ -228,7 +235,6 @@ def _warm_up_typestore() -> None:
     rosbags builds the code for a type on first use (tens of ms); done inside the first
     callback it would delay the recorder's receive times of step 0 and so its latency figures.
     """
-
     store = typestore()
     for spec in ALL_TOPICS:
         raw = PlanarCodec(spec).pack(0, 0.0, 0.0, 0.0)
@@ -236,6 +242,7 @@ def _warm_up_typestore() -> None:
 
 
 def main(args: list[str] | None = None) -> None:
+    """Entry point of ``fish-record`` (records until SIGINT / SIGTERM)."""
     sys.exit(run_node_main(RecorderNode, "fish-record", args))
 
 

@@ -46,6 +46,7 @@ class DisturbanceObserver:
         self.gain = float(gain)
 
     def initial_state(self) -> NdoState:
+        """The state before the first sample: z = 0 and no previous velocity."""
         return NdoState(z=np.zeros(3), last_nu=None)
 
     def step(

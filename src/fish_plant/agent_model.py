@@ -36,8 +36,9 @@ class AgentModel:
         )
 
     def acceleration(self, nu: np.ndarray, tau: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """v' = M^-1 (tau + d - B(v) v) (Eq 3)."""
-        return self.M_inv @ (np.asarray(tau) + np.asarray(d) - self.b_times_v(nu))
+        """Acceleration v' = M^-1 (tau + d - B(v) v) (Eq 3)."""
+        nu_dot: np.ndarray = self.M_inv @ (np.asarray(tau) + np.asarray(d) - self.b_times_v(nu))
+        return nu_dot
 
     def fin_wrench(self, freq_hz: float, bias: float) -> np.ndarray:
         """Mean wrench of the fin at (freq, bias): exact cycle average of Eq 43."""

@@ -275,7 +275,8 @@ class RandomWaveForce(_ForceComponent):
 
     def _raw(self, t: float) -> np.ndarray:
         arg = self.omegas * (t - self.onset) + self.phases  # (3, n)
-        return self.amplitudes * np.sin(arg).sum(axis=1)
+        force: np.ndarray = self.amplitudes * np.sin(arg).sum(axis=1)
+        return force
 
     def _raw_bound(self) -> np.ndarray:
         # hard bound: all n sinusoids in phase; rms * sqrt(2 n)
@@ -307,9 +308,11 @@ class ConstantCurrent(DisturbanceComponent):
         self.onset, self.until = _window(onset, until)
 
     def current_world(self, t: float) -> np.ndarray:
+        """The constant velocity [m/s] (ENU) while active, else zero."""
         return np.array(self.velocity) if self.active(t) else np.zeros(2)
 
     def max_current_speed(self) -> float:
+        """|velocity| [m/s]."""
         return math.hypot(*self.velocity)
 
     def __repr__(self) -> str:
@@ -350,6 +353,7 @@ class RampCurrent(DisturbanceComponent):
         self.onset, self.until = _window(onset, until)
 
     def current_world(self, t: float) -> np.ndarray:
+        """The ramp's velocity [m/s] (ENU) at t: start, linear in between, end."""
         if not self.active(t):
             return np.zeros(2)
         if t < self.t0:
@@ -357,9 +361,11 @@ class RampCurrent(DisturbanceComponent):
         if t >= self.t1:
             return np.array(self.end)
         s = (t - self.t0) / (self.t1 - self.t0)
-        return self.start + s * (self.end - self.start)
+        velocity: np.ndarray = self.start + s * (self.end - self.start)
+        return velocity
 
     def max_current_speed(self) -> float:
+        """The larger of |start| and |end| [m/s]."""
         # the norm is convex, so its maximum on the segment is at an end point
         return max(math.hypot(*self.start), math.hypot(*self.end))
 
@@ -448,6 +454,7 @@ class GaussMarkovCurrent(DisturbanceComponent):
                 self._n += self._BLOCK
 
     def current_world(self, t: float) -> np.ndarray:
+        """Mean plus the Gauss-Markov deviation, linearly interpolated on the dt grid [m/s]."""
         if not self.active(t):
             return np.zeros(2)
         tau_rel = t - self.onset
@@ -462,15 +469,18 @@ class GaussMarkovCurrent(DisturbanceComponent):
         if self._n <= k + 1:
             self._extend_to(k + 1)
         g = self._grid
-        return self.mean + g[k] + frac * (g[k + 1] - g[k])
+        velocity: np.ndarray = self.mean + g[k] + frac * (g[k + 1] - g[k])
+        return velocity
 
     def grid(self, n: int) -> np.ndarray:
         """The first n grid values (mean included) as an (n, 2) array [m/s], for inspection."""
         if n > 0:
             self._extend_to(n - 1)
-        return self.mean + self._grid[:n].copy()
+        values: np.ndarray = self.mean + self._grid[:n].copy()
+        return values
 
     def max_current_speed(self) -> float:
+        """|mean| plus a 3-sigma bound of the deviation [m/s] (not a hard bound)."""
         # Gaussian, so unbounded: a 3-sigma bound per axis (not a hard one)
         return math.hypot(*self.mean) + 3.0 * math.sqrt(2.0) * self.sigma
 

@@ -24,6 +24,8 @@ SPEED_MARGIN = 0.9
 
 @dataclass(frozen=True)
 class Envelope:
+    """What the exact plant can do at full fin authority (speeds, turn rate, turn radius)."""
+
     cruise_speed: float  # m/s, beat-averaged surge speed at f_max, zero bias
     turn_speed: float  # m/s, speed through the water in the tightest turn
     max_yaw_rate: float  # rad/s, beat-averaged |r| in the tightest turn

@@ -46,7 +46,8 @@ class TailBeatFilter:
 
         Fractional so that the average is continuous in the frequency: an integer window
         would jump when the commanded frequency crosses a rounding boundary and feed that
-        jump back into the command (a period-2 chatter seen in the closed loop)."""
+        jump back into the command (a period-2 chatter seen in the closed loop).
+        """
         if freq_hz <= 0.0 or not math.isfinite(freq_hz):
             return float(self.max_window - 1)
         return float(min(self.max_window - 1, max(1.0, self.rate / freq_hz)))
@@ -56,7 +57,8 @@ class TailBeatFilter:
 
         The window follows the commanded frequency through a first-order lag of
         ``freq_lag`` seconds (the servo's own slew makes the real beat lag the command too),
-        which also keeps the command from feeding back into its own filter at 100 Hz."""
+        which also keeps the command from feeding back into its own filter at 100 Hz.
+        """
         if math.isfinite(freq_hz):
             if self._freq is None:
                 self._freq = float(freq_hz)

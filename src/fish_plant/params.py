@@ -187,7 +187,8 @@ def fish_params_from_dict(data: dict[str, Any]) -> FishParams:
 def load_fish_params(path: str | Path | None = None) -> FishParams:
     """Load the one parameter file (default: the packaged ``fish_params.yaml``)."""
     if path is None:
-        text = resources.files("fish_plant").joinpath("data", DEFAULT_PARAMS_FILE).read_text()
+        data_dir = resources.files("fish_plant").joinpath("data")
+        text = data_dir.joinpath(DEFAULT_PARAMS_FILE).read_text()
         source = f"fish_plant/data/{DEFAULT_PARAMS_FILE}"
     else:
         p = Path(path)
@@ -208,7 +209,6 @@ def parameter_table(params: FishParams | None = None) -> str:
     The unit and source are read from the field comments of this file, so the table cannot
     drift from the code.
     """
-
     params = params or load_fish_params()
     src = inspect.getsource(FishParams)
     rows = ["| parameter | value | unit, source |", "|---|---|---|"]

@@ -24,9 +24,11 @@ cross-checked against scipy's solve_ivp in tests/unit/test_plant.py.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.params import FishParams
@@ -47,12 +49,14 @@ class PlantState:
     @property
     def eta(self) -> np.ndarray:
         """Pose [x, y, psi] (Eq 1)."""
-        return self.x[0:3].copy()
+        eta: np.ndarray = self.x[0:3].copy()
+        return eta
 
     @property
     def nu(self) -> np.ndarray:
         """Velocity through the water [u, v, r] in the body frame."""
-        return self.x[3:6].copy()
+        nu: np.ndarray = self.x[3:6].copy()
+        return nu
 
 
 class ExactPlant:
@@ -83,8 +87,8 @@ class ExactPlant:
     # --- initial state ----------------------------------------------------------------
     def initial_state(
         self,
-        eta0: np.ndarray,
-        nu0: np.ndarray,
+        eta0: npt.ArrayLike,
+        nu0: npt.ArrayLike,
         t0: float = 0.0,
         phi0: float = 0.0,
         freq0: float = 0.0,
@@ -184,7 +188,24 @@ class ExactPlant:
             )
         return PlantState(t=state.t + dt, x=out, freq=freq, bias=bias)
 
-    def _integrate(self, x, n_sub, h, freq, bias, freq_cmd, bias_cmd, df_max, db_max, d, cur, rhs):  # type: ignore[no-untyped-def]
+    def _integrate(
+        self,
+        x: list[float],
+        n_sub: int,
+        h: float,
+        freq: float,
+        bias: float,
+        freq_cmd: float,
+        bias_cmd: float,
+        df_max: float,
+        db_max: float,
+        d: tuple[float, float, float],
+        cur: tuple[float, float],
+        rhs: Callable[
+            [list[float], float, float, tuple[float, float, float], tuple[float, float]],
+            list[float],
+        ],
+    ) -> tuple[list[float], float, float]:
         """RK4 over n_sub sub-steps with the servo slewing towards the command."""
         for _ in range(n_sub):
             freq += min(max(freq_cmd - freq, -df_max), df_max)

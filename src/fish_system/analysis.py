@@ -44,8 +44,7 @@ import dataclasses
 import html
 import io
 import json
-import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,10 +58,20 @@ from fish_system.bag import COLUMNS, BagData, read_bag
 from fish_system.metrics import (
     OBSERVER_FROM,
     SETTLED_ERROR,
-    STEADY_FROM,
-    _aligned,
+    TRACKING_FROM,
     compute_metrics,
+    current_figures,
+    estimate_and_truth,
+    fin_figures,
+    finite,
     format_summary,
+    forward_velocity_error,
+    observer_figures,
+    tracking_error,
+    tracking_error_figures,
+    trajectory_figures,
+    velocity_error_figures,
+    velocity_figures,
 )
 
 __all__ = [
@@ -72,14 +81,8 @@ __all__ = [
     "plot_trajectories",
 ]
 
-#: The paper's tracking claim holds "after 2 s" (Fig. 8).
-TRACKING_FROM = 2.0
 #: Length of the zoomed tail of the trajectory in the inset [s].
 INSET_LAST_S = 5.0
-#: The observer "reaches steady state" when its error stays below 5 % of the amplitude (Fig. 6).
-OBSERVER_TOL = 0.05
-#: The current estimate has converged when its error stays below 10 % of |v_f| (Fig. 7).
-CURRENT_TOL = 0.10
 #: Resolution of the PNGs.
 DPI = 100
 HTML_NAME = "report.html"
@@ -131,85 +134,6 @@ class _Drawn:
     fig: Any | None
     measured: dict[str, Any] = field(default_factory=dict)
     missing: list[str] = field(default_factory=list)
-
-
-# --- small numeric helpers --------------------------------------------------------------------
-def _f(x: Any) -> float | None:
-    """A plain float, or None for None / non-finite."""
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def _stats(x: np.ndarray) -> dict[str, float | None]:
-    """min, max, mean, rms of ``x`` (all None if empty)."""
-    if len(x) == 0:
-        return {"min": None, "max": None, "mean": None, "rms": None}
-    return {
-        "min": _f(np.min(x)),
-        "max": _f(np.max(x)),
-        "mean": _f(np.mean(x)),
-        "rms": _f(np.sqrt(np.mean(x**2))),
-    }
-
-
-def _stays_below(t: np.ndarray, err: np.ndarray, tol: float) -> float | None:
-    """First time from which ``err <= tol`` to the end (None if it never stays below)."""
-    if len(err) == 0:
-        return None
-    above = np.nonzero(err > tol)[0]
-    if len(above) == 0:
-        return float(t[0])
-    if above[-1] == len(err) - 1:
-        return None
-    return float(t[above[-1] + 1])
-
-
-def _longest_run_s(flag: np.ndarray, t: np.ndarray) -> float:
-    """Duration of the longest run of consecutive True samples [s] (samples x median step)."""
-    if len(flag) == 0 or not np.any(flag):
-        return 0.0
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
-    padded = np.concatenate(([0], flag.astype(np.int8), [0]))
-    edges = np.diff(padded)
-    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
-    return float(np.max(ends - starts)) * dt
-
-
-def _join(
-    a: dict[str, np.ndarray], b: dict[str, np.ndarray], angles: tuple[str, ...] = ("psi",)
-) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray], bool]:
-    """Samples of ``a`` and ``b`` at the same instants.
-
-    Equal stamps first (every message of a control step shares its stamp, as in
-    :func:`compute_metrics`); if fewer than half the samples match (e.g. a real fish's pose
-    from a tracker, stamped apart from the reference), ``b`` is linearly interpolated onto the
-    stamps of ``a`` inside ``b``'s time span (angles unwrapped first).
-
-    Returns:
-        ``(t, a_cols, b_cols, interpolated)``.
-    """
-    t, ia, ib = _aligned(a, b)
-    n_min = min(len(a["t"]), len(b["t"]))
-    if len(t) >= 0.5 * n_min or n_min < 2:
-        return t, {k: v[ia] for k, v in a.items()}, {k: v[ib] for k, v in b.items()}, False
-    order = np.argsort(b["t"], kind="stable")
-    tb = b["t"][order]
-    sel = (a["t"] >= tb[0]) & (a["t"] <= tb[-1])
-    ta = a["t"][sel]
-    b_cols = {"t": ta}
-    for k, v in b.items():
-        if k == "t":
-            continue
-        vb = np.unwrap(v[order]) if k in angles else v[order]
-        b_cols[k] = np.interp(ta, tb, vb)
-    return ta, {k: v[sel] for k, v in a.items()}, b_cols, True
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped into [-pi, pi)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 # --- matplotlib -------------------------------------------------------------------------------
@@ -270,7 +194,7 @@ def _display_ratio(ax: Any, frac_w: float = 1.0, frac_h: float = 1.0) -> float:
     """Height / width of (a fraction of) ``ax`` on the figure, in display units."""
     pos = ax.get_position()
     fw, fh = ax.figure.get_size_inches()
-    return (pos.height * fh * frac_h) / max(pos.width * fw * frac_w, 1e-9)
+    return float((pos.height * fh * frac_h) / max(pos.width * fw * frac_w, 1e-9))
 
 
 def plot_trajectories(
@@ -386,7 +310,7 @@ def plot_trajectories(
     spots = [(c, r, w_, h_) for r in rows for c in cols][:-1]  # corners first, not the centre
     spot = min(spots, key=crowd)
     ins = ax.inset_axes(list(spot))
-    for (x, y), style in zip(win, styles):
+    for (x, y), style in zip(win, styles, strict=True):
         ins.plot(x, y, **style)
     ilims = _fit_aspect(x0, x1, y0, y1, _display_ratio(ax, w_, h_), 4 * SETTLED_ERROR)
     ins.set_xlim(ilims[0], ilims[1])
@@ -418,8 +342,9 @@ def plot_trajectories(
     return missing
 
 
-# --- figure builders --------------------------------------------------------------------------
-def _fig_trajectory(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
+# --- figure builders: they draw; every number comes from fish_system.metrics -----------------
+def _fig_trajectory(data: BagData, fp: FishParams) -> _Drawn:
+    """Figs. 4/5: the path over the reference with the zoomed tail."""
     if not data.has(T.POSE.name):
         return _Drawn(None, missing=[f"Figs. 4/5 trajectory: needs {T.POSE.name}"])
     pose = data[T.POSE.name]
@@ -435,39 +360,23 @@ def _fig_trajectory(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
     missing = plot_trajectories(ax, {"actual": data})
     ax.grid(True, alpha=0.3)
     fig.suptitle(_SPEC["trajectory"].title, fontsize=11)
-    out: dict[str, Any] = {
-        "path_length_m": _f(np.sum(np.hypot(np.diff(pose["x"]), np.diff(pose["y"])))),
-        "start_xy_m": [_f(pose["x"][0]), _f(pose["y"][0])],
-        "end_xy_m": [_f(pose["x"][-1]), _f(pose["y"][-1])],
-        "inset_last_s": INSET_LAST_S,
-    }
-    if data.has(T.REF_POSE.name):
-        ref = data[T.REF_POSE.name]
-        out["reference_path_length_m"] = _f(np.sum(np.hypot(np.diff(ref["x"]), np.diff(ref["y"]))))
-        t, p, r, _ = _join(pose, ref)
-        win = t >= t.max() - INSET_LAST_S if len(t) else np.zeros(0, bool)
-        err = np.hypot(p["x"] - r["x"], p["y"] - r["y"])
-        out["inset_rms_error_m"] = _f(np.sqrt(np.mean(err[win] ** 2))) if np.any(win) else None
-    else:
+    if not data.has(T.REF_POSE.name):
         missing = [
             f"Figs. 4/5 trajectory: needs {T.REF_POSE.name} for the reference "
             "(actual path drawn alone)"
         ]
-    return _Drawn(fig, out, missing)
+    return _Drawn(fig, trajectory_figures(data, INSET_LAST_S), missing)
 
 
-def _fig_tracking_error(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
-    need = [s.name for s in (T.POSE, T.REF_POSE) if not data.has(s.name)]
-    if need:
+def _fig_tracking_error(data: BagData, fp: FishParams) -> _Drawn:
+    """Fig. 8: |e| against the settling limit, and e in the path frame."""
+    e = tracking_error(data, interpolate=True)
+    if e is None:
+        need = [s.name for s in (T.POSE, T.REF_POSE) if not data.has(s.name)]
         return _Drawn(None, missing=[f"Fig. 8 tracking error: needs {', '.join(need)}"])
-    t, p, r, interp = _join(data[T.POSE.name], data[T.REF_POSE.name])
-    ex, ey = p["x"] - r["x"], p["y"] - r["y"]
-    err = np.hypot(ex, ey)
-    c, s = np.cos(r["psi"]), np.sin(r["psi"])
-    along, cross = c * ex + s * ey, -s * ex + c * ey
     fig, (a0, a1) = _new_figure(7.0, 5.2, rows=2)
     pct = 100.0 * SETTLED_ERROR / fp.length
-    a0.plot(t, err, "C0", lw=1.0, label="|e| = |p - p_d|")
+    a0.plot(e.t, e.norm, "C0", lw=1.0, label="|e| = |p - p_d|")
     a0.axhline(
         SETTLED_ERROR,
         color="C3",
@@ -479,128 +388,100 @@ def _fig_tracking_error(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Dr
     a0.set_ylabel("tracking error [m]")
     a0.set_ylim(bottom=0.0)
     a0.legend(fontsize=8, loc="best")
-    a1.plot(t, along, "C1", lw=1.0, label="along-track")
-    a1.plot(t, cross, "C2", lw=1.0, label="cross-track")
+    a1.plot(e.t, e.along, "C1", lw=1.0, label="along-track")
+    a1.plot(e.t, e.cross, "C2", lw=1.0, label="cross-track")
     a1.axhline(0.0, color="0.3", lw=0.6)
     a1.set_ylabel("error in path frame [m]")
     a1.legend(fontsize=8, loc="best")
     _finish(fig, [a0, a1], _SPEC["tracking_error"].title)
-    after = t >= TRACKING_FROM
-    steady = t >= STEADY_FROM
-    out = {
-        "limit_m": SETTLED_ERROR,
-        "limit_fraction_of_body": SETTLED_ERROR / fp.length,
-        f"rms_after_{TRACKING_FROM:g}s_m": _stats(err[after])["rms"],
-        f"max_after_{TRACKING_FROM:g}s_m": _stats(err[after])["max"],
-        f"fraction_below_limit_after_{TRACKING_FROM:g}s": (
-            _f(np.mean(err[after] <= SETTLED_ERROR)) if np.any(after) else None
-        ),
-        "settling_time_s": _stays_below(t, err, SETTLED_ERROR),
-        "along_track_rms_m": _stats(along[steady])["rms"],
-        "cross_track_rms_m": _stats(cross[steady])["rms"],
-        "heading_error_rms_rad": _stats(_wrap(p["psi"] - r["psi"])[steady])["rms"],
-        "window_from_s": STEADY_FROM,
-        "interpolated_reference": interp,
-    }
-    return _Drawn(fig, out)
+    return _Drawn(fig, tracking_error_figures(e, fp.length))
 
 
-def _fig_disturbance(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
-    if not data.has(T.DIST_HAT.name):
-        return _Drawn(None, missing=[f"Fig. 6 d vs d_hat: needs {T.DIST_HAT.name}"])
-    dh = data[T.DIST_HAT.name]
-    truth = data[T.DIST_TRUE.name] if data.has(T.DIST_TRUE.name) else None
-    fig, axes = _new_figure(7.0, 6.4, rows=3)
-    missing: list[str] = []
-    out: dict[str, Any] = {"window_from_s": OBSERVER_FROM, "tolerance_of_amplitude": OBSERVER_TOL}
-    if truth is None:
-        missing.append(
-            f"Fig. 6 d vs d_hat: needs {T.DIST_TRUE.name} (absent, e.g. real fish): "
-            "estimate drawn alone, no observer error"
-        )
-        t, h, d = dh["t"], dh, None
-    else:
-        t, h, d, _ = _join(dh, truth)
-    labels = {"fx": ("X", "N"), "fy": ("Y", "N"), "tz": ("N", "N m")}
-    w = t >= OBSERVER_FROM
-    for ax, axis in zip(axes, ("fx", "fy", "tz")):
-        name, unit = labels[axis]
-        if d is not None:
-            ax.plot(t, d[axis], "k", lw=1.2, label="d (truth)")
-        ax.plot(t, h[axis], "C0", lw=1.0, label="d_hat (observer)")
-        ax.axvline(OBSERVER_FROM, color="0.5", ls=":", lw=1.0)
-        ax.set_ylabel(f"{name} [{unit}]")
-        ax.legend(fontsize=8, loc="best")
-        if d is None:
-            out[axis] = {"estimate": _stats(h[axis][w])}
-            continue
-        e = h[axis] - d[axis]
-        amp = float(np.max(np.abs(d[axis]))) if len(t) else 0.0
-        peak = _stats(np.abs(e[w]))["max"]
-        out[axis] = {
-            "rms_error": _stats(e[w])["rms"],
-            "peak_error": peak,
-            "mean_error": _stats(e[w])["mean"],
-            "amplitude": _f(amp),
-            "rms_error_over_amplitude": (
-                _stats(e[w])["rms"] / amp if amp > 0 and np.any(w) else None
-            ),
-            "peak_error_over_amplitude": (peak / amp if amp > 0 and peak is not None else None),
-            "within_tolerance_from_s": (
-                _stays_below(t, np.abs(e), OBSERVER_TOL * amp) if amp > 0 else None
-            ),
-        }
-    _finish(fig, axes, _SPEC["disturbance"].title + _NO_TRUTH * (d is None))
-    return _Drawn(fig, out, missing)
+@dataclass(frozen=True)
+class _EstimatePlot:
+    """How an estimate-vs-truth figure (Figs. 6, 7) is drawn: topics, panels, labels."""
+
+    key: str  # in FIGURES
+    what: str  # start of its missing lines
+    estimate: str  # topic
+    truth: str  # topic
+    error: str  # the error that needs the truth, for the missing line
+    panels: tuple[tuple[str, str], ...]  # (column, y label)
+    labels: tuple[str, str]  # (truth, estimate)
+    color: str
+    height: float
+    mark_from: float | None  # a dotted line at the start of the error window [s]
 
 
-def _fig_current(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
-    if not data.has(T.CURRENT_HAT.name):
-        return _Drawn(None, missing=[f"Fig. 7 current estimate: needs {T.CURRENT_HAT.name}"])
-    ch = data[T.CURRENT_HAT.name]
-    truth = data[T.CURRENT_TRUE.name] if data.has(T.CURRENT_TRUE.name) else None
+_DISTURBANCE_PLOT = _EstimatePlot(
+    "disturbance",
+    "Fig. 6 d vs d_hat",
+    T.DIST_HAT.name,
+    T.DIST_TRUE.name,
+    "observer error",
+    (("fx", "X [N]"), ("fy", "Y [N]"), ("tz", "N [N m]")),
+    ("d (truth)", "d_hat (observer)"),
+    "C0",
+    6.4,
+    OBSERVER_FROM,
+)
+_CURRENT_PLOT = _EstimatePlot(
+    "current",
+    "Fig. 7 current estimate",
+    T.CURRENT_HAT.name,
+    T.CURRENT_TRUE.name,
+    "current error",
+    (("vx", "v_f,x [m/s]"), ("vy", "v_f,y [m/s]")),
+    ("true current", "estimate"),
+    "C1",
+    5.2,
+    None,
+)
+
+
+def _fig_estimate(
+    data: BagData,
+    how: _EstimatePlot,
+    figures: Callable[[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray] | None], Any],
+) -> _Drawn:
+    """An estimate over its truth, one panel per component; without truth, the estimate alone.
+
+    ``figures(t, estimate, truth_or_None)`` gives what the figure measures.
+    """
+    if not data.has(how.estimate):
+        return _Drawn(None, missing=[f"{how.what}: needs {how.estimate}"])
+    t, est, truth = estimate_and_truth(data, how.estimate, how.truth)
     missing: list[str] = []
     if truth is None:
         missing.append(
-            f"Fig. 7 current estimate: needs {T.CURRENT_TRUE.name} (absent, e.g. "
-            "real fish): estimate drawn alone, no current error"
+            f"{how.what}: needs {how.truth} (absent, e.g. real fish): estimate drawn alone, "
+            f"no {how.error}"
         )
-        t, h, v = ch["t"], ch, None
-    else:
-        t, h, v, _ = _join(ch, truth)
-    fig, axes = _new_figure(7.0, 5.2, rows=2)
-    for ax, axis, name in zip(axes, ("vx", "vy"), ("v_f,x", "v_f,y")):
-        if v is not None:
-            ax.plot(t, v[axis], "k", lw=1.2, label="true current")
-        ax.plot(t, h[axis], "C1", lw=1.0, label="estimate")
-        ax.set_ylabel(f"{name} [m/s]")
+    fig, axes = _new_figure(7.0, how.height, rows=len(how.panels))
+    for ax, (col, ylabel) in zip(axes, how.panels, strict=True):
+        if truth is not None:
+            ax.plot(t, truth[col], "k", lw=1.2, label=how.labels[0])
+        ax.plot(t, est[col], how.color, lw=1.0, label=how.labels[1])
+        if how.mark_from is not None:
+            ax.axvline(how.mark_from, color="0.5", ls=":", lw=1.0)
+        ax.set_ylabel(ylabel)
         ax.legend(fontsize=8, loc="best")
-    _finish(fig, axes, _SPEC["current"].title + _NO_TRUTH * (v is None))
-    w = t >= STEADY_FROM
-    out: dict[str, Any] = {"window_from_s": STEADY_FROM, "tolerance_of_magnitude": CURRENT_TOL}
-    if v is None:
-        out["estimate_vx"] = _stats(h["vx"][w])
-        out["estimate_vy"] = _stats(h["vy"][w])
-        return _Drawn(fig, out, missing)
-    err = np.hypot(h["vx"] - v["vx"], h["vy"] - v["vy"])
-    mag = np.hypot(v["vx"], v["vy"])
-    mag_max = float(np.max(mag)) if len(mag) else 0.0
-    out.update(
-        {
-            "rms_error_mps": _stats(err[w])["rms"],
-            "max_error_mps": _stats(err[w])["max"],
-            "vx_mean_error_mps": _stats((h["vx"] - v["vx"])[w])["mean"],
-            "vy_mean_error_mps": _stats((h["vy"] - v["vy"])[w])["mean"],
-            "true_magnitude_max_mps": _f(mag_max),
-            "converged_from_s": (
-                _stays_below(t, err, CURRENT_TOL * mag_max) if mag_max > 0 else None
-            ),
-        }
-    )
-    return _Drawn(fig, out, missing)
+    _finish(fig, axes, _SPEC[how.key].title + _NO_TRUTH * (truth is None))
+    return _Drawn(fig, figures(t, est, truth), missing)
 
 
-def _fig_velocity(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
+def _fig_disturbance(data: BagData, fp: FishParams) -> _Drawn:
+    """Fig. 6: the lumped disturbance d and the NDO's estimate d_hat."""
+    return _fig_estimate(data, _DISTURBANCE_PLOT, observer_figures)
+
+
+def _fig_current(data: BagData, fp: FishParams) -> _Drawn:
+    """Fig. 7: the water current and its estimate."""
+    return _fig_estimate(data, _CURRENT_PLOT, current_figures)
+
+
+def _fig_velocity(data: BagData, fp: FishParams) -> _Drawn:
+    """Fig. 9: forward velocity u against u_r, lateral velocity v."""
     if not data.has(T.TWIST.name):
         return _Drawn(None, missing=[f"Fig. 9 velocity: needs {T.TWIST.name}"])
     tw = data[T.TWIST.name]
@@ -614,36 +495,23 @@ def _fig_velocity(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
         missing.append(f"Fig. 9 velocity: needs {T.REF_TWIST.name} for u_r (u drawn alone)")
     a0.set_ylabel("forward u [m/s]")
     a0.legend(fontsize=8, loc="best")
-    a1.plot(tw["t"], tw["vy"], "C2", lw=1.0, label="v")
-    a1.axhline(0.0, color="0.3", lw=0.6)
-    a1.set_ylabel("lateral v [m/s]")
-    a1.legend(fontsize=8, loc="best")
+    _lateral(a1, tw["t"], tw["vy"], "v", "lateral v [m/s]")
     _finish(fig, [a0, a1], _SPEC["velocity"].title)
-    w = tw["t"] >= STEADY_FROM
-    out = {
-        "u_mps": _stats(tw["vx"]),
-        "v_mps": _stats(tw["vy"]),
-        "u_steady_mps": _stats(tw["vx"][w]),
-        "v_steady_mps": _stats(tw["vy"][w]),
-        "window_from_s": STEADY_FROM,
-    }
-    return _Drawn(fig, out, missing)
+    return _Drawn(fig, velocity_figures(tw), missing)
 
 
-def _fig_velocity_error(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
+def _fig_velocity_error(data: BagData, fp: FishParams) -> _Drawn:
+    """Fig. 10: u - u_r and v - v_r (v_r = 0)."""
     if not data.has(T.TWIST.name):
         return _Drawn(None, missing=[f"Fig. 10 velocity error: needs {T.TWIST.name}"])
     tw = data[T.TWIST.name]
     missing: list[str] = []
-    out: dict[str, Any] = {"window_from_s": STEADY_FROM}
+    u_error = None
     fig, (a0, a1) = _new_figure(7.0, 5.2, rows=2)
     if data.has(T.REF_TWIST.name):
-        t, s, r, _ = _join(tw, data[T.REF_TWIST.name])
-        eu = s["vx"] - r["vx"]
-        a0.plot(t, eu, "C0", lw=1.0, label="u - u_r")
+        u_error = forward_velocity_error(tw, data[T.REF_TWIST.name])
+        a0.plot(*u_error, "C0", lw=1.0, label="u - u_r")
         a0.legend(fontsize=8, loc="best")
-        out["u_error_mps"] = _stats(eu[t >= STEADY_FROM])
-        out["u_error_all_mps"] = _stats(eu)
     else:
         missing.append(f"Fig. 10 forward velocity error: needs {T.REF_TWIST.name} (u_r)")
         a0.text(
@@ -657,17 +525,21 @@ def _fig_velocity_error(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Dr
         )
     a0.axhline(0.0, color="0.3", lw=0.6)
     a0.set_ylabel("forward error [m/s]")
-    a1.plot(tw["t"], tw["vy"], "C2", lw=1.0, label="v - v_r (v_r = 0)")
-    a1.axhline(0.0, color="0.3", lw=0.6)
-    a1.set_ylabel("lateral error [m/s]")
-    a1.legend(fontsize=8, loc="best")
+    _lateral(a1, tw["t"], tw["vy"], "v - v_r (v_r = 0)", "lateral error [m/s]")
     _finish(fig, [a0, a1], _SPEC["velocity_error"].title)
-    out["v_error_mps"] = _stats(tw["vy"][tw["t"] >= STEADY_FROM])
-    out["v_error_all_mps"] = _stats(tw["vy"])
-    return _Drawn(fig, out, missing)
+    return _Drawn(fig, velocity_error_figures(tw, u_error), missing)
 
 
-def _fig_fin(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
+def _lateral(ax: Any, t: np.ndarray, v: np.ndarray, label: str, ylabel: str) -> None:
+    """The lateral-velocity panel of Figs. 9 and 10 (its reference is v_r = 0)."""
+    ax.plot(t, v, "C2", lw=1.0, label=label)
+    ax.axhline(0.0, color="0.3", lw=0.6)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=8, loc="best")
+
+
+def _fig_fin(data: BagData, fp: FishParams) -> _Drawn:
+    """Fig. 11: fin frequency and bias against their limits."""
     if not data.has(T.FIN.name):
         return _Drawn(None, missing=[f"Fig. 11 fin inputs: needs {T.FIN.name}"])
     fin = data[T.FIN.name]
@@ -691,20 +563,7 @@ def _fig_fin(data: BagData, fp: FishParams, m: dict[str, Any]) -> _Drawn:
     a1.set_ylabel("bias [rad]")
     a1.legend(fontsize=8, loc="lower right")
     _finish(fig, [a0, a1], _SPEC["fin"].title)
-    f_sat = f >= fp.f_max - 1e-9
-    b_sat = np.abs(b) >= fp.bias_max - 1e-9
-    out = {
-        "f_max_hz": fp.f_max,
-        "bias_max_rad": fp.bias_max,
-        "frequency_hz": _stats(f),
-        "bias_rad": _stats(b),
-        "amplitude_rad": _stats(fin["z"]),
-        "freq_saturated_fraction": _f(np.mean(f_sat)),
-        "bias_saturated_fraction": _f(np.mean(b_sat)),
-        "longest_freq_saturation_s": _longest_run_s(f_sat, t),
-        "longest_bias_saturation_s": _longest_run_s(b_sat, t),
-    }
-    return _Drawn(fig, out)
+    return _Drawn(fig, fin_figures(fin, fp.f_max, fp.bias_max))
 
 
 _BUILDERS = {
@@ -773,7 +632,7 @@ def _jsonable(x: Any) -> Any:
     if isinstance(x, (int, np.integer)):
         return int(x)
     if isinstance(x, (float, np.floating)):
-        return _f(x)
+        return finite(x)
     if isinstance(x, Path):
         return str(x)
     return x
@@ -833,7 +692,7 @@ def analyze_bag(
     pngs: dict[str, bytes] = {}
     for spec in FIGURES:
         try:
-            drawn = _BUILDERS[spec.key](data, fp, result)
+            drawn = _BUILDERS[spec.key](data, fp)
         except Exception as exc:  # a figure must never take the report down with it
             drawn = _Drawn(
                 None,

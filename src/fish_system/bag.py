@@ -1,13 +1,18 @@
 """rosbag2 bags (metadata.yaml + one .mcap file) of the fish topics, without ROS.
 
-Writing and reading go through ``rosbags`` (ROS 2 Jazzy message definitions, CDR
-serialization), so a bag written here is a normal rosbag2/MCAP bag: schemas are named
-``geometry_msgs/msg/PoseStamped`` etc. with encoding ``ros2msg``, messages are ``cdr``.
+Bags are written and read through ``rosbags`` (ROS 2 Jazzy message definitions), so a bag
+written here is a normal rosbag2/MCAP bag: schemas are named ``geometry_msgs/msg/PoseStamped``
+etc. with encoding ``ros2msg``, messages are ``cdr``.
 
 - :class:`BagRecorder` writes typed values (``write_pose`` ...) or CDR bytes received from DDS
-  (``write_raw``). Header stamps are the time since run start; the bag's log time is the same
-  instant in integer nanoseconds. Nothing non-finite is ever written.
-- :func:`read_bag` returns per-topic numpy columns (:class:`BagData`).
+  (``write_raw``). Typed values are packed by the nodes' own codec
+  (:class:`~fish_msgs_py.cdr.PlanarCodec`, generated from the field layouts of
+  :mod:`fish_msgs_py.layouts`), so a bag of the core loop and a bag recorded from the node
+  graph hold the same bytes by construction. Header stamps are the time since run start; the
+  bag's log time is the same instant in integer nanoseconds. Nothing non-finite is ever
+  written.
+- :func:`read_bag` returns per-topic numpy columns (:class:`BagData`), the layouts' planar
+  values of each message deserialized by rosbags.
 - :func:`recover_bag` rewrites what a killed recorder left (no metadata.yaml, no MCAP summary)
   into a complete bag.
 
@@ -30,7 +35,7 @@ from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 from rosbags.interfaces import (
@@ -46,11 +51,12 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
-from fish_msgs_py.convert import NS_PER_S, quaternion_to_yaw, yaw_to_quaternion
+from fish_msgs_py.cdr import PlanarCodec
+from fish_msgs_py.convert import NS_PER_S, ns_from_seconds
 from fish_msgs_py.errors import NonFiniteError
+from fish_msgs_py.layouts import LAYOUTS, get_fields, layout_of
 from fish_msgs_py.topics import (
     ALL_TOPICS,
-    CLOCK_MSG,
     POSE_STAMPED,
     TWIST_STAMPED,
     VECTOR3_STAMPED,
@@ -69,19 +75,16 @@ __all__ = [
     "typestore",
 ]
 
-#: Numpy columns :func:`read_bag` returns per message type; ``t`` = header stamp [s].
+#: Numpy columns :func:`read_bag` returns per message type; ``t`` = header stamp [s], then the
+#: planar values of the type's layout (:mod:`fish_msgs_py.layouts`).
 COLUMNS: dict[str, tuple[str, ...]] = {
-    POSE_STAMPED: ("t", "x", "y", "psi"),
-    TWIST_STAMPED: ("t", "vx", "vy", "wz"),
-    WRENCH_STAMPED: ("t", "fx", "fy", "tz"),
-    VECTOR3_STAMPED: ("t", "x", "y", "z"),
-    CLOCK_MSG: ("t",),
+    msg_type: layout.columns for msg_type, layout in LAYOUTS.items()
 }
 
 #: rmw's "infinite" duration as rosbag2 writes it into offered_qos_profiles.
 _QOS_INFINITE = QosTime(sec=9223372036, nsec=854775807)
 #: rosbags' rosbag2 metadata version (9 = offered_qos_profiles as a list, as Jazzy writes).
-_BAG_VERSION = 9
+_BAG_VERSION: Final = 9
 
 
 @cache
@@ -92,7 +95,7 @@ def typestore() -> Typestore:
 
 
 def _qos_profile(qos: QosSpec) -> Qos:
-    """rosbags ``Qos`` (offered_qos_profiles entry of the bag metadata) of a :class:`QosSpec`."""
+    """The rosbags ``Qos`` (an offered_qos_profiles entry of the metadata) of a QosSpec."""
     if qos.deadline_s is None:
         deadline = _QOS_INFINITE
     else:
@@ -117,18 +120,15 @@ def _qos_profile(qos: QosSpec) -> Qos:
 
 def _stamp_ns(spec: TopicSpec, t: float) -> int:
     """Integer nanoseconds of stamp ``t`` [s] (``round(t * 1e9)``), checked finite and >= 0."""
-    if not math.isfinite(t):
-        msg = f"{spec.name}: header stamp t = {t!r} s is not finite; not written"
-        raise NonFiniteError(msg)
-    if t < 0.0:
-        msg = f"{spec.name}: header stamp t = {t!r} s must be >= 0 (time since run start)"
-        raise ValueError(msg)
-    return round(t * 1e9)
+    try:
+        return ns_from_seconds(t)
+    except ValueError as exc:  # also NonFiniteError: the same type, naming the topic
+        raise type(exc)(f"{spec.name}: header {exc}; not written") from None
 
 
-def _refuse_non_finite(spec: TopicSpec, **fields: float) -> None:
-    """Raise NonFiniteError naming the first non-finite field of a message about to be written."""
-    for name, value in fields.items():
+def _refuse_non_finite(spec: TopicSpec, names: Iterable[str], values: Iterable[float]) -> None:
+    """Raise NonFiniteError naming the first non-finite value of a message about to be written."""
+    for name, value in zip(names, values, strict=True):
         if not math.isfinite(value):
             msg = f"{spec.name}: field {name} = {value!r} is not finite; not written"
             raise NonFiniteError(msg)
@@ -163,6 +163,7 @@ class BagRecorder:
         *,
         flush_interval_s: float | None = None,
     ) -> None:
+        """Create the bag and one connection per topic (nothing is written yet)."""
         self.path = Path(path)
         if self.path.exists():
             raise FileExistsError(errno.EEXIST, "bag path exists, not overwriting", str(self.path))
@@ -179,15 +180,9 @@ class BagRecorder:
         self._store = store
         self._flush_interval_s = flush_interval_s
         self._last_flush = time.monotonic()
-        self._time = store.types["builtin_interfaces/msg/Time"]
-        self._header = store.types["std_msgs/msg/Header"]
-        self._vector3 = store.types["geometry_msgs/msg/Vector3"]
-        self._point = store.types["geometry_msgs/msg/Point"]
-        self._quaternion = store.types["geometry_msgs/msg/Quaternion"]
-        self._pose = store.types["geometry_msgs/msg/Pose"]
-        self._twist = store.types["geometry_msgs/msg/Twist"]
-        self._wrench = store.types["geometry_msgs/msg/Wrench"]
-        self._stamped = {msgtype: store.types[msgtype] for msgtype in COLUMNS}
+        self._codecs = {
+            spec.name: PlanarCodec(spec) for spec in specs if layout_of(spec.msg_type).planar
+        }
 
         self._writer: Writer | None = Writer(
             self.path, version=_BAG_VERSION, storage_plugin=StoragePlugin.MCAP
@@ -232,63 +227,21 @@ class BagRecorder:
     # --- typed writers ---------------------------------------------------------------------
     def write_pose(self, spec: TopicSpec, t: float, x: float, y: float, psi: float) -> None:
         """Write a PoseStamped: position (x, y, 0) [m], yaw ``psi`` [rad] as a quaternion."""
-        conn, frame = self._target(spec, POSE_STAMPED)
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(psi)):
-            _refuse_non_finite(spec, x=x, y=y, psi=psi)
-        ns = _stamp_ns(spec, t)
-        qx, qy, qz, qw = yaw_to_quaternion(psi)
-        msg = self._stamped[POSE_STAMPED](
-            header=self._make_header(ns, frame),
-            pose=self._pose(
-                position=self._point(x=x, y=y, z=0.0),
-                orientation=self._quaternion(x=qx, y=qy, z=qz, w=qw),
-            ),
-        )
-        self._write(conn, ns, self._store.serialize_cdr(msg, POSE_STAMPED))
+        self._write_planar(spec, POSE_STAMPED, t, x, y, psi)
 
     def write_twist(self, spec: TopicSpec, t: float, vx: float, vy: float, wz: float) -> None:
         """Write a TwistStamped: linear (vx, vy, 0) [m/s], angular (0, 0, wz) [rad/s]."""
-        conn, frame = self._target(spec, TWIST_STAMPED)
-        if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
-            _refuse_non_finite(spec, vx=vx, vy=vy, wz=wz)
-        ns = _stamp_ns(spec, t)
-        msg = self._stamped[TWIST_STAMPED](
-            header=self._make_header(ns, frame),
-            twist=self._twist(
-                linear=self._vector3(x=vx, y=vy, z=0.0),
-                angular=self._vector3(x=0.0, y=0.0, z=wz),
-            ),
-        )
-        self._write(conn, ns, self._store.serialize_cdr(msg, TWIST_STAMPED))
+        self._write_planar(spec, TWIST_STAMPED, t, vx, vy, wz)
 
     def write_wrench(self, spec: TopicSpec, t: float, fx: float, fy: float, tz: float) -> None:
         """Write a WrenchStamped: force (fx, fy, 0) [N], torque (0, 0, tz) [N m]."""
-        conn, frame = self._target(spec, WRENCH_STAMPED)
-        if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(tz)):
-            _refuse_non_finite(spec, fx=fx, fy=fy, tz=tz)
-        ns = _stamp_ns(spec, t)
-        msg = self._stamped[WRENCH_STAMPED](
-            header=self._make_header(ns, frame),
-            wrench=self._wrench(
-                force=self._vector3(x=fx, y=fy, z=0.0),
-                torque=self._vector3(x=0.0, y=0.0, z=tz),
-            ),
-        )
-        self._write(conn, ns, self._store.serialize_cdr(msg, WRENCH_STAMPED))
+        self._write_planar(spec, WRENCH_STAMPED, t, fx, fy, tz)
 
     def write_vector3(self, spec: TopicSpec, t: float, x: float, y: float, z: float) -> None:
         """Write a Vector3Stamped (x, y, z) in the spec's units (FIN: Hz, rad, rad)."""
-        conn, frame = self._target(spec, VECTOR3_STAMPED)
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            _refuse_non_finite(spec, x=x, y=y, z=z)
-        ns = _stamp_ns(spec, t)
-        msg = self._stamped[VECTOR3_STAMPED](
-            header=self._make_header(ns, frame),
-            vector=self._vector3(x=x, y=y, z=z),
-        )
-        self._write(conn, ns, self._store.serialize_cdr(msg, VECTOR3_STAMPED))
+        self._write_planar(spec, VECTOR3_STAMPED, t, x, y, z)
 
-    def write_raw(self, topic_name: str, t_ns: int, cdr: bytes | bytearray | memoryview) -> None:
+    def write_raw(self, topic_name: str, t_ns: int, cdr: bytes | memoryview) -> None:
         """Write CDR bytes as received from DDS (e.g. an rclpy ``raw=True`` subscription).
 
         The bytes are stored as they are (no re-encoding); the log time is ``t_ns``
@@ -361,18 +314,28 @@ class BagRecorder:
             msg = f"topic {topic_name!r} is not recorded by this bag; it has: {list(self._topics)}"
             raise KeyError(msg) from None
 
-    def _target(self, spec: TopicSpec, msgtype: str) -> tuple[Connection, str]:
+    def _target(self, spec: TopicSpec, msgtype: str) -> tuple[Connection, PlanarCodec]:
         known, conn = self._lookup(spec.name)
         if known.msg_type != msgtype:
             msg = f"{spec.name} carries {known.msg_type}, not {msgtype}"
             raise TypeError(msg)
-        return conn, known.frame_id
+        return conn, self._codecs[spec.name]
 
-    def _make_header(self, ns: int, frame_id: str) -> Any:
-        sec, nanosec = divmod(ns, NS_PER_S)
-        return self._header(stamp=self._time(sec=sec, nanosec=nanosec), frame_id=frame_id)
+    def _write_planar(
+        self, spec: TopicSpec, msgtype: str, t: float, a: float, b: float, c: float
+    ) -> None:
+        """Write the message of ``spec`` at ``t`` [s] with planar values a, b, c (checked).
 
-    def _write(self, conn: Connection, ns: int, data: bytes | bytearray | memoryview) -> None:
+        The bytes are those of the nodes' codec (:class:`~fish_msgs_py.cdr.PlanarCodec`), so
+        this and :meth:`write_raw` of a node's message store the same bytes.
+        """
+        conn, codec = self._target(spec, msgtype)
+        if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+            _refuse_non_finite(spec, COLUMNS[msgtype][1:], (a, b, c))
+        ns = _stamp_ns(spec, t)
+        self._write(conn, ns, codec.pack(ns, a, b, c))
+
+    def _write(self, conn: Connection, ns: int, data: bytes | memoryview) -> None:
         if self._writer is None:
             msg = f"bag {self.path} is closed"
             raise RuntimeError(msg)
@@ -396,61 +359,15 @@ class BagRecorder:
 
 
 # --- reading ---------------------------------------------------------------------------------
-def _floats(msg: Any, msgtype: str) -> tuple[float, ...]:
-    """Data columns (all but t) of one deserialized message, in COLUMNS order."""
-    if msgtype == POSE_STAMPED:
-        p, q = msg.pose.position, msg.pose.orientation
-        return (p.x, p.y, quaternion_to_yaw(q.x, q.y, q.z, q.w))
-    if msgtype == TWIST_STAMPED:
-        lin, ang = msg.twist.linear, msg.twist.angular
-        return (lin.x, lin.y, ang.z)
-    if msgtype == WRENCH_STAMPED:
-        f, tq = msg.wrench.force, msg.wrench.torque
-        return (f.x, f.y, tq.z)
-    if msgtype == VECTOR3_STAMPED:
-        v = msg.vector
-        return (v.x, v.y, v.z)
-    return ()
-
-
-def _all_floats(msg: Any, msgtype: str) -> tuple[tuple[str, float], ...]:
-    """Every float field of a known stamped message, with its dotted name (for checks)."""
-    if msgtype == POSE_STAMPED:
-        p, q = msg.pose.position, msg.pose.orientation
-        return (
-            ("pose.position.x", p.x), ("pose.position.y", p.y), ("pose.position.z", p.z),
-            ("pose.orientation.x", q.x), ("pose.orientation.y", q.y),
-            ("pose.orientation.z", q.z), ("pose.orientation.w", q.w),
-        )  # fmt: skip
-    if msgtype in (TWIST_STAMPED, WRENCH_STAMPED):
-        part, a, b = (
-            ("twist", "linear", "angular")
-            if msgtype == TWIST_STAMPED
-            else ("wrench", "force", "torque")
-        )
-        inner = getattr(msg, part)
-        va, vb = getattr(inner, a), getattr(inner, b)
-        return tuple(
-            (f"{part}.{sub}.{axis}", getattr(vec, axis))
-            for sub, vec in ((a, va), (b, vb))
-            for axis in "xyz"
-        )
-    if msgtype == VECTOR3_STAMPED:
-        return tuple((f"vector.{axis}", getattr(msg.vector, axis)) for axis in "xyz")
-    return ()
-
-
-def _check_cdr(store: Typestore, spec: TopicSpec, cdr: bytes | bytearray | memoryview) -> None:
+def _check_cdr(store: Typestore, spec: TopicSpec, cdr: bytes | memoryview) -> None:
     """Deserialize ``cdr`` as ``spec.msg_type`` and refuse non-finite floats."""
     try:
         msg = store.deserialize_cdr(cdr, spec.msg_type)
     except Exception as exc:  # rosbags SerdeError and friends
         text = f"{spec.name}: bytes do not decode as {spec.msg_type}: {exc}"
         raise ValueError(text) from exc
-    for name, value in _all_floats(msg, spec.msg_type):
-        if not math.isfinite(value):
-            text = f"{spec.name}: field {name} = {value!r} is not finite; not written"
-            raise NonFiniteError(text)
+    layout = layout_of(spec.msg_type)
+    _refuse_non_finite(spec, layout.floats, get_fields(msg, layout.floats))
 
 
 @dataclass(frozen=True)
@@ -542,9 +459,8 @@ def read_bag(path: str | Path) -> BagData:
         deserialize: Callable[[bytes | memoryview, str], Any] = store.deserialize_cdr
         for conn, _log_ns, raw in reader_cm.messages(connections=wanted):
             msg = deserialize(raw, conn.msgtype)
-            stamp = msg.clock if conn.msgtype == CLOCK_MSG else msg.header.stamp
-            t = (stamp.sec * NS_PER_S + stamp.nanosec) / 1e9
-            rows.setdefault(conn.topic, []).append((t, *_floats(msg, conn.msgtype)))
+            layout = LAYOUTS[conn.msgtype]
+            rows.setdefault(conn.topic, []).append((layout.stamp_ns(msg) / 1e9, *layout.read(msg)))
         metadata = BagMetadata(
             # rosbags reports end - start + 1 ns; the bag's own duration is last - first
             duration_s=(reader_cm.duration - 1) / 1e9 if reader_cm.message_count else 0.0,

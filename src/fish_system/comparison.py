@@ -1,5 +1,6 @@
-"""`fish-compare`: every controller on every scenario, same seed and disturbances (Figs. 4-5,
-12-14).
+"""`fish-compare`: every controller on every scenario, same seed and disturbances.
+
+The paper's comparison (Figs. 12-14) and its ablations (Figs. 4-5):
 
   fish-compare [--controllers dob_asmc,asmc,...] [--scenarios sine,spiral,cloverleaf]
                [--engine core] [--out DIR] [--workers 2] [--duration S] [--seed N]
@@ -48,13 +49,20 @@ from typing import Any
 
 import numpy as np
 
+from fish_controller.registry import CONTROLLERS
 from fish_msgs_py import topics as T
 from fish_msgs_py.errors import FishConfigError
 from fish_system.analysis import plot_trajectories
-from fish_system.bag import read_bag
-from fish_system.closed_loop import CONTROLLERS
+from fish_system.bag import BagData, read_bag
 from fish_system.core_runner import run_core
-from fish_system.metrics import LATE_FROM, STEADY_FROM, _aligned
+from fish_system.metrics import (
+    LATE_FROM,
+    STEADY_FROM,
+    after_switch_from,
+    reduction_pct,
+    switch_window_rms,
+    tracking_error,
+)
 from fish_system.scenario import Scenario, load_scenario, scenario_from_dict
 
 #: All seven controllers, the paper's first (default of --controllers).
@@ -140,6 +148,7 @@ def _known_controllers() -> tuple[str, ...]:
 
 
 def parse_list(text: str | Sequence[str], what: str) -> list[str]:
+    """The names of a comma-separated option (CompareError if empty or with a repeat)."""
     items = text.split(",") if isinstance(text, str) else list(text)
     out = [s.strip() for s in items if s.strip()]
     if not out:
@@ -188,7 +197,7 @@ def build_jobs(
         return jobs
     base = ablation_scenario if ablation_scenario is not None else scenarios[0]
     length = duration if duration is not None else base.duration
-    if switch_time + STEADY_FROM >= length:
+    if after_switch_from(switch_time) >= length:
         raise CompareError(
             f"--switch-time {switch_time:g} s leaves no steady window (needs {STEADY_FROM:g} s)"
             f" before the end of the {length:g} s ablation run; shorten it or use "
@@ -290,8 +299,10 @@ def run_jobs(
     workers: int = 2,
     stream: Any = None,
 ) -> list[dict[str, Any]]:
-    """All jobs (slowest first), in job order: ``workers`` core runs at a time, or one at a time
-    through ``runner`` (a graph engine)."""
+    """All jobs (slowest first), returned in job order.
+
+    ``workers`` core runs at a time, or one at a time through ``runner`` (a graph engine).
+    """
     stream = stream or sys.stderr
     runs_dir.mkdir(parents=True, exist_ok=True)
 
@@ -381,6 +392,7 @@ def _cell(v: Any, fmt: str, missing: str = "-") -> str:
 
 
 def write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
+    """``results.csv``: one line per row, the columns of :data:`COLUMNS` (empty for None)."""
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow([c[0] for c in COLUMNS])
@@ -389,6 +401,7 @@ def write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
 
 
 def markdown_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The lines of the Markdown table (the error column only if some run failed)."""
     cols = [c for c in COLUMNS if c[0] != "error" or any(r.get("error") for r in rows)]
     lines = [
         "| " + " | ".join(c[1] for c in cols) + " |",
@@ -408,8 +421,10 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def ranking(rows: Sequence[Mapping[str, Any]], key: str = "rms_mm") -> dict[str, list[str]]:
-    """Controllers per scenario, best (lowest ``key``: steady RMS error) first; failed runs
-    last."""
+    """Controllers per scenario, best (lowest ``key``: steady RMS error) first.
+
+    Failed runs (no ``key``) come last.
+    """
     out: dict[str, list[str]] = {}
     for scen in dict.fromkeys(r["scenario"] for r in rows):
         rs = [r for r in rows if r["scenario"] == scen]
@@ -431,33 +446,37 @@ def paper_differences(order: Sequence[str]) -> list[str]:
 # ---------------------------------------------------------------------------------------------
 # ablations
 # ---------------------------------------------------------------------------------------------
-def error_series(bag_dir: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(t, |p - p_d|) of a bag [s, m]."""
+def error_series(data: BagData) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, |p - p_d|)`` of a bag [s, m]: :func:`fish_system.metrics.tracking_error`.
 
-    data = read_bag(bag_dir)
-    pose, ref = data[T.POSE.name], data[T.REF_POSE.name]
-    t, ia, ib = _aligned(pose, ref)
-    return t, np.hypot(pose["x"][ia] - ref["x"][ib], pose["y"][ia] - ref["y"][ib])
-
-
-def window_rms(t: np.ndarray, e: np.ndarray, t0: float, t1: float = math.inf) -> float | None:
-    w = (t >= t0) & (t <= t1)
-    return float(np.sqrt(np.mean(e[w] ** 2))) if np.any(w) else None
-
-
-def reduction_pct(with_: float | None, without: float | None) -> float | None:
-    """100 (1 - with / without): how much the feature reduces the error [%]."""
-    if with_ is None or without is None or without <= 0.0:
-        return None
-    return 100.0 * (1.0 - with_ / without)
+    Raises:
+        CompareError: the bag lacks the pose or the reference pose (the message names it).
+    """
+    e = tracking_error(data)
+    if e is None:
+        raise CompareError(
+            f"bag {data.path} has no tracking error: needs {T.POSE.name} and {T.REF_POSE.name}"
+        )
+    return e.t, e.norm
 
 
 def ablations(
     results: Sequence[Mapping[str, Any]], runs_dir: Path, switch_time: float
 ) -> dict[str, Any]:
-    """Steady-state RMS errors (t >= switch + 5 s) and the reductions of Figs. 4 and 5."""
+    """Steady-state RMS errors (t >= switch + 5 s) and the reductions of Figs. 4 and 5.
+
+    Args:
+        results: every job's metrics (:func:`run_jobs`).
+        runs_dir: where the jobs' bags are.
+        switch_time: the ablations' switch time [s].
+
+    Returns:
+        ``switch_time_s``, ``window_from_s`` and, per figure, the RMS errors after and before
+        the switch [mm] (:func:`fish_system.metrics.switch_window_rms`), the reductions [%]
+        and the jobs.
+    """
     by_role = {m["role"]: m for m in results if m.get("error") is None}
-    t0 = switch_time + STEADY_FROM
+    t0 = after_switch_from(switch_time)
     out: dict[str, Any] = {"switch_time_s": switch_time, "window_from_s": t0}
     on0 = by_role.get("fig4_on")
     if on0 is None:
@@ -487,9 +506,9 @@ def ablations(
         if m is None:
             rms[key] = pre[key] = None
             continue
-        t, e = error_series(runs_dir / m["job"])
-        rms[key] = window_rms(t, e, t0)
-        pre[key] = window_rms(t, e, STEADY_FROM, switch_time)
+        rms[key], pre[key] = switch_window_rms(
+            *error_series(read_bag(runs_dir / m["job"])), switch_time
+        )
     out["fig4"] = {
         "rms_mm": {k: _mm(rms[k]) for k in ("switch", "off", "on")},
         "rms_before_switch_mm": {k: _mm(pre[k]) for k in ("switch", "off", "on")},
@@ -527,13 +546,19 @@ def _figure(width: float, height: float) -> tuple[Any, Any, Any]:
 def draw_comparison(
     path: Path, title: str, bags: Mapping[str, Path], switch_time: float | None = None
 ) -> None:
-    """Paths (with inset) on the left, tracking error over time on the right."""
+    """Paths (with inset) on the left, tracking error over time on the right.
 
+    Args:
+        path: the PNG to write.
+        title: the figure's title.
+        bags: label -> bag directory, one curve each.
+        switch_time: a dotted line at the ablation's switch [s], if given.
+    """
     fig, ax_xy, ax_e = _figure(13.0, 5.5)
     runs = {label: read_bag(p) for label, p in bags.items()}
     plot_trajectories(ax_xy, runs)
-    for i, (label, p) in enumerate(bags.items()):
-        t, e = error_series(p)
+    for i, (label, data) in enumerate(runs.items()):
+        t, e = error_series(data)
         ax_e.plot(t, 1e3 * e, color=f"C{i % 10}", lw=1.0, label=label)
     if switch_time is not None:
         ax_e.axvline(switch_time, color="0.4", ls=":", lw=1.0)
@@ -548,6 +573,7 @@ def draw_comparison(
 
 
 def figure_name(scenario: str) -> str:
+    """The comparison figure's file: ``fig12_sine.png`` ... or ``fig_<scenario>.png``."""
     n = FIGURE_NUMBERS.get(scenario)
     return f"fig{n}_{scenario}.png" if n else f"fig_{scenario}.png"
 
@@ -573,39 +599,28 @@ def draw_figures(
         files.append(name)
     if abl:
         sw = abl["switch_time_s"]
-        f4 = {
-            label: runs_dir / job
-            for label, job in (
-                (f"observer on at {sw:g} s", abl["fig4"]["runs"]["switch"]),
-                ("observer off", abl["fig4"]["runs"]["off"]),
-                ("observer on from 0 s", abl["fig4"]["runs"]["on"]),
-            )
-            if job
-        }
-        if f4:
-            draw_comparison(
-                out / "fig04_observer_ablation.png",
+        f4, f5 = abl["fig4"]["runs"], abl["fig5"]["runs"]
+        ablation_figures = (
+            (
+                "fig04_observer_ablation.png",
                 f"Fig. 4: DOB-ASMC, observer switched on at {sw:g} s",
-                f4,
-                sw,
-            )
-            files.append("fig04_observer_ablation.png")
-        f5 = {
-            label: runs_dir / job
-            for label, job in (
-                ("DOB-SMC", abl["fig5"]["runs"]["smc"]),
-                ("DOB-ASMC", abl["fig5"]["runs"]["asmc"]),
-            )
-            if job
-        }
-        if f5:
-            draw_comparison(
-                out / "fig05_smc_vs_asmc.png",
+                (
+                    (f"observer on at {sw:g} s", f4["switch"]),
+                    ("observer off", f4["off"]),
+                    ("observer on from 0 s", f4["on"]),
+                ),
+            ),
+            (
+                "fig05_smc_vs_asmc.png",
                 f"Fig. 5: disturbance switched on at {sw:g} s",
-                f5,
-                sw,
-            )
-            files.append("fig05_smc_vs_asmc.png")
+                (("DOB-SMC", f5["smc"]), ("DOB-ASMC", f5["asmc"])),
+            ),
+        )
+        for name, title, labelled in ablation_figures:
+            bags = {label: runs_dir / job for label, job in labelled if job}
+            if bags:
+                draw_comparison(out / name, title, bags, sw)
+                files.append(name)
     return files
 
 
@@ -622,6 +637,7 @@ def report_markdown(
     abl: Mapping[str, Any] | None,
     info: Mapping[str, Any],
 ) -> str:
+    """``results.md``: the table, the ranking against the paper's, the ablations, figures."""
     lines = [
         "# fish-compare results",
         "",
@@ -693,6 +709,7 @@ def report_markdown(
 
 
 def default_out_dir(root: Path | None = None) -> Path:
+    """``<root>/<date-time>_compare`` (root default ``bags``)."""
     root = root or Path("bags")
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     return root / f"{stamp}_compare"
@@ -716,7 +733,8 @@ def compare(
     """Run the comparison and write the report; returns summary.json's content.
 
     ``engine`` names the engine in the report; a graph engine's ``runner`` must be given
-    (``launch_scripts.graph_runner.scenario_runner``), ``core`` needs none."""
+    (``launch_scripts.graph_runner.scenario_runner``), ``core`` needs none.
+    """
     if engine != "core" and runner is None:
         raise CompareError(f"engine {engine!r} needs a runner (fish-compare supplies it)")
     stream = stream or sys.stderr

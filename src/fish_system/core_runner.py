@@ -13,7 +13,8 @@ import numpy as np
 from fish_msgs_py import topics as T
 from fish_system.bag import BagRecorder, read_bag
 from fish_system.closed_loop import ClosedLoop, StepRecord
-from fish_system.metrics import compute_metrics
+from fish_system.metrics import compute_metrics, fin_residual_rms, timing_metrics
+from fish_system.ros_params import BAG_PARAMS_FILE, run_parameters, write_params_file
 
 
 def write_step(bag: BagRecorder, r: StepRecord) -> None:
@@ -31,28 +32,6 @@ def write_step(bag: BagRecorder, r: StepRecord) -> None:
     bag.write_twist(T.CURRENT_TRUE, t, r.v_f_true[0], r.v_f_true[1], 0.0)
 
 
-def timing_metrics(
-    compute_times: Any, solve_times: Any, period: float | None = None
-) -> dict[str, Any]:
-    """Controller compute time per step (every law) and optimiser time per solve (the MPC)
-    [ms], measured with time.perf_counter in the loop (ClosedLoop.step); with the control
-    ``period`` [s] also the fraction of steps whose controller took longer than one period
-    (in real time those would be late commands)."""
-    out: dict[str, Any] = {}
-    c = np.asarray(compute_times, dtype=float)
-    if c.size:
-        out["controller_time_mean_ms"] = float(1e3 * np.mean(c))
-        out["controller_time_p99_ms"] = float(1e3 * np.percentile(c, 99))
-        out["controller_time_max_ms"] = float(1e3 * np.max(c))
-        if period is not None:
-            out["controller_over_period_fraction"] = float(np.mean(c > period))
-    s = np.asarray(solve_times, dtype=float)
-    out["solve_time_mean_ms"] = float(1e3 * np.mean(s)) if s.size else None
-    out["solve_time_max_ms"] = float(1e3 * np.max(s)) if s.size else None
-    out["solves"] = int(s.size)
-    return out
-
-
 def run_core(
     scenario: Any, out: Path, progress: bool = True, stream: Any = None
 ) -> dict[str, Any]:
@@ -66,6 +45,8 @@ def run_core(
     compute_times = np.empty(n)
     solve_times: list[float] = []
     with BagRecorder(out) as bag:
+        # the bag keeps the parameters a graph run of this scenario would start its nodes with
+        write_params_file(out / BAG_PARAMS_FILE, run_parameters(scenario, lockstep=True))
         for k in range(n):
             rec = loop.step()
             write_step(bag, rec)
@@ -86,12 +67,7 @@ def run_core(
     metrics["controller"] = loop.controller
     metrics["scenario"] = scenario.name
     if residuals:
-        res = np.asarray(residuals)
-        metrics["fin_residual_rms"] = {  # requested minus achieved mean fin wrench
-            "fx_N": float(np.sqrt(np.mean(res[:, 0] ** 2))),
-            "fy_N": float(np.sqrt(np.mean(res[:, 1] ** 2))),
-            "tz_Nm": float(np.sqrt(np.mean(res[:, 2] ** 2))),
-        }
+        metrics["fin_residual_rms"] = fin_residual_rms(residuals)
     metrics.update(timing_metrics(compute_times, solve_times, 1.0 / float(scenario.control_rate)))
     metrics["wall_time_s"] = wall
     metrics["real_time_factor"] = scenario.duration / wall if wall > 0 else None

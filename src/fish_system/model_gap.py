@@ -8,6 +8,7 @@ ripple the averaging removes. Run: python -m launch_scripts.model_gap
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -17,7 +18,21 @@ from fish_plant.params import FishParams, load_fish_params
 from fish_plant.plant import ExactPlant
 
 
-def exact_steady(params: FishParams, f: float, bias: float, seconds: float = 40.0) -> dict:
+def exact_steady(
+    params: FishParams, f: float, bias: float, seconds: float = 40.0
+) -> dict[str, np.ndarray]:
+    """Beat-averaged steady velocity of the exact plant with the fin held at (f, bias).
+
+    Args:
+        params: the fish.
+        f: tail-beat frequency [Hz].
+        bias: tail-beat bias [rad].
+        seconds: simulated time [s]; the last 10 s are averaged.
+
+    Returns:
+        ``mean``: the mean [u, v, r] [m/s, m/s, rad/s] over the last 10 s; ``ripple``: half
+        the peak-to-peak of each over the same window.
+    """
     plant = ExactPlant(params)
     s = plant.initial_state([0, 0, 0], [0.08, 0, 0], freq0=f, bias0=bias)
     dt = 0.01
@@ -31,6 +46,7 @@ def exact_steady(params: FishParams, f: float, bias: float, seconds: float = 40.
 
 
 def agent_steady(params: FishParams, f: float, bias: float, seconds: float = 40.0) -> np.ndarray:
+    """Velocity [u, v, r] of the agent model (Eq 3, averaged fin) after ``seconds`` [s]."""
     model = AgentModel(params)
     tau = model.fin_wrench(f, bias)
     sol = solve_ivp(
@@ -40,10 +56,16 @@ def agent_steady(params: FishParams, f: float, bias: float, seconds: float = 40.
         rtol=1e-9,
         atol=1e-12,
     )
-    return sol.y[:, -1]
+    nu_end: np.ndarray = sol.y[:, -1]
+    return nu_end
 
 
-def gap_table(params: FishParams | None = None) -> list[dict]:
+def gap_table(params: FishParams | None = None) -> list[dict[str, Any]]:
+    """One row per (f, bias): exact and agent steady velocity and the exact ripple.
+
+    Each row has ``f`` [Hz], ``bias`` [rad], ``exact`` and ``agent`` ([u, v, r]) and
+    ``ripple`` (half peak-to-peak of [u, v, r] of the exact plant).
+    """
     params = params or load_fish_params()
     out = []
     for f in (1.5, 2.5, 3.3):

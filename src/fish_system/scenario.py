@@ -48,6 +48,7 @@ from typing import Any, NoReturn
 import numpy as np
 import yaml
 
+from fish_controller.registry import CONTROLLERS
 from fish_controller.trajectories import make_trajectory
 from fish_msgs_py.errors import FishConfigError
 from fish_plant.disturbances import DisturbanceInjector
@@ -56,8 +57,6 @@ from fish_plant.params import FishParams, load_fish_params
 #: Directory of the shipped scenario files (looked up at call time, so tests may patch it).
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
-#: Control laws a scenario may name (paper Section 4 and Figs. 12-14).
-CONTROLLERS = ("dob_asmc", "asmc", "pid", "smc", "dob_pid", "dob_mpc", "dob_smc")
 #: Event actions.
 EVENT_ACTIONS = ("observer_on", "observer_off", "disturbance_on", "disturbance_off")
 

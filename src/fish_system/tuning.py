@@ -46,7 +46,8 @@ from typing import Any
 
 import numpy as np
 
-from fish_controller.baselines import PAPER_PID, default_gains
+from fish_controller.baselines import PAPER_PID
+from fish_controller.registry import default_gains
 from fish_system.closed_loop import ClosedLoop
 from fish_system.metrics import STEADY_FROM
 from fish_system.scenario import load_scenario
@@ -100,6 +101,7 @@ DT_PRED_GRID = (0.05, 0.1, 0.2, 0.3, 0.5)
 
 
 def family(kind: str) -> str:
+    """The gain family of a controller kind: ``dob_smc`` -> ``smc``, ``dob_mpc`` -> ``mpc``."""
     return "mpc" if kind == "dob_mpc" else kind.removeprefix("dob_")
 
 
@@ -170,7 +172,6 @@ def time_scaled(kind: str, start: Mapping[str, Any], lam: float) -> dict[str, An
 
 def evaluate(kind: str, gains: Mapping[str, Any], duration: float | None = None) -> dict[str, Any]:
     """One tuning run (no bag): steady RMS / max tracking error, or inf if it fails."""
-
     t0 = time.perf_counter()
     scenario = load_scenario(TUNING_SCENARIO).with_overrides(
         duration=TUNING_DURATION if duration is None else duration,
@@ -222,7 +223,7 @@ def grid(name: str, value: Any) -> list[Any]:
         return list(ZERO_START.get(name, ()))
     if name in ("r_x", "r_psi", "q_psi", "q_int"):
         return [value * f for f in ((0.0, *MPC_FACTORS) if name in OPTIONAL else MPC_FACTORS)]
-    factors = (0.125, 0.25, 0.5, 2.0, 4.0, 8.0)
+    factors: tuple[float, ...] = (0.125, 0.25, 0.5, 2.0, 4.0, 8.0)
     if name in OPTIONAL:
         factors = (0.0, *factors)
     return [value * f for f in factors]
@@ -244,9 +245,11 @@ def tune(
     stream: Any = None,
     from_defaults: bool = False,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Run the sweep for one kind; return (best gains, table rows). ``from_defaults``
-    resumes a sweep: it starts from the kind's current defaults (the last sweep's result) and
-    skips the paper and time-scale stages."""
+    """Run the sweep for one kind; return (best gains, table rows).
+
+    ``from_defaults`` resumes a sweep: it starts from the kind's current defaults (the last
+    sweep's result) and skips the paper and time-scale stages.
+    """
     stream = stream or sys.stdout
     rows: list[dict[str, Any]] = []
     pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None

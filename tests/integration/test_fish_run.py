@@ -22,6 +22,9 @@ from fish_system.scenario import load_scenario
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
+#: The ``fish_run`` fixture: ``fish_run(args, env)`` runs fish-run as a child process.
+FishRun = Callable[..., subprocess.CompletedProcess[str]]
+
 
 def _pids(text: str) -> dict[str, int]:
     """Node name -> pid from fish-run's start line."""
@@ -47,7 +50,7 @@ def _wait_gone(pids: list[int], timeout: float = 5.0) -> list[int]:
 
 
 def test_processes_lockstep_equals_core(
-    tmp_path: Path, fish_env: dict, domain_id: int, fish_run: Callable
+    tmp_path: Path, fish_env: dict[str, str], domain_id: int, fish_run: FishRun
 ) -> None:
     out = tmp_path / "graph"
     r = fish_run(
@@ -69,7 +72,9 @@ def test_processes_lockstep_equals_core(
             )
 
 
-def _start(out: Path, env: dict, domain_id: int, duration: float = 60.0) -> subprocess.Popen[str]:
+def _start(
+    out: Path, env: dict[str, str], domain_id: int, duration: float = 60.0
+) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [
             sys.executable,
@@ -89,7 +94,7 @@ def _start(out: Path, env: dict, domain_id: int, duration: float = 60.0) -> subp
     )
 
 
-def _read_until(proc: subprocess.Popen[str], pattern: str) -> tuple[list[str], re.Match]:
+def _read_until(proc: subprocess.Popen[str], pattern: str) -> tuple[list[str], re.Match[str]]:
     assert proc.stderr is not None
     lines = []
     for line in proc.stderr:
@@ -104,7 +109,7 @@ def _read_until(proc: subprocess.Popen[str], pattern: str) -> tuple[list[str], r
     ("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"]
 )
 def test_signal_mid_run_stops_every_node_and_closes_the_bag(
-    tmp_path: Path, fish_env: dict, domain_id: int, sig: int, code: int
+    tmp_path: Path, fish_env: dict[str, str], domain_id: int, sig: int, code: int
 ) -> None:
     """Ctrl-C (or SIGTERM) to fish-run in the middle: exit code 128 + signal, no child left,
     a bag rosbags opens, complete up to the last step."""
@@ -134,7 +139,7 @@ def test_signal_mid_run_stops_every_node_and_closes_the_bag(
 
 
 def test_killed_recorder_loses_at_most_the_last_flush(
-    tmp_path: Path, fish_env: dict, domain_id: int
+    tmp_path: Path, fish_env: dict[str, str], domain_id: int
 ) -> None:
     """SIGKILL of fish-run (the recorder's process): the nodes follow (SIGTERM from the
     kernel), and recover_bag gets back everything up to the last 0.1 s flush."""
@@ -163,7 +168,7 @@ def test_killed_recorder_loses_at_most_the_last_flush(
 
 
 def test_a_dying_node_is_named_and_fails_the_run(
-    tmp_path: Path, fish_env: dict, domain_id: int
+    tmp_path: Path, fish_env: dict[str, str], domain_id: int
 ) -> None:
     out = tmp_path / "bag"
     proc = _start(out, fish_env, domain_id)
@@ -185,7 +190,7 @@ def test_a_dying_node_is_named_and_fails_the_run(
     assert read_bag(out).metadata.message_count > 0  # the bag was closed
 
 
-def test_node_process_refuses_out_of_range_parameter(fish_env: dict) -> None:
+def test_node_process_refuses_out_of_range_parameter(fish_env: dict[str, str]) -> None:
     r = subprocess.run(
         [
             sys.executable,
@@ -203,10 +208,10 @@ def test_node_process_refuses_out_of_range_parameter(fish_env: dict) -> None:
     assert r.returncode == 2
     assert (
         "fish-plant: error: /fish/plant: parameter control_rate = 5000.0 Hz is outside "
-        "its range: must be within [0, 1000] Hz" in r.stderr
+        "its range: must be within [10, 1000] Hz" in r.stderr
     )
 
 
-def test_bad_option_exit_code(tmp_path: Path, fish_env: dict, fish_run: Callable) -> None:
+def test_bad_option_exit_code(tmp_path: Path, fish_env: dict[str, str], fish_run: FishRun) -> None:
     r = fish_run(["--realtime", "--engine", "core", "--out", str(tmp_path / "x")], fish_env)
     assert r.returncode == 2 and "need a graph engine" in r.stderr

@@ -11,6 +11,7 @@ lockstep protocol: it publishes at the control rate and applies the latest fin c
 from __future__ import annotations
 
 import math
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -32,21 +33,19 @@ def plant_main() -> None:
 
     from fish_nodes.msgs import qos_profile, to_pose_stamped, to_twist_stamped
     from fish_plant.agent_model import AgentModel
-    from fish_system.closed_loop import initial_pose
-    from fish_system.graph_config import GraphParams
+    from fish_system.ros_params import fish_params_of
 
     class AveragedFishPlant(Node):
         def __init__(self) -> None:
             super().__init__("plant", namespace="fish")
-            scenario = GraphParams(
-                scenario=self.declare_parameter("scenario", "sine").value,
-                control_rate=self.declare_parameter("control_rate", 100.0).value,
-            ).resolve()
-            self.dt = 1.0 / scenario.control_rate
-            self.params = scenario.fish_params()
+            # the plant's section of the run's parameters file (--ros-args --params-file)
+            self.dt = 1.0 / self.declare_parameter("control_rate", 100.0).value
+            file = self.declare_parameter("fish_params_file", "").value
+            self.params = fish_params_of({"fish_params_file": file})
             self.model = AgentModel(self.params)
-            eta, nu = initial_pose(scenario, scenario.build_trajectory())
-            self.x = np.concatenate([eta, nu])
+            eta = self.declare_parameter("initial_pose", [0.0, 0.0, 0.0]).value
+            nu = self.declare_parameter("initial_twist", [0.0, 0.0, 0.0]).value
+            self.x = np.concatenate([np.asarray(eta, float), np.asarray(nu, float)])
             self.fin = (0.0, 0.0)
             self.pose_pub = self.create_publisher(
                 PoseStamped, "state/pose", qos_profile(tp.POSE.qos)
@@ -87,11 +86,12 @@ def plant_main() -> None:
                         [eta_dot, self.model.acceleration(nu, tau, np.zeros(3))]
                     )
             t = time.monotonic() - self.t0
-            self.pose_pub.publish(to_pose_stamped(t, self.x[:3]))
-            self.twist_pub.publish(to_twist_stamped(t, self.x[3:]))
+            # to_msg is typed Sequence[float]; it reads an array as well (float(values[i]))
+            self.pose_pub.publish(to_pose_stamped(t, self.x[:3]))  # type: ignore[arg-type]
+            self.twist_pub.publish(to_twist_stamped(t, self.x[3:]))  # type: ignore[arg-type]
 
     rclpy.init()
-    node = AveragedFishPlant()
+    node: Node = AveragedFishPlant()  # typed as rclpy's Node: untyped_calls_exclude (rclpy)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -105,7 +105,10 @@ def plant_main() -> None:
 @pytest.mark.integration
 @pytest.mark.slow
 def test_realtime_graph_drives_a_foreign_plant(
-    tmp_path: Path, fish_env: dict, domain_id: int, fish_run: Callable
+    tmp_path: Path,
+    fish_env: dict[str, str],
+    domain_id: int,
+    fish_run: Callable[..., subprocess.CompletedProcess[str]],
 ) -> None:
     out = tmp_path / "bag"
     r = fish_run(
@@ -153,4 +156,4 @@ def test_realtime_graph_drives_a_foreign_plant(
 
 
 if __name__ == "__main__":
-    sys.exit(plant_main())
+    plant_main()

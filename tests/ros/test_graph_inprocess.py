@@ -17,7 +17,7 @@ from rosbags.rosbag2 import Reader
 from fish_msgs_py import topics as tp
 from fish_system.bag import read_bag
 from fish_system.core_runner import run_core
-from fish_system.graph_config import GraphParams
+from fish_system.ros_params import BAG_PARAMS_FILE, read_params_file
 from fish_system.scenario import load_scenario
 from launch_scripts.graph_runner import GraphOptions, pick_domain_id, run_graph
 
@@ -34,7 +34,7 @@ def _scenario(duration: float = DURATION) -> Any:
 def _graph(out: Path, *, realtime: bool = False, duration: float = DURATION) -> dict[str, Any]:
     s = _scenario(duration)
     return run_graph(
-        GraphParams.of(s, "sine"),
+        s,
         out,
         GraphOptions(
             engine="inprocess", realtime=realtime, domain_id=pick_domain_id(), progress=False
@@ -103,11 +103,12 @@ def test_lockstep_equals_core(lockstep_run: tuple[Path, dict], core_bag: Path) -
             np.testing.assert_allclose(
                 graph_data[topic][name], col, rtol=0.0, atol=1e-9, err_msg=f"{topic}.{name}"
             )
-    # the log times (header stamps) are identical, and so are the truth topics' bytes
+    # byte for byte: one field layout per message type, and the core loop hands its blocks
+    # the values the nodes decode (fish_system.closed_loop), so the bags are the same
     g, c = _raw(lockstep_run[0]), _raw(core_bag)
+    assert set(g) == set(c)
     for topic in c:
-        assert [t for t, _ in g[topic]] == [t for t, _ in c[topic]], topic
-    assert g[tp.DIST_TRUE.name] == c[tp.DIST_TRUE.name]
+        assert g[topic] == c[topic], topic
 
 
 def test_lockstep_is_deterministic(lockstep_run: tuple[Path, dict], tmp_path: Path) -> None:
@@ -142,17 +143,19 @@ def test_baseline_law_through_the_graph_equals_core(tmp_path: Path) -> None:
     s = load_scenario("sine").with_overrides(duration=2.0, controller="dob_pid")
     run_core(s, tmp_path / "core", progress=False)
     metrics = run_graph(
-        GraphParams.of(s, "sine"),
+        s,
         tmp_path / "graph",
         GraphOptions(engine="inprocess", domain_id=pick_domain_id(), progress=False),
     )
     assert metrics["complete"] and metrics["controller"] == "dob_pid"
-    g, c = read_bag(tmp_path / "graph"), read_bag(tmp_path / "core")
-    for topic, cols in c.topics.items():
-        for name, col in cols.items():
-            np.testing.assert_allclose(
-                g[topic][name], col, rtol=0.0, atol=1e-9, err_msg=f"{topic}.{name}"
-            )
+    g, c = _raw(tmp_path / "graph"), _raw(tmp_path / "core")
+    assert set(g) == set(c)
+    for topic in c:
+        assert g[topic] == c[topic], topic
+    # the bag keeps the parameters file the nodes were started with, the core bag the same
+    graph_params = read_params_file(tmp_path / "graph" / BAG_PARAMS_FILE)
+    assert graph_params == read_params_file(tmp_path / "core" / BAG_PARAMS_FILE)
+    assert graph_params["/fish/controller"]["gains.kp_x"] > 0.0
 
 
 def test_compare_through_the_inprocess_engine_equals_core(tmp_path: Path, domain_id: int) -> None:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,7 +20,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from fish_msgs_py import topics as tp
 from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.errors import FishConfigError
-from fish_nodes.base import COMMON_PARAMS, make_executor
+from fish_nodes.base import make_executor
 from fish_nodes.controller_node import ControllerNode
 from fish_nodes.disturbance_node import DisturbanceNode
 from fish_nodes.guidance_node import GuidanceNode
@@ -25,6 +28,8 @@ from fish_nodes.msgs import MSG_TYPES, from_msg, qos_profile, to_msg
 from fish_nodes.observer_node import ObserverNode
 from fish_nodes.plant_node import PlantNode
 from fish_nodes.recorder_node import RecorderNode
+from fish_system.ros_params import run_parameters, write_params_file
+from fish_system.scenario import load_scenario
 
 pytestmark = pytest.mark.ros
 
@@ -62,6 +67,21 @@ def test_conversions_refuse_nan() -> None:
         to_msg(tp.FIN, 0.0, (math.nan, 0.0, 0.7))
 
 
+@pytest.fixture
+def params_file(tmp_path: Path) -> Path:
+    """The parameters file fish-run writes for the default sine scenario."""
+    sections = run_parameters(load_scenario("sine"), expect_recorder=False)
+    return write_params_file(tmp_path / "params.yaml", sections)
+
+
+def _node(cls: type, ctx: rclpy.Context, params_file: Path, **overrides: object) -> Any:
+    return cls(
+        context=ctx,
+        cli_args=["--ros-args", "--params-file", str(params_file)],
+        parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
+    )
+
+
 @pytest.mark.parametrize(
     ("cls", "name", "value", "expect"),
     [
@@ -69,55 +89,64 @@ def test_conversions_refuse_nan() -> None:
             PlantNode,
             "control_rate",
             5000.0,
-            r"control_rate = 5000\.0 Hz is outside its range: "
-            r"must be within \[0, 1000\] Hz",
+            r"control_rate = 5000\.0 Hz is outside its range: must be within \[10, 1000\] Hz",
         ),
         (
             DisturbanceNode,
             "duration",
             -1.0,
-            r"duration = -1\.0 s is outside its range: must be "
-            r"within \[0, 3600\] s",
+            r"duration = -1\.0 s is outside its range: must be within \[0, 3600\] s",
         ),
         (ObserverNode, "observer_gain", 2000.0, r"observer_gain = 2000\.0 1/s is outside"),
-        (GuidanceNode, "seed", -5, r"seed = -5 is outside its range: must be within \[-1, "),
+        (DisturbanceNode, "seed", -5, r"seed = -5 is outside its range: must be within \[0, "),
         (ControllerNode, "duration", 5, r"duration = 5 has the wrong type: must be a double"),
         (PlantNode, "stall_warning", 0.0, r"stall_warning = 0\.0 s is outside"),
+        (PlantNode, "initial_pose", [0.0, 1.0], r"initial_pose = \[0\.0, 1\.0\] must have 3"),
         (RecorderNode, "flush_period", 60.0, r"flush_period = 60\.0 s is outside"),
+        (ControllerNode, "controller", "lqr", r"controller = 'lqr' is not a known control law"),
+        (GuidanceNode, "gains.k_x", "x", r"gains\.k_x = 'x' has the wrong type"),
+        (ControllerNode, "gains.k_x", 1.0, r"unknown parameter\(s\) gains\.k_x"),
+        (GuidanceNode, "trajectory", "{", r"parameter trajectory = '\{' is not JSON"),
     ],
 )
 def test_bad_parameter_fails_at_start(
-    ros_context: rclpy.Context, cls: type, name: str, value: object, expect: str
+    ros_context: rclpy.Context,
+    params_file: Path,
+    cls: type,
+    name: str,
+    value: object,
+    expect: str,
 ) -> None:
     with pytest.raises(FishConfigError, match=expect):
-        cls(context=ros_context, parameter_overrides=[Parameter(name, value=value)])
+        _node(cls, ros_context, params_file, **{name: value})
 
 
-def test_bad_scenario_value_fails_at_start(ros_context: rclpy.Context) -> None:
-    with pytest.raises(FishConfigError, match=r"control_rate=5\.0 is outside its limits"):
-        PlantNode(context=ros_context, parameter_overrides=[Parameter("control_rate", value=5.0)])
-    with pytest.raises(FishConfigError, match="not found"):
-        PlantNode(context=ros_context, parameter_overrides=[Parameter("scenario", value="nope")])
+def test_an_infeasible_trajectory_fails_at_start(
+    ros_context: rclpy.Context, params_file: Path
+) -> None:
+    fast = json.dumps({"type": "sine", "amplitude": 2.0, "speed": 0.5, "tau0": 0.0})
+    with pytest.raises(ValueError, match="speed"):
+        _node(GuidanceNode, ros_context, params_file, trajectory=fast)
 
 
 @pytest.mark.parametrize("cls", NODE_CLASSES, ids=lambda c: c.__name__)
 def test_every_parameter_is_typed_with_units_and_range(
-    ros_context: rclpy.Context, cls: type
+    ros_context: rclpy.Context, params_file: Path, cls: type
 ) -> None:
-    node = cls(context=ros_context)
+    node = _node(cls, ros_context, params_file)
     try:
         assert node.get_namespace() == "/fish"
-        names = [s.name for s in (*COMMON_PARAMS, *cls.EXTRA_PARAMS)]
-        for name, d in zip(names, node.describe_parameters(names)):
+        names = list(node.param_values)
+        for name, d in zip(names, node.describe_parameters(names), strict=True):
             assert d.description, name
             assert d.read_only, name
             value = node.get_parameter(name).value
-            if isinstance(value, float):
+            if isinstance(value, float) and not name.startswith("gains."):
                 assert d.floating_point_range, name
                 assert "[" in d.description, f"{name}: no unit in {d.description!r}"
             if isinstance(value, int) and not isinstance(value, bool):
-                assert d.integer_range, name
-        assert node.get_parameter("duration").value == 0.0  # typed default, not 0
+                assert d.integer_range or name.startswith("gains."), name
+        assert node.get_parameter("duration").value == 30.0  # typed default, not 30
         assert node.n_steps == 3000 and node.rate == 100.0
     finally:
         node.destroy_node()
@@ -130,11 +159,9 @@ def _spin(executor: object, until: Callable[[], bool], timeout: float = 10.0) ->
     assert until(), "timed out"
 
 
-def test_publishers_keep_the_writer_depth(ros_context: rclpy.Context) -> None:
+def test_publishers_keep_the_writer_depth(ros_context: rclpy.Context, params_file: Path) -> None:
     """Writers keep 1000 samples (a slow recorder catches up), readers the contract's 10."""
-    ctl = ControllerNode(
-        context=ros_context, parameter_overrides=[Parameter("lockstep", value=False)]
-    )
+    ctl = _node(ControllerNode, ros_context, params_file, lockstep=False)
     try:
         pubs = {
             p.topic_name: p.qos_profile.depth
@@ -148,10 +175,10 @@ def test_publishers_keep_the_writer_depth(ros_context: rclpy.Context) -> None:
     assert subs and set(subs.values()) == {10}, subs
 
 
-def test_controller_holds_the_last_valid_command_on_nan(ros_context: rclpy.Context) -> None:
-    ctl = ControllerNode(
-        context=ros_context, parameter_overrides=[Parameter("lockstep", value=False)]
-    )
+def test_controller_holds_the_last_valid_command_on_nan(
+    ros_context: rclpy.Context, params_file: Path
+) -> None:
+    ctl = _node(ControllerNode, ros_context, params_file, lockstep=False)
     peer = rclpy.create_node("peer", namespace="fish", context=ros_context)
     fins: list[Vector3Stamped] = []
     # the controller's start gate waits for every reader of its fin command (plant, observer,
@@ -239,15 +266,3 @@ def test_recorder_refuses_nan_and_records_raw(
     assert data.metadata.topic_counts[tp.FIN.name] == 1
     assert data[tp.FIN.name]["x"][0] == 2.0 and data[tp.FIN.name]["t"][0] == 0.01
     assert data[tp.WRENCH.name]["tz"][0] == -0.001
-
-
-def test_lockstep_plant_waits_for_the_recorder() -> None:
-    """Flow control (fish_msgs_py.topics.RECORD_PROGRESS): at most RECORD_MAX_AHEAD steps
-    ahead of the recorder in lockstep with a recorder, never gated otherwise."""
-    from fish_nodes.plant_node import may_step
-
-    assert may_step(tp.RECORD_MAX_AHEAD - 1, -1, gated=True)
-    assert not may_step(tp.RECORD_MAX_AHEAD, -1, gated=True)
-    assert may_step(1000, 500, gated=True) and not may_step(1001, 500, gated=True)
-    assert may_step(10**6, -1, gated=False)
-    assert tp.RECORD_MAX_AHEAD + tp.RECORD_PROGRESS_EVERY < tp.DEFAULT_QOS.writer_depth

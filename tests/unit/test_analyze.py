@@ -7,6 +7,7 @@ import math
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -31,7 +32,7 @@ V_LATERAL = 0.003  # v = this (v_r = 0)
 F_LOW = 2.8  # Hz in the second half; the first half sits at f_max
 
 
-def _signals(t: float, n: int, f_max: float) -> dict[str, tuple[float, float, float]]:
+def _signals(t: float, n: int, f_max: float) -> dict[str, tuple[float, ...]]:
     """Every topic's values at t of an n-step bag, with the known errors of the constants."""
     xd, yd = 0.08 * t, 0.2 * math.sin(0.2 * t)
     psid = math.atan2(0.04 * math.cos(0.2 * t), 0.08)
@@ -50,7 +51,7 @@ def _signals(t: float, n: int, f_max: float) -> dict[str, tuple[float, float, fl
             math.pi / 4 if first_quarter else 0.3 * math.sin(t),
             math.pi / 4,
         ),
-        tp.DIST_HAT.name: tuple(a + b for a, b in zip(d, D_OFFSET)),
+        tp.DIST_HAT.name: tuple(a + b for a, b in zip(d, D_OFFSET, strict=True)),
         tp.CURRENT_HAT.name: (CURRENT[0] + CURRENT_OFFSET[0], CURRENT[1] + CURRENT_OFFSET[1], 0.0),
         tp.DIST_TRUE.name: d,
         tp.CURRENT_TRUE.name: (*CURRENT, 0.0),
@@ -86,14 +87,14 @@ def make_bag(
 
 
 @pytest.fixture(scope="module")
-def full(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+def full(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     root = tmp_path_factory.mktemp("full")
     bag = make_bag(root / "bag")
     return root / "out", analyze_bag(bag, root / "out")
 
 
 @pytest.fixture(scope="module")
-def no_truth(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+def no_truth(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     root = tmp_path_factory.mktemp("no_truth")
     topics = tuple(s for s in tp.ALL_TOPICS if not s.name.startswith("/fish/truth/"))
     bag = make_bag(root / "bag", topics)
@@ -101,7 +102,7 @@ def no_truth(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
 
 # --- numbers --------------------------------------------------------------------------------
-def test_tracking_error_is_the_constant_offset(full: tuple[Path, dict]) -> None:
+def test_tracking_error_is_the_constant_offset(full: tuple[Path, dict[str, Any]]) -> None:
     _, r = full
     assert_allclose(r["tracking_rms_m"], Y_OFFSET, rtol=1e-9)
     assert_allclose(r["tracking_max_m"], Y_OFFSET, rtol=1e-9)
@@ -120,10 +121,10 @@ def test_tracking_error_is_the_constant_offset(full: tuple[Path, dict]) -> None:
     assert_allclose(r["figures"]["trajectory"]["inset_rms_error_m"], Y_OFFSET, rtol=1e-9)
 
 
-def test_observer_error_is_the_known_constant(full: tuple[Path, dict]) -> None:
+def test_observer_error_is_the_known_constant(full: tuple[Path, dict[str, Any]]) -> None:
     _, r = full
     fig = r["figures"]["disturbance"]
-    for axis, off, amp in zip(("fx", "fy", "tz"), D_OFFSET, D_AMP):
+    for axis, off, amp in zip(("fx", "fy", "tz"), D_OFFSET, D_AMP, strict=True):
         assert_allclose(r["observer"][axis]["rms_error"], abs(off), rtol=1e-6)
         assert_allclose(fig[axis]["rms_error"], abs(off), rtol=1e-6)
         assert_allclose(fig[axis]["peak_error"], abs(off), rtol=1e-6)
@@ -134,7 +135,7 @@ def test_observer_error_is_the_known_constant(full: tuple[Path, dict]) -> None:
     assert fig["fy"]["within_tolerance_from_s"] is None
 
 
-def test_current_error_is_the_known_constant(full: tuple[Path, dict]) -> None:
+def test_current_error_is_the_known_constant(full: tuple[Path, dict[str, Any]]) -> None:
     _, r = full
     assert_allclose(r["current_rms_error_mps"], CURRENT_OFFSET[0], rtol=1e-6)
     fig = r["figures"]["current"]
@@ -145,7 +146,7 @@ def test_current_error_is_the_known_constant(full: tuple[Path, dict]) -> None:
     assert fig["converged_from_s"] == 0.0  # 0.001 <= 10 % of 0.02 throughout
 
 
-def test_velocity_errors_are_the_known_constants(full: tuple[Path, dict]) -> None:
+def test_velocity_errors_are_the_known_constants(full: tuple[Path, dict[str, Any]]) -> None:
     _, r = full
     err = r["figures"]["velocity_error"]
     for key in ("u_error_mps", "u_error_all_mps"):
@@ -158,7 +159,7 @@ def test_velocity_errors_are_the_known_constants(full: tuple[Path, dict]) -> Non
     assert_allclose(vel["u_mps"]["min"], 0.08 - 0.01 + U_OFFSET, atol=1e-4)
 
 
-def test_fin_saturation_fractions(full: tuple[Path, dict]) -> None:
+def test_fin_saturation_fractions(full: tuple[Path, dict[str, Any]]) -> None:
     _, r = full
     assert_allclose(r["freq_saturated_fraction"], 0.5)
     assert_allclose(r["bias_saturated_fraction"], 0.25)
@@ -195,7 +196,7 @@ def test_stamps_apart_use_interpolation(tmp_path: Path) -> None:
 
 
 # --- files ----------------------------------------------------------------------------------
-def test_outputs_are_written(full: tuple[Path, dict]) -> None:
+def test_outputs_are_written(full: tuple[Path, dict[str, Any]]) -> None:
     out, r = full
     assert json.loads((out / "metrics.json").read_text()) == r
     for spec in FIGURES:
@@ -207,7 +208,7 @@ def test_outputs_are_written(full: tuple[Path, dict]) -> None:
     assert Path(r["report"]) == out / "report.html"
 
 
-def test_html_is_self_contained(full: tuple[Path, dict]) -> None:
+def test_html_is_self_contained(full: tuple[Path, dict[str, Any]]) -> None:
     out, r = full
     text = (out / "report.html").read_text()
     assert text.count('src="data:image/png;base64,') == len(FIGURES)
@@ -216,7 +217,7 @@ def test_html_is_self_contained(full: tuple[Path, dict]) -> None:
     assert "Nothing missing" in text
 
 
-def test_bag_without_truth_still_gets_its_report(no_truth: tuple[Path, dict]) -> None:
+def test_bag_without_truth_still_gets_its_report(no_truth: tuple[Path, dict[str, Any]]) -> None:
     out, r = no_truth
     assert out.name == "analysis"  # default BAG_DIR/analysis
     assert r["missing_topics"] == [tp.DIST_TRUE.name, tp.CURRENT_TRUE.name]
@@ -258,7 +259,9 @@ def test_topic_of_the_wrong_type_is_ignored(tmp_path: Path) -> None:
     assert list(r["figures"]) == ["fin"]
 
 
-def test_plot_trajectories_overlays_runs(full: tuple[Path, dict], tmp_path: Path) -> None:
+def test_plot_trajectories_overlays_runs(
+    full: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
     from matplotlib.figure import Figure
 
     data = read_bag(Path(full[1]["bag"]))
@@ -266,9 +269,8 @@ def test_plot_trajectories_overlays_runs(full: tuple[Path, dict], tmp_path: Path
     fig = Figure(figsize=(6, 4))
     ax = fig.add_subplot()
     missing = plot_trajectories(ax, {"a": data, "b": data, "none": pose_only})
-    assert [
-        line.get_label() for line in ax.get_lines() if not line.get_label().startswith("_")
-    ] == ["reference", "a", "b"]
+    labels = [str(line.get_label()) for line in ax.get_lines()]
+    assert [label for label in labels if not label.startswith("_")] == ["reference", "a", "b"]
     assert missing == [f"trajectory of 'none': no {tp.POSE.name}; not drawn"]
     assert len(ax.child_axes) == 1  # the zoom inset
     assert ax.get_aspect() == 1.0
@@ -277,14 +279,14 @@ def test_plot_trajectories_overlays_runs(full: tuple[Path, dict], tmp_path: Path
 
 
 # --- CLI ------------------------------------------------------------------------------------
-def test_cli_missing_directory_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_cli_missing_directory_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     missing = tmp_path / "nope"
     assert main([str(missing)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(missing) in err
 
 
-def test_cli_not_a_bag_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_cli_not_a_bag_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "empty").mkdir()
     (tmp_path / "file.txt").write_text("x")
     for path in (tmp_path / "empty", tmp_path / "file.txt"):
@@ -294,7 +296,7 @@ def test_cli_not_a_bag_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) ->
 
 
 def test_cli_bad_params_exits_2(
-    no_truth: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture
+    no_truth: tuple[Path, dict[str, Any]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     bad = tmp_path / "missing.yaml"
     bag = no_truth[1]["bag"]
@@ -304,7 +306,7 @@ def test_cli_bad_params_exits_2(
 
 
 def test_cli_reports_missing_on_stderr(
-    no_truth: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture
+    no_truth: tuple[Path, dict[str, Any]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert main([no_truth[1]["bag"], "--out", str(tmp_path / "o")]) == 0
     cap = capsys.readouterr()

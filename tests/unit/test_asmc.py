@@ -1,15 +1,16 @@
-"""Unit tests of fish_controller.asmc (inverse sliding mode, Sec. 3.3) and
+"""Unit tests of fish_controller.asmc (inverse sliding mode, Sec. 3.3, Eq 30) and
 fish_controller.fin_inverse (closed-form inverse of the averaged fin, Sec. 3.4)."""
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from fish_controller.asmc import InverseSlidingModeController, SmcGains, sat
+from fish_controller.asmc import InverseSlidingMode, InverseSlidingModeGains, sat
 from fish_controller.fin_inverse import FinCommand, FinInverse
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
@@ -146,7 +147,7 @@ def test_slew_limits_relative_to_previous() -> None:
 @pytest.mark.parametrize(
     "bad", [(math.nan, 0.0), (0.0, math.nan), (math.inf, 0.0), (0.0, -math.inf)]
 )
-def test_fin_inverse_non_finite_raises(bad) -> None:
+def test_fin_inverse_non_finite_raises(bad: tuple[float, float]) -> None:
     with pytest.raises(NonFiniteError, match="not finite"):
         INV.solve(bad[0], bad[1], None, DT)
 
@@ -169,19 +170,23 @@ def test_sat_properties() -> None:
 # ==========================================================================================
 # sliding mode controller on the averaged agent model
 # ==========================================================================================
-def _controller(gains: SmcGains | None = None) -> InverseSlidingModeController:
-    return InverseSlidingModeController(MODEL, gains or SmcGains(), FinInverse(P))
+def _controller(gains: InverseSlidingModeGains | None = None) -> InverseSlidingMode:
+    return InverseSlidingMode(MODEL, gains or InverseSlidingModeGains(), FinInverse(P))
+
+
+#: sliding surfaces (n, 2), the controller outputs and the final velocity nu of _closed_loop
+ClosedLoopRun = tuple[np.ndarray, list[Any], np.ndarray]
 
 
 def _closed_loop(
     u_r: float,
     r_r: float,
     seconds: float,
-    d=ZERO3,
-    d_hat=ZERO3,
-    gains: SmcGains | None = None,
-    nu0=(0.05, 0.01, 0.01),
-):
+    d: np.ndarray = ZERO3,
+    d_hat: np.ndarray = ZERO3,
+    gains: InverseSlidingModeGains | None = None,
+    nu0: tuple[float, float, float] = (0.05, 0.01, 0.01),
+) -> ClosedLoopRun:
     """Controller at 100 Hz on v' = M^-1 (F(f, bias) + d - B(v) v), RK4 at 1 kHz, no ripple."""
     ctl = _controller(gains)
     st = ctl.initial_state()
@@ -194,7 +199,7 @@ def _closed_loop(
         outs.append(out)
         tau = mean_fin_wrench(P, out.fin.command.freq, out.fin.command.bias)
 
-        def f(n, tau=tau):
+        def f(n: np.ndarray, tau: np.ndarray = tau) -> np.ndarray:
             return MODEL.acceleration(n, tau, d)
 
         for _ in range(10):
@@ -207,12 +212,12 @@ def _closed_loop(
 
 
 @pytest.fixture(scope="module")
-def turn_run():
+def turn_run() -> ClosedLoopRun:
     return _closed_loop(0.08, -0.05, 20.0)
 
 
-def test_surfaces_converge_into_boundary_layer(turn_run) -> None:
-    g = SmcGains()
+def test_surfaces_converge_into_boundary_layer(turn_run: ClosedLoopRun) -> None:
+    g = InverseSlidingModeGains()
     s, outs, nu = turn_run
     assert abs(s[0, 0]) > g.phi_u or abs(s[0, 1]) > g.phi_r  # started outside the layer
     late = s[int(10.0 / DT) :]
@@ -225,11 +230,11 @@ def test_surfaces_converge_into_boundary_layer(turn_run) -> None:
         assert abs(out.fin.command.bias) <= P.bias_max
 
 
-def test_reaching_law_rate_inside_the_layer(turn_run) -> None:
+def test_reaching_law_rate_inside_the_layer(turn_run: ClosedLoopRun) -> None:
     """Inside the layer s' = -(h + c2/phi) s: 0.9 1/s (surge, to 1 %), 5 1/s (yaw, to 10 %:
     the fast yaw damping, dB/dr / m33 = 3.6 1/s, acts within each 10 ms hold of tau and the
     sway is still settling, measured 5.4 1/s)."""
-    g = SmcGains()
+    g = InverseSlidingModeGains()
     s, _, _ = turn_run
     k0, k1 = int(6.0 / DT), int(10.0 / DT)
     rate_u = math.log(abs(s[k0, 0] / s[k1, 0])) / 4.0
@@ -242,7 +247,7 @@ def test_reaching_law_rate_inside_the_layer(turn_run) -> None:
 def test_observer_error_leaves_predicted_offset() -> None:
     """Unestimated d: s settles at e_d / (m (h + c2/phi)) (inside the layer); with d_hat = d
     the offset vanishes."""
-    g = SmcGains()
+    g = InverseSlidingModeGains()
     d = np.array([0.005, 0.0, -2e-4])
     s, _, _ = _closed_loop(0.08, 0.0, 15.0, d=d)
     assert_allclose(s[-1, 0], d[0] / (P.m11 * (g.h_u + g.c2_u / g.phi_u)), rtol=0.02)
@@ -262,7 +267,7 @@ def test_saturated_fin_stays_finite() -> None:
 def test_control_law_at_one_step() -> None:
     """tau_u = m11 (u_r' - h_u s_u - c2_u sat(s_u/phi_u)) + [B(v)v]_u - d_hat_u, same in yaw
     (Eq 30 restricted to u, r, first step: u_r' = r_r' = 0)."""
-    g = SmcGains()
+    g = InverseSlidingModeGains()
     ctl = _controller()
     nu = np.array([0.06, 0.01, 0.02])
     d_hat = np.array([0.002, 0.0, -1e-4])
@@ -301,6 +306,6 @@ def test_controller_rejects_non_finite_input() -> None:
 @pytest.mark.parametrize(
     "kw", [{"h_u": -1.0}, {"c2_r": -0.1}, {"phi_u": 0.0}, {"phi_r": -1.0}, {"tau_d": math.nan}]
 )
-def test_smc_gains_validated(kw) -> None:
+def test_sliding_mode_gains_validated(kw: dict[str, float]) -> None:
     with pytest.raises(FishConfigError, match=next(iter(kw))):
-        SmcGains(**kw)
+        InverseSlidingModeGains(**kw)

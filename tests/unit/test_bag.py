@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 import shutil
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from fish_msgs_py import topics as tp
+from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.convert import yaw_to_quaternion
 from fish_msgs_py.errors import NonFiniteError
 from fish_system.bag import COLUMNS, BagRecorder, read_bag, recover_bag, typestore
@@ -22,7 +25,7 @@ pytestmark = pytest.mark.unit
 N_STEPS = 50
 
 
-def _writer_for(bag: BagRecorder, spec: tp.TopicSpec):
+def _writer_for(bag: BagRecorder, spec: tp.TopicSpec) -> Callable[..., Any]:
     return {
         tp.POSE_STAMPED: bag.write_pose,
         tp.TWIST_STAMPED: bag.write_twist,
@@ -219,7 +222,7 @@ def test_non_finite_refused_with_field_named(
 
 def test_non_finite_or_negative_stamp_refused(tmp_path: Path) -> None:
     with BagRecorder(tmp_path / "t") as bag:
-        with pytest.raises(NonFiniteError, match="stamp t = nan"):
+        with pytest.raises(NonFiniteError, match="header stamp time t = nan s is not finite"):
             bag.write_vector3(tp.FIN, math.nan, 1.0, 0.0, 0.0)
         with pytest.raises(ValueError, match=r"t = -0\.01"):
             bag.write_vector3(tp.FIN, -0.01, 1.0, 0.0, 0.0)
@@ -394,3 +397,34 @@ def test_flush_interval_flushes_while_writing(tmp_path: Path) -> None:
     assert recover_bag(killed, tmp_path / "recovered") == 12
     with pytest.raises(ValueError, match="flush_interval_s"):
         BagRecorder(tmp_path / "x", flush_interval_s=0.0)
+
+
+# --- the typed writer writes the nodes' codec bytes -------------------------------------------
+def test_typed_writer_bytes_are_the_codec_bytes(tmp_path: Path) -> None:
+    """A core bag (typed writer) and a graph bag (write_raw of node bytes) hold the same bytes."""
+    typed, raw = tmp_path / "typed", tmp_path / "raw"
+    written = _record_all(typed, n_steps=20, seed=7)
+    with BagRecorder(raw) as bag:
+        for k in range(20):
+            for spec in tp.ALL_TOPICS:
+                cdr = PlanarCodec(spec).pack(k * 10_000_000, *map(float, written[spec.name][k]))
+                bag.write_raw(spec.name, k * 10_000_000, cdr)
+    stored = {}
+    for path in (typed, raw):
+        with next(path.glob("*.mcap")).open("rb") as stream:
+            stored[path] = [
+                (c.topic, m.log_time, bytes(m.data))
+                for _, c, m in make_reader(stream).iter_messages(log_time_order=False)
+            ]
+    assert len(stored[typed]) == 20 * len(tp.ALL_TOPICS)
+    assert stored[typed] == stored[raw]
+
+
+def test_columns_are_the_layouts() -> None:
+    assert COLUMNS == {
+        tp.POSE_STAMPED: ("t", "x", "y", "psi"),
+        tp.TWIST_STAMPED: ("t", "vx", "vy", "wz"),
+        tp.WRENCH_STAMPED: ("t", "fx", "fy", "tz"),
+        tp.VECTOR3_STAMPED: ("t", "x", "y", "z"),
+        tp.CLOCK_MSG: ("t",),
+    }

@@ -1,31 +1,27 @@
-"""Baseline controllers (fish_controller.baselines, .mpc): closed loop, gains, MPC's QP."""
+"""Baseline controllers (fish_controller.baselines, .mpc, .baseline_block): closed loop, gains,
+MPC's QP. The registry's own consistency is tests/unit/test_registry.py."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import minimize
 
-from fish_controller.baselines import (
-    BASELINES,
-    PidGains,
-    SmcGains,
-    crab_angle,
-    path_errors,
-    reference_rates,
-)
-from fish_controller.blocks import CONTROLLER_FACTORIES, uses_observer
+from fish_controller.baseline_block import crab_angle, path_errors, reference_rates
+from fish_controller.baselines import PidGains, SmcGains
 from fish_controller.mpc import NU, NX, LtvMpc, MpcGains
-from fish_controller.trajectories import make_trajectory
+from fish_controller.registry import BASELINES, CONTROLLERS, REGISTRY
+from fish_controller.trajectories import Trajectory, make_trajectory
 from fish_msgs_py.errors import FishConfigError
 from fish_plant.agent_model import AgentModel
-from fish_plant.params import load_fish_params
-from fish_system.closed_loop import CONTROLLERS, ClosedLoop, build_system
-from fish_system.scenario import load_scenario
+from fish_plant.params import FishParams, load_fish_params
+from fish_system.closed_loop import ClosedLoop, build_system
+from fish_system.scenario import Scenario, load_scenario
 
 pytestmark = pytest.mark.unit
 
@@ -34,23 +30,26 @@ TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 200000, "polishing": Tr
 
 
 @pytest.fixture(scope="module")
-def params():
+def params() -> FishParams:
     return load_fish_params()
 
 
 @pytest.fixture(scope="module")
-def tuning():
+def tuning() -> Scenario:
     return load_scenario("tuning")
 
 
-def test_registry_and_observer_use():
-    assert set(BASELINES) <= set(CONTROLLER_FACTORIES)
+def test_registry_and_observer_use() -> None:
+    assert set(BASELINES) == set(ALL) - {"dob_asmc", "asmc"}
     assert set(CONTROLLERS) == set(ALL)
-    assert [k for k in ALL if uses_observer(k)] == ["dob_asmc", "dob_pid", "dob_smc", "dob_mpc"]
+    observed = [k for k in ALL if REGISTRY[k].uses_observer]
+    assert observed == ["dob_asmc", "dob_pid", "dob_smc", "dob_mpc"]
 
 
 @pytest.mark.parametrize("kind", ALL)
-def test_closes_the_loop_within_fin_limits(kind, tuning, params):
+def test_closes_the_loop_within_fin_limits(
+    kind: str, tuning: Scenario, params: FishParams
+) -> None:
     """8 s of the tuning scenario: finite, inside the fin's limits, error stays bounded."""
     loop = ClosedLoop(tuning.with_overrides(duration=8.0, controller=kind))
     err = []
@@ -68,14 +67,14 @@ def test_closes_the_loop_within_fin_limits(kind, tuning, params):
         assert np.all(r.d_hat == 0.0)  # observer off for the laws that ignore it
 
 
-def test_baselines_have_no_current_estimate(tuning):
+def test_baselines_have_no_current_estimate(tuning: Scenario) -> None:
     for kind in BASELINES:
         s = build_system(tuning, kind)
         assert s.guidance.guidance.gains.adapt_current is False
     assert build_system(tuning, "dob_asmc").guidance.guidance.gains.adapt_current is True
 
 
-def test_unknown_gain_names_are_refused(tuning):
+def test_unknown_gain_names_are_refused(tuning: Scenario) -> None:
     with pytest.raises(FishConfigError, match=r"unknown gain\(s\) \['h_u', 'kp'\].*'pid'"):
         build_system(tuning.with_overrides(controller="pid", gains={"kp": 1.0, "h_u": 0.5}))
     with pytest.raises(FishConfigError, match=r"unknown gain\(s\) \['kp_x'\].*'dob_mpc'"):
@@ -86,12 +85,12 @@ def test_unknown_gain_names_are_refused(tuning):
         MpcGains(n_c=61, n_p=60)
 
 
-def test_unknown_controller_is_a_clear_error(tuning):
+def test_unknown_controller_is_a_clear_error(tuning: Scenario) -> None:
     with pytest.raises(FishConfigError, match=r"controller 'lqr' unknown; known: .*dob_mpc"):
         build_system(tuning, "lqr")
 
 
-def test_gains_dataclasses_validate():
+def test_gains_dataclasses_validate() -> None:
     with pytest.raises(FishConfigError, match="kp_x"):
         PidGains(kp_x=-1.0)
     with pytest.raises(FishConfigError, match="crab_feedforward"):
@@ -99,7 +98,7 @@ def test_gains_dataclasses_validate():
     assert MpcGains(n_p=10.0, n_c=5).n_p == 10  # type: ignore[arg-type]
 
 
-def test_path_errors_against_finite_differences():
+def test_path_errors_against_finite_differences() -> None:
     traj = make_trajectory({"type": "sine", "amplitude": 2.0, "speed": 0.08})
     t, h = 7.0, 1e-4
     ref = traj.sample(t)
@@ -134,7 +133,9 @@ def test_path_errors_against_finite_differences():
 SMALL = MpcGains(n_p=8, n_c=4, dt_pred=0.2, r_x=0.5, r_psi=0.5)
 
 
-def _case(params, gains=SMALL, t0=10.0):
+def _case(
+    params: FishParams, gains: MpcGains = SMALL, t0: float = 10.0
+) -> tuple[Trajectory, LtvMpc, Any, np.ndarray]:
     traj = make_trajectory({"type": "sine", "amplitude": 2.0, "speed": 0.08})
     mpc = LtvMpc(params, gains, settings=TIGHT)
     d_hat = np.array([0.004, -0.003, 2e-4])
@@ -143,7 +144,9 @@ def _case(params, gains=SMALL, t0=10.0):
 
 
 @pytest.mark.parametrize("v_c", [None, (0.01, -0.02)], ids=["still", "drift"])
-def test_linearisation_predicts_the_agent_model(params, v_c):
+def test_linearisation_predicts_the_agent_model(
+    params: FishParams, v_c: tuple[float, float] | None
+) -> None:
     """Affine LTV prediction vs. the nonlinear agent model (Eq 1, Eq 3) near the reference,
     with and without the offset-free drift v_c in the kinematics (eta' = J nu + v_c)."""
     gains = MpcGains(n_p=30, n_c=15, dt_pred=0.1)
@@ -185,7 +188,7 @@ def test_linearisation_predicts_the_agent_model(params, v_c):
     assert_allclose(xz[:, 6:], zeta0 + gains.dt_pred * np.cumsum(starts, axis=0), atol=1e-12)
 
 
-def test_linearisation_point_is_the_steady_motion_through_the_drift(params):
+def test_linearisation_point_is_the_steady_motion_through_the_drift(params: FishParams) -> None:
     """At zero position error, the heading target and the velocities of the linearisation
     point hold the fish on the path through a cross current: x_e' = y_e' = 0 there."""
     gains = MpcGains(n_p=10, n_c=5, dt_pred=0.2, crab_feedforward=True)
@@ -207,7 +210,7 @@ def test_linearisation_point_is_the_steady_motion_through_the_drift(params):
     assert abs(lin.psi_target[0]) > 0.1  # rad: the 0.02 m/s cross current asks a real crab
 
 
-def test_mpc_drift_estimate_converges_to_the_current(tuning):
+def test_mpc_drift_estimate_converges_to_the_current(tuning: Scenario) -> None:
     """The offset-free estimate (kinematic_current_step) finds the tuning scenario's current."""
     loop = ClosedLoop(tuning.with_overrides(duration=12.0, controller="dob_mpc"))
     for _ in range(loop.n_steps):
@@ -222,7 +225,7 @@ def test_mpc_drift_estimate_converges_to_the_current(tuning):
     assert np.all(off.system.control.v_c_hat == 0.0)
 
 
-def test_qp_matches_slsqp_with_active_constraints(params):
+def test_qp_matches_slsqp_with_active_constraints(params: FishParams) -> None:
     """OSQP's solution of the MPC's QP against SLSQP on the same QP (inputs at their limits)."""
     _, mpc, lin, _ = _case(params)
     xi0 = np.array([-0.15, 0.12, 0.3, 0.03, 0.0, 0.05])  # far behind, left, off heading
@@ -263,7 +266,7 @@ def test_qp_matches_slsqp_with_active_constraints(params):
     assert_allclose(z, ref.x, atol=2e-5)
 
 
-def test_qp_matches_closed_form_when_constraints_inactive(params):
+def test_qp_matches_closed_form_when_constraints_inactive(params: FishParams) -> None:
     """Unconstrained least squares from an independent forward simulation of (A_k, B_k, c_k)."""
     gains = dataclasses.replace(SMALL, r_x=5.0, r_psi=5.0, crab_feedforward=False)
     _, mpc, lin, _ = _case(params, gains)

@@ -36,9 +36,9 @@ def _run(pkg: str, **env: str) -> str:
 @pytest.mark.parametrize(
     "pkg", ["fish_plant", "fish_controller", "fish_observer", "fish_msgs_py", "launch_scripts"]
 )
-def test_one_blas_thread_by_default(pkg):
+def test_one_blas_thread_by_default(pkg: str) -> None:
     assert _run(pkg) == "1 1"
 
 
-def test_the_users_choice_wins():
+def test_the_users_choice_wins() -> None:
     assert _run("fish_controller", OPENBLAS_NUM_THREADS="2") == "2 1"

@@ -6,6 +6,9 @@ import math
 import struct
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rosbags.typesys.base import Nodetype
 
 from fish_msgs_py import topics as tp
 from fish_msgs_py.cdr import (
@@ -17,6 +20,7 @@ from fish_msgs_py.cdr import (
     stamp_ns,
 )
 from fish_msgs_py.convert import yaw_to_quaternion
+from fish_msgs_py.layouts import LAYOUTS
 from fish_system.bag import typestore
 
 pytestmark = pytest.mark.unit
@@ -140,3 +144,92 @@ def test_all_finite() -> None:
     assert all_finite(1.0, 2.0, 3.0)
     assert not all_finite(1.0, math.nan, 3.0)
     assert not all_finite(math.inf, 0.0, 0.0)
+
+
+# --- generated from the layouts ----------------------------------------------------------------
+def _rosbags_fields(msgtype: str, prefix: str = "") -> list[tuple[str, str]]:
+    """(path, CDR type) of every primitive field of ``msgtype`` in rosbags' Jazzy definitions."""
+    out: list[tuple[str, str]] = []
+    for name, (kind, desc) in STORE.fielddefs[msgtype][1]:
+        if kind == Nodetype.NAME:
+            out += _rosbags_fields(desc, f"{prefix}{name}.")
+        else:
+            assert kind == Nodetype.BASE, (msgtype, name)
+            out.append((f"{prefix}{name}", desc[0]))
+    return out
+
+
+@pytest.mark.parametrize("msgtype", list(LAYOUTS))
+def test_layout_is_the_ros_definition(msgtype: str) -> None:
+    layout = LAYOUTS[msgtype]
+    assert [(f.path, f.dtype) for f in layout.fields] == _rosbags_fields(msgtype)
+    assert set(layout.carried) | set(layout.constants) == set(layout.floats)
+    assert not set(layout.carried) & set(layout.constants)
+
+
+def test_layout_planar_values_and_constants() -> None:
+    pose = LAYOUTS[tp.POSE_STAMPED]
+    assert pose.carried == ("pose.position.x", "pose.position.y", *_q("pose.orientation"))
+    assert pose.constants == ("pose.position.z",)
+    twist = LAYOUTS[tp.TWIST_STAMPED]
+    assert twist.carried == ("twist.linear.x", "twist.linear.y", "twist.angular.z")
+    assert twist.constants == ("twist.linear.z", "twist.angular.x", "twist.angular.y")
+    wrench = LAYOUTS[tp.WRENCH_STAMPED]
+    assert wrench.carried == ("wrench.force.x", "wrench.force.y", "wrench.torque.z")
+    assert LAYOUTS[tp.VECTOR3_STAMPED].constants == ()
+    assert LAYOUTS[tp.CLOCK_MSG].planar == () and LAYOUTS[tp.CLOCK_MSG].frame_id is None
+    assert [PlanarCodec(s).fields for s in (tp.POSE, tp.TWIST, tp.WRENCH, tp.FIN)] == [
+        ("position.x", "position.y", "yaw"),
+        ("linear.x", "linear.y", "angular.z"),
+        ("force.x", "force.y", "torque.z"),
+        ("vector.x", "vector.y", "vector.z"),
+    ]
+
+
+def _q(prefix: str) -> tuple[str, ...]:
+    return tuple(f"{prefix}.{axis}" for axis in "xyzw")
+
+
+FINITE = st.floats(allow_nan=False, allow_infinity=False)
+YAW = st.floats(-math.pi, math.pi)
+NS = st.integers(0, (2**31 - 1) * 10**9 + 999_999_999)
+
+
+def _same_angle(a: float, b: float) -> bool:
+    return abs(math.remainder(a - b, 2 * math.pi)) <= 1e-15
+
+
+@pytest.mark.parametrize("spec", tp.ALL_TOPICS, ids=lambda s: s.name)
+@settings(max_examples=60, deadline=None)
+@given(ns=NS, a=FINITE, b=FINITE, c=FINITE, psi=YAW)
+def test_codec_round_trips_the_layout(
+    spec: tp.TopicSpec, ns: int, a: float, b: float, c: float, psi: float
+) -> None:
+    layout = LAYOUTS[spec.msg_type]
+    if spec.msg_type == tp.POSE_STAMPED:
+        c = psi
+    codec = PlanarCodec(spec)
+    raw = codec.pack(ns, a, b, c)
+    assert raw == _reference(spec, ns, a, b, c, spec.frame_id)
+    back = codec.unpack(raw)
+    assert back[:3] == (ns, a, b)
+    assert _same_angle(back[3], c) if spec.msg_type == tp.POSE_STAMPED else back[3] == c
+    # every float64 field: the carried ones hold layout.encode(a, b, c), the constants +0.0
+    _, every = StampedCodec(spec.msg_type, "").unpack(raw)
+    by_path = dict(zip(layout.floats, every, strict=True))
+    assert tuple(by_path[p] for p in layout.carried) == layout.encode((a, b, c))
+    assert all(struct.pack("<d", by_path[p]) == bytes(8) for p in layout.constants)  # +0.0
+    # big-endian bytes of the same message decode to the same values
+    be = b"\x00\x00\x00\x00" + struct.pack(
+        f">iII{len(spec.frame_id) + 1}s", *divmod(ns, 10**9), len(spec.frame_id) + 1,
+        spec.frame_id.encode() + b"\x00",
+    )  # fmt: skip
+    be += bytes((-(len(be) - 4)) % 8) + struct.pack(f">{len(every)}d", *every)
+    assert codec.unpack(be) == back
+
+
+def test_planar_codec_needs_planar_values() -> None:
+    with pytest.raises(ValueError, match="not a header"):
+        PlanarCodec(tp.CLOCK)
+    with pytest.raises(ValueError, match="no CDR codec"):
+        StampedCodec(tp.CLOCK_MSG, "")

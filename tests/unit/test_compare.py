@@ -9,13 +9,16 @@ from pathlib import Path
 import pytest
 
 from fish_system import comparison as C
+from fish_system.metrics import reduction_pct
 from fish_system.scenario import load_scenario
 from launch_scripts import compare as compare_cli
 
 pytestmark = pytest.mark.unit
 
 
-def test_two_controllers_one_short_scenario(tmp_path: Path, capsys: pytest.CaptureFixture):
+def test_two_controllers_one_short_scenario(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "cmp"
     rc = compare_cli.main(
         [
@@ -56,7 +59,7 @@ def test_two_controllers_one_short_scenario(tmp_path: Path, capsys: pytest.Captu
     assert "tuning:" in capsys.readouterr().out
 
 
-def test_ablations_end_to_end(tmp_path: Path):
+def test_ablations_end_to_end(tmp_path: Path) -> None:
     """Fig. 4 and Fig. 5 on a short run: the jobs, the reductions and the figures."""
     out = tmp_path / "abl"
     summary = C.compare(
@@ -85,7 +88,7 @@ def test_ablations_end_to_end(tmp_path: Path):
     assert "Fig. 4" in md and "paper 95.6 %" in md and "paper 82.3 %" in md
 
 
-def test_ablation_jobs_switch_observer_and_disturbance():
+def test_ablation_jobs_switch_observer_and_disturbance() -> None:
     sine = load_scenario("sine")
     jobs = C.build_jobs(["dob_smc"], [sine], switch_time=15.0)
     roles = {j.role: j.scenario for j in jobs}
@@ -103,7 +106,7 @@ def test_ablation_jobs_switch_observer_and_disturbance():
         C.build_jobs(["pid"], [sine], duration=18.0, switch_time=15.0)
 
 
-def test_ranking_and_paper_differences():
+def test_ranking_and_paper_differences() -> None:
     rows = [
         {"scenario": "s", "controller": c, "rms_mm": v}
         for c, v in (
@@ -118,11 +121,13 @@ def test_ranking_and_paper_differences():
     assert order == ["dob_asmc", "dob_mpc", "pid", "dob_pid", "smc"]
     assert C.paper_differences(order) == ["PID beats DOB-PID"]
     assert C.paper_differences(["dob_asmc", "dob_mpc", "dob_pid", "smc", "pid"]) == []
-    assert C.reduction_pct(1.0, 4.0) == pytest.approx(75.0)
-    assert C.reduction_pct(1.0, None) is None
+    assert reduction_pct(1.0, 4.0) == pytest.approx(75.0)
+    assert reduction_pct(1.0, None) is None
 
 
-def test_unknown_controller_and_bad_options(tmp_path: Path, capsys: pytest.CaptureFixture):
+def test_unknown_controller_and_bad_options(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     rc = compare_cli.main(
         ["--controllers", "pid,lqr", "--scenarios", "tuning", "--out", str(tmp_path / "x")]
     )

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import cmath
 import math
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,7 +25,7 @@ def _beat(t: float, f: float, a1: float = 1.0, a2: float = 0.5) -> float:
     return a1 * math.sin(2 * math.pi * f * t + 0.3) + a2 * math.cos(4 * math.pi * f * t - 1.1)
 
 
-def _run(flt: TailBeatFilter, xs, freqs) -> np.ndarray:
+def _run(flt: TailBeatFilter, xs: Iterable[Any], freqs: Iterable[float]) -> np.ndarray:
     return np.array([flt.step(np.atleast_1d(x), f) for x, f in zip(xs, freqs)])
 
 

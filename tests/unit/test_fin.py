@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -102,7 +103,9 @@ def test_mean_wrench_closed_form_values() -> None:
 
 # --- sign conventions ------------------------------------------------------------------------
 @pytest.mark.parametrize("fn", [mean_fin_wrench, taylor_fin_wrench, numeric_cycle_average])
-def test_sign_convention_positive_bias_turns_right(fn) -> None:
+def test_sign_convention_positive_bias_turns_right(
+    fn: Callable[[FishParams, float, float], np.ndarray],
+) -> None:
     for bias in (0.05, 0.3, math.pi / 4):
         fx, fy, tz = fn(P, 2.5, bias)
         assert fx > 0.0, "the tail always pushes forward"

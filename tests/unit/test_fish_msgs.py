@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import math
+import types
 from importlib import resources
 
 import numpy as np
@@ -21,6 +22,14 @@ from fish_msgs_py.convert import (
     yaw_to_quaternion,
 )
 from fish_msgs_py.errors import NonFiniteError
+from fish_msgs_py.layouts import (
+    Field,
+    MessageLayout,
+    PlanarValue,
+    get_fields,
+    layout_of,
+    set_field,
+)
 from fish_msgs_py.topics import ALL_TOPICS, CLOCK, QosSpec, TopicSpec, topic_by_name
 
 pytestmark = pytest.mark.unit
@@ -236,3 +245,74 @@ def test_package_reexports() -> None:
     for name in fish_msgs_py.__all__:
         assert getattr(fish_msgs_py, name) is not None
     assert "topic contract" in (fish_msgs_py.__doc__ or "")
+
+
+# --- layouts ---------------------------------------------------------------------------------
+def test_layout_of_every_contract_type() -> None:
+    for spec in (*ALL_TOPICS, CLOCK):
+        assert layout_of(spec.msg_type).msg_type == spec.msg_type
+    with pytest.raises(ValueError, match="std_msgs/msg/String"):
+        layout_of("std_msgs/msg/String")
+
+
+_STAMP = (Field("header.stamp.sec", "int32"), Field("header.stamp.nanosec", "uint32"))
+
+
+@pytest.mark.parametrize(
+    ("fields", "planar", "word"),
+    [
+        ((*_STAMP, Field("a", "float64"), Field("a", "float64")), (), "twice"),
+        ((Field("header.stamp.sec", "int32"), Field("a", "float64")), (), "nanosec"),
+        ((*_STAMP, Field("s", "string")), (PlanarValue("s", "s", ("s",)),), "float64"),
+        ((*_STAMP, Field("a", "float64")), (PlanarValue("a", "a", ("b",)),), "float64"),
+        (
+            (*_STAMP, Field("a", "float64"), Field("b", "float64")),
+            (PlanarValue("b", "b", ("b",)), PlanarValue("a", "a", ("a",))),
+            "order",
+        ),
+        (
+            (*_STAMP, Field("a", "float64")),
+            (PlanarValue("a", "a", ("a",)), PlanarValue("a2", "a", ("a",))),
+            "distinct",
+        ),
+    ],
+)
+def test_layout_rejects_what_no_codec_can_build(
+    fields: tuple[Field, ...], planar: tuple[PlanarValue, ...], word: str
+) -> None:
+    with pytest.raises(ValueError, match=word):
+        MessageLayout("pkg/msg/Bad", fields, planar)
+
+
+def test_planar_value_encoding_takes_its_fields() -> None:
+    with pytest.raises(ValueError, match="takes 4 fields"):
+        PlanarValue("psi", "yaw", ("q.z",), "yaw")
+
+
+def test_layout_encode_decode_and_columns() -> None:
+    pose = layout_of(topics.POSE_STAMPED)
+    assert pose.columns == ("t", "x", "y", "psi") and pose.body == "pose"
+    fields = pose.encode((1.0, -2.0, 0.5))
+    assert fields == (1.0, -2.0, *yaw_to_quaternion(0.5))
+    assert pose.decode(fields) == pytest.approx((1.0, -2.0, 0.5), abs=1e-15)
+    with pytest.raises(ValueError, match="2 values for 3"):
+        pose.encode((1.0, 2.0))
+    with pytest.raises(NonFiniteError, match="psi"):
+        pose.encode((0.0, 0.0, math.nan))
+    twist = layout_of(topics.TWIST_STAMPED)
+    assert twist.encode((0.1, 0.2, 0.3)) == (0.1, 0.2, 0.3)
+    assert twist.columns == ("t", "vx", "vy", "wz") and twist.frame_id == "header.frame_id"
+
+
+def test_layout_reads_and_sets_attribute_paths() -> None:
+    ns = types.SimpleNamespace
+    msg = ns(
+        header=ns(stamp=ns(sec=3, nanosec=25), frame_id="w"),
+        wrench=ns(force=ns(x=1.0, y=2.0, z=0.0), torque=ns(x=0.0, y=0.0, z=-3.0)),
+    )
+    wrench = layout_of(topics.WRENCH_STAMPED)
+    assert wrench.read(msg) == (1.0, 2.0, -3.0)
+    assert wrench.stamp_ns(msg) == 3_000_000_025
+    set_field(msg, "wrench.torque.z", 4.0)
+    assert get_fields(msg, ("wrench.torque.z", "header.frame_id")) == (4.0, "w")
+    assert get_fields(msg, ("wrench.force.x",)) == (1.0,) and get_fields(msg, ()) == ()

@@ -25,7 +25,9 @@ DT = 0.01
 U_D = 0.08  # m/s, the default reference path speed
 
 
-def _straight(t: float, heading: float = 0.0, speed: float = U_D, origin=(0.0, 0.0)) -> RefSample:
+def _straight(
+    t: float, heading: float = 0.0, speed: float = U_D, origin: tuple[float, float] = (0.0, 0.0)
+) -> RefSample:
     """Straight line through origin along heading at constant speed."""
     e = np.array([math.cos(heading), math.sin(heading)])
     return RefSample(
@@ -167,8 +169,8 @@ def _current_run(
     current: np.ndarray,
     seconds: float,
     psi: float = 0.4,
-    nu=(0.07, 0.01, 0.0),
-):
+    nu: tuple[float, float, float] = (0.07, 0.01, 0.0),
+) -> np.ndarray:
     """Constant heading: ground velocity = J(psi) nu + current, poses built exactly."""
     g = Guidance(gains, P)
     st = g.initial_state()
@@ -271,7 +273,7 @@ def test_projection_bounds_the_current_estimate() -> None:
         (np.zeros(3), np.array([0.0, np.nan, 0.0])),
     ],
 )
-def test_non_finite_input_raises(bad) -> None:
+def test_non_finite_input_raises(bad: tuple[np.ndarray, np.ndarray]) -> None:
     g = Guidance(GuidanceGains(), P)
     with pytest.raises(NonFiniteError, match="not finite"):
         g.step(g.initial_state(), bad[0], bad[1], _straight(0.0), DT)

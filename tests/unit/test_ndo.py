@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -35,9 +36,16 @@ def _rk4(nu: np.ndarray, tau: np.ndarray, d: np.ndarray, h: float) -> np.ndarray
     return nu + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
+#: times, d_hat and nu of one observer run (see _observe)
+ObserverRun = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 def _observe(
-    gain: float, seconds: float, d: np.ndarray = D_TRUE, nu0=(0.05, 0.01, 0.01)
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    gain: float,
+    seconds: float,
+    d: np.ndarray = D_TRUE,
+    nu0: tuple[float, float, float] = (0.05, 0.01, 0.01),
+) -> ObserverRun:
     """Times, d_hat and nu of the NDO fed every 10 ms from the agent model at 1 kHz."""
     ndo = DisturbanceObserver(MODEL, gain)
     st = ndo.initial_state()
@@ -55,7 +63,7 @@ def _observe(
 
 
 @pytest.fixture(scope="module")
-def paper_gain_run():
+def paper_gain_run() -> ObserverRun:
     return _observe(0.78, 4.0)
 
 
@@ -77,12 +85,12 @@ def test_agent_model_eq3() -> None:
     assert_allclose(MODEL.fin_wrench(2.5, 0.3), TAU, rtol=0)
 
 
-def test_first_call_gives_zero(paper_gain_run) -> None:
+def test_first_call_gives_zero(paper_gain_run: ObserverRun) -> None:
     _, dh, _ = paper_gain_run
     assert_allclose(dh[0], 0.0, atol=0)
 
 
-def test_error_decays_as_exp_minus_kt(paper_gain_run) -> None:
+def test_error_decays_as_exp_minus_kt(paper_gain_run: ObserverRun) -> None:
     """Eq 14: |d - d_hat|(t) / |d| = e^{-K t} (d_hat(0) = 0), K = 0.78 (paper).
 
     Checked at t = 1, 2, 4 s to 1 % absolute. The fish accelerates meanwhile; the discrete
@@ -200,7 +208,7 @@ def test_non_finite_input_rejected() -> None:
 
 
 # --- observer block -------------------------------------------------------------------------
-def _block_run(active, seconds: float):
+def _block_run(active: Callable[[float], bool], seconds: float) -> list[tuple[float, np.ndarray]]:
     """ObserverBlock at 100 Hz on the agent model with constant disturbance and fin command."""
     fin = (2.5, 0.3)
     tau = mean_fin_wrench(P, *fin)

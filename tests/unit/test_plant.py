@@ -30,7 +30,14 @@ def plant() -> ExactPlant:
     return ExactPlant(P)
 
 
-def _run(plant: ExactPlant, s: PlantState, cmd, seconds: float, d=ZERO3, cur=ZERO2):
+def _run(
+    plant: ExactPlant,
+    s: PlantState,
+    cmd: tuple[float, float],
+    seconds: float,
+    d: np.ndarray = ZERO3,
+    cur: np.ndarray = ZERO2,
+) -> list[PlantState]:
     states = [s]
     for _ in range(int(round(seconds / DT))):
         s = plant.step(s, cmd, d, cur, DT)
@@ -217,7 +224,9 @@ def test_slew_limits_respected(plant: ExactPlant) -> None:
         ((1e9, -1e9), (3.3, -math.pi / 4)),
     ],
 )
-def test_out_of_range_command_clipped(plant: ExactPlant, cmd, target) -> None:
+def test_out_of_range_command_clipped(
+    plant: ExactPlant, cmd: tuple[float, float], target: tuple[float, float]
+) -> None:
     s = plant.initial_state([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], freq0=1.0, bias0=0.0)
     for _ in range(100):
         s = plant.step(s, cmd, ZERO3, ZERO2, DT)
@@ -228,7 +237,7 @@ def test_out_of_range_command_clipped(plant: ExactPlant, cmd, target) -> None:
 
 
 @pytest.mark.parametrize("bad", [(float("nan"), 0.0), (2.0, float("nan")), (float("inf"), 0.0)])
-def test_non_finite_command_raises(plant: ExactPlant, bad) -> None:
+def test_non_finite_command_raises(plant: ExactPlant, bad: tuple[float, float]) -> None:
     s = plant.initial_state([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     with pytest.raises(NonFiniteError, match="not finite"):
         plant.step(s, bad, ZERO3, ZERO2, DT)
@@ -265,7 +274,9 @@ def test_blow_up_to_nan_raises_non_finite(plant: ExactPlant) -> None:
     ("nu0", "d"),
     [([0.0, 0.0, 1e160], [0.0, 0.0, 0.0]), ([0.1, 0.0, 0.0], [0.0, 0.0, 1e306])],
 )
-def test_blow_up_to_inf_raises_non_finite(plant: ExactPlant, nu0, d) -> None:
+def test_blow_up_to_inf_raises_non_finite(
+    plant: ExactPlant, nu0: list[float], d: list[float]
+) -> None:
     """An overflow to inf inside a sub-step (math.cos(inf) raises) is a NonFiniteError too."""
     s = plant.initial_state([0.0, 0.0, 0.0], nu0)
     with pytest.raises(NonFiniteError, match="non-finite"):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fish_plant.envelope import fish_envelope
-from fish_system.closed_loop import build_trajectory_checked
+from fish_system.ros_params import check_trajectory
 from fish_system.scenario import list_scenarios, load_scenario
 
 pytestmark = pytest.mark.unit
@@ -20,7 +20,8 @@ def measured_ratios(name: str) -> dict[str, float]:
     sc = load_scenario(name)
     params = sc.fish_params()
     env = fish_envelope(params)
-    traj = build_trajectory_checked(sc, params)
+    traj = sc.build_trajectory()
+    check_trajectory(traj, sc.duration, params)
     ts = np.arange(0.0, sc.duration, 0.05)
     speed = max(traj.speed(t) for t in ts)
     kappa = max(traj.curvature(t) for t in ts)

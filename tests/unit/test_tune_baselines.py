@@ -6,13 +6,13 @@ import dataclasses
 
 import pytest
 
-from fish_controller.baselines import default_gains
+from fish_controller.registry import default_gains
 from fish_system import tuning as tb
 
 pytestmark = pytest.mark.unit
 
 
-def test_paper_start_is_section_4():
+def test_paper_start_is_section_4() -> None:
     pid = tb.paper_start("pid")
     assert (pid["kp_x"], pid["ki_x"], pid["kd_x"]) == (19.08, 1.02, 0.1)
     smc = tb.paper_start("dob_smc")
@@ -24,7 +24,7 @@ def test_paper_start_is_section_4():
         dataclasses.replace(default_gains(kind), **tb.paper_start(kind))
 
 
-def test_time_scaling_divides_by_lambda_to_the_unit_power():
+def test_time_scaling_divides_by_lambda_to_the_unit_power() -> None:
     start = tb.paper_start("pid")
     g = tb.time_scaled("pid", start, 2.0)
     assert g["kp_psi"] == pytest.approx(19.08 / 4) and g["ki_psi"] == pytest.approx(1.02 / 8)
@@ -33,7 +33,7 @@ def test_time_scaling_divides_by_lambda_to_the_unit_power():
     assert m["r_x"] == pytest.approx(0.1) and m["q_psi"] == 2.0
 
 
-def test_grids():
+def test_grids() -> None:
     assert 0.0 in tb.grid("current_gamma", 1.7) and 0.0 in tb.grid("q_int", 0.01)
     assert 0.0 not in tb.grid("k_x", 0.033)  # the switching gain stays (sliding mode)
     assert tb.grid("crab_feedforward", True) == [False]
