@@ -14,6 +14,7 @@ the summary covers that part).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import signal
 import sys
 from pathlib import Path
@@ -140,6 +141,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.engine == "core":
             metrics = run_core(scenario, out, progress=not args.quiet)
         else:
+            if importlib.util.find_spec("rclpy") is None:
+                raise FishConfigError(
+                    f"--engine {args.engine} needs the ROS 2 wheels (rclpy is not installed): "
+                    f"pip install -e '.[ros]', or run --engine core"
+                )
             from launch_scripts.graph_runner import (  # optional ROS extra
                 GraphOptions,
                 GraphRunError,

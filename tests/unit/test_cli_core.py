@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import subprocess
 import sys
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from fish_system.bag import read_bag
+from launch_scripts import run
 
 pytestmark = pytest.mark.unit
 
@@ -92,3 +94,17 @@ def test_malformed_csv(tmp_path: Path) -> None:
     r = fish_run("--trajectory", str(csv), "--out", str(tmp_path / "b"))
     assert r.returncode == 2
     assert "t,x,y" in r.stderr
+
+
+def test_graph_engine_without_ros_is_refused_with_the_install_hint(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Without the `ros` extra, a graph engine names what is missing and how to get it."""
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        run.importlib.util, "find_spec", lambda name: None if name == "rclpy" else real(name)
+    )
+    out = tmp_path / "bag"
+    assert run.main(["--engine", "processes", "--duration", "1", "--out", str(out)]) == 2
+    assert "pip install -e '.[ros]'" in capsys.readouterr().err
+    assert not out.exists()

@@ -241,10 +241,12 @@ def test_convert_has_no_message_imports() -> None:
     assert convert.NS_PER_S == 10**9
 
 
-def test_package_reexports() -> None:
-    for name in fish_msgs_py.__all__:
-        assert getattr(fish_msgs_py, name) is not None
-    assert "topic contract" in (fish_msgs_py.__doc__ or "")
+def test_package_documents_its_modules_and_reexports_nothing() -> None:
+    doc = fish_msgs_py.__doc__ or ""
+    assert "topic contract" in doc
+    for module in ("topics", "convert", "graph", "layouts", "cdr", "lockstep", "errors"):
+        assert f"fish_msgs_py.{module}" in doc, module
+    assert not hasattr(fish_msgs_py, "POSE")
 
 
 # --- layouts ---------------------------------------------------------------------------------
