@@ -10,8 +10,12 @@ import sys
 from pathlib import Path
 
 from fish_msgs_py.errors import FishConfigError
+from fish_observer.block import OBSERVER_KINDS
 from fish_system.comparison import (
+    DEFAULT_ABLATION_SCENARIO,
     DEFAULT_CONTROLLERS,
+    DEFAULT_DURATION,
+    DEFAULT_OBSERVER,
     DEFAULT_SCENARIOS,
     SWITCH_TIME,
     CompareError,
@@ -44,7 +48,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--engine", choices=("core", "inprocess", "processes"), default="core")
     p.add_argument("--out", type=Path, default=None, help="output directory (new or empty)")
     p.add_argument("--workers", type=int, default=2, help="parallel runs (core engine)")
-    p.add_argument("--duration", type=float, default=None, help="override every duration [s]")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=DEFAULT_DURATION,
+        help=f"every run's duration [s] (default {DEFAULT_DURATION:g}; 0: each scenario's own)",
+    )
+    p.add_argument(
+        "--observer",
+        choices=(*OBSERVER_KINDS, "scenario"),
+        default=DEFAULT_OBSERVER,
+        help=f"observer of every controller that uses one (default {DEFAULT_OBSERVER}; "
+        "scenario: each scenario's own)",
+    )
     p.add_argument("--seed", type=int, default=None, help="override every scenario's seed")
     p.add_argument("--no-ablations", action="store_true", help="skip Figs. 4 and 5")
     p.add_argument(
@@ -54,7 +70,15 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"observer / disturbance switch time of the ablations [s] (default {SWITCH_TIME:g})",
     )
     p.add_argument(
-        "--ablation-scenario", default=None, help="scenario of the ablations (default sine)"
+        "--start",
+        choices=("scenario", "acquire", "paper"),
+        default="scenario",
+        help="start mode of every run (default: each scenario's own)",
+    )
+    p.add_argument(
+        "--ablation-scenario",
+        default=DEFAULT_ABLATION_SCENARIO,
+        help=f"scenario of the ablations (default {DEFAULT_ABLATION_SCENARIO})",
     )
     p.add_argument("--no-figures", action="store_true", help="tables only")
     return p
@@ -72,13 +96,15 @@ def main(argv: list[str] | None = None) -> int:
             out=args.out,
             engine=args.engine,
             workers=args.workers,
-            duration=args.duration,
+            duration=args.duration or None,
             seed=args.seed,
             ablations_on=not args.no_ablations,
             switch_time=args.switch_time,
             ablation_scenario=args.ablation_scenario,
             figures=not args.no_figures,
             runner=None if args.engine == "core" else _graph_runner(args.engine),
+            observer=None if args.observer == "scenario" else args.observer,
+            start=None if args.start == "scenario" else args.start,
         )
     except FishConfigError as exc:
         print(f"fish-compare: error: {exc}", file=sys.stderr)

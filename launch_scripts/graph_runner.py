@@ -38,14 +38,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from fish_controller.registry import REGISTRY
 from fish_msgs_py import graph
+from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.errors import FishConfigError
+from fish_msgs_py.topics import ALL_TOPICS, ARM, CLOCK, END_OF_RUN, FIN, SAFETY_STOP
 from fish_system.bag import read_bag
 from fish_system.metrics import compute_metrics
 from fish_system.ros_params import BAG_PARAMS_FILE, node_values, run_parameters, write_params_file
+from fish_system.safety import LIMITS
 from fish_system.scenario import Scenario
 
 EXIT_NODE_FAILED = 1
+
 EXIT_SIGNAL_BASE = 128
 
 #: ROS_DOMAIN_IDs that map onto valid, unprivileged UDP ports on Linux (ROS 2 docs).
@@ -53,11 +58,15 @@ DOMAIN_RANGE = range(1, 102)
 
 
 class GraphRunError(RuntimeError):
-    """The graph could not run to its end; ``exit_code`` is what fish-run returns."""
+    """The graph could not run to its end; ``exit_code`` is what fish-run returns.
+
+    ``reported``: the message was printed already (at once, before the cleanup).
+    """
 
     def __init__(self, message: str, exit_code: int = EXIT_NODE_FAILED) -> None:
         super().__init__(message)
         self.exit_code = exit_code
+        self.reported = False
 
 
 @dataclass
@@ -74,8 +83,13 @@ class GraphOptions:
     stall_timeout: float = 15.0  # s without any new message
     stop_timeout: float = 5.0  # s between SIGINT and SIGKILL
     realtime_grace: float = 0.3  # s after the last state (real time) before stopping
+    realtime_stall: float = 1.0  # s without a new state stamp (real time): the plant is named
+    #: s without a fin command (real time): the controller is named, the stop goes out
+    realtime_command_timeout: float = LIMITS.controller_silence
+    poll_period: float = 0.01  # s between checks of the children (docs/safety.md, rule O)
     rt_priority: int | None = None  # real time: SCHED_FIFO priority of every node process
     stream: Any = None  # progress and node output (default stderr)
+    tap: Any = None  # hook (issue 15): the recorder's BagRecorder.tap (a LiveView's offer)
 
 
 # --- DDS isolation -------------------------------------------------------------------------------
@@ -250,6 +264,11 @@ class _Run:
         self._last_change = time.monotonic()
         self._realtime_end: float | None = None
         self._may_exit: set[str] = set()  # children stopped on purpose before the end
+        self._neutral_sent = False
+        self._last_state_seen: tuple[int | None, float] = (None, time.monotonic())
+        self._next_guard = 0.0
+        self._fin_index = ALL_TOPICS.index(FIN)
+        self._last_fin: tuple[int, float] = (0, time.monotonic())
         self._params_dir: Path | None = None  # temporary directory of the parameters file
 
     # --- start ------------------------------------------------------------------------------
@@ -305,6 +324,8 @@ class _Run:
         from fish_nodes.recorder_node import RecorderNode
 
         self.recorder = self._make_node(RecorderNode, {"out": str(self.out)})
+        self._make_safety_endpoints()
+        self.recorder.bag.tap = self.opt.tap  # hook (issue 15): the live view
         shutil.copyfile(self.params_file, self.out / BAG_PARAMS_FILE)  # the bag keeps it
         if self.opt.engine == "inprocess":
             for spec in members:
@@ -314,6 +335,126 @@ class _Run:
         from fish_nodes.base import freeze_heap
 
         freeze_heap()
+
+    # --- safety (docs/safety.md, rule O) ----------------------------------------------------
+    def _make_safety_endpoints(self) -> None:
+        """The stop topic and a fin-command writer, matched before the run needs them."""
+        from fish_nodes.msgs import MSG_TYPES, qos_profile, topic_qos_profile
+
+        rec = self.recorder
+        self._stop_pub = rec.create_publisher(
+            MSG_TYPES[SAFETY_STOP.msg_type], SAFETY_STOP.name, qos_profile(SAFETY_STOP.qos)
+        )
+        self._stop_msg = MSG_TYPES[SAFETY_STOP.msg_type]
+        self._fin_pub = rec.create_publisher(
+            MSG_TYPES[FIN.msg_type], FIN.name, qos_profile(FIN.qos, FIN.qos.writer_depth)
+        )
+        self._fin_codec = PlanarCodec(FIN)
+        self._arm_pub = rec.create_publisher(
+            MSG_TYPES[ARM.msg_type], ARM.name, topic_qos_profile(ARM, ARM.qos.writer_depth)
+        )
+        self._arm_msg = MSG_TYPES[ARM.msg_type]
+        self.armed_at: float | None = None
+        self.time_origin_ns: int | None = 0 if self.lockstep else None
+
+    def _arm_if_ready(self, now: float) -> None:
+        """Real time: arm the graph once every state reader listens and a state has come.
+
+        The time origin is the stamp of the latest state (the plant's own time base: any
+        clock); nodes step from it on and the recorder writes relative to it. The plant needs
+        no handshake: states before the arm are simply not part of the run.
+        """
+        rec = self.recorder
+        if self.lockstep or self.armed_at is not None or rec.latest_state_ns is None:
+            return
+        needs_pose = REGISTRY[self.scenario.controller].needs_pose
+        # fish-plant's own start gate waited for every state reader; a bridge waits for none
+        for spec in graph.STATE_TOPICS if self.opt.plant_cmd else ():
+            want = graph.readers(
+                spec, recorder=True, disturbance=not self.opt.plant_cmd, pose_controller=needs_pose
+            )
+            if rec.count_subscribers(spec.name) < want:
+                return
+        origin = int(rec.latest_state_ns)
+        msg = self._arm_msg()
+        msg.clock.sec, msg.clock.nanosec = divmod(origin, 1_000_000_000)
+        self._arm_pub.publish(msg)
+        self.armed_at = now
+        self.time_origin_ns = origin
+
+    def send_neutral(self, reason: str, *, fin: bool = True) -> None:
+        """Real time: the stop to every node and a neutral fin command to the plant (once).
+
+        The controller and the plant latch their neutral command on the stop; the fin command
+        (f = 0, bias 0, stamped with the last state) reaches a bridge that only follows the
+        contract's fin topic. Lockstep: nothing (the simulated fin does not move without steps).
+        """
+        if self.lockstep or self._neutral_sent or self.recorder is None:
+            return
+        self._neutral_sent = True
+        try:
+            self._stop_pub.publish(self._stop_msg(data=reason))
+            if fin:
+                ns = self.recorder.last_state_ns or 0
+                self._fin_pub.publish(
+                    self._fin_codec.pack(ns, LIMITS.neutral_freq, LIMITS.neutral_bias, 0.0)
+                )
+        except Exception as exc:  # noqa: BLE001 - stopping anyway; say so
+            self._say(f"fish-run: warning: the neutral command could not be sent: {exc}")
+        else:
+            self.neutral_sent_at = time.monotonic()
+
+    def _await_plant_neutral(self, timeout: float = 0.2) -> None:
+        """Spin until the plant confirms its neutral (/diagnostics ERROR) or ``timeout``.
+
+        The cleanup stops the plant with SIGINT next: without this wait the signal can end
+        its loop before it has handled the stop (then only the bridge's own SIGINT rule or
+        its cmd_timeout would make it neutral).
+        """
+        plant = f"/{graph.NAMESPACE}/{graph.PLANT.name}"
+        end = time.monotonic() + timeout
+        while plant not in self.recorder.errors_from and time.monotonic() < end:
+            try:
+                self.executor.spin_once(timeout_sec=0.005)
+            except Exception:  # noqa: BLE001 - stopping anyway
+                return
+
+    def fail(self, exc: GraphRunError) -> GraphRunError:
+        """Neutral command first, the message at once, then the caller cleans up."""
+        self.send_neutral(str(exc))
+        self._say(f"fish-run: error: {exc}")
+        exc.reported = True
+        if not self.lockstep:
+            self._await_plant_neutral()
+        return exc
+
+    def _guard_domain(self) -> None:
+        """Refuse a foreign writer on the run's topics (another graph on the same domain)."""
+        foreign = []
+        for spec in (*ALL_TOPICS, CLOCK):
+            try:
+                infos = self.recorder.get_publishers_info_by_topic(spec.name)
+            except Exception:  # noqa: BLE001 - the graph API is informative here
+                return
+            allowed = graph.expected_writers(spec)
+            plant_topic = spec in graph.PLANT.publishes and bool(self.opt.plant_cmd)
+            seen: dict[str, int] = {}
+            for info in infos:
+                if "_UNKNOWN_" in info.node_name:  # discovery not complete yet: next check
+                    continue
+                node = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                seen[node] = seen.get(node, 0) + 1
+            for node, n in seen.items():
+                ours = node in {f"/{graph.NAMESPACE}/{a}" for a in allowed} or plant_topic
+                if not ours or n > 1 or (plant_topic and len(seen) > 1):
+                    foreign.append(f"{spec.name} by {node}" + (f" ({n} writers)" if n > 1 else ""))
+        if foreign:
+            raise GraphRunError(
+                f"another graph or a foreign node publishes on this run's topics on "
+                f"ROS_DOMAIN_ID={self.domain_id}: {'; '.join(sorted(set(foreign)))}; stop it or "
+                f"choose another --domain-id (default: a free one)",
+                exit_code=2,
+            )
 
     def _set_rt_priority(self, priority: int) -> None:
         """SCHED_FIFO for this process and the node processes it starts (needs CAP_SYS_NICE).
@@ -351,27 +492,41 @@ class _Run:
         rec = self.recorder
         executor = self.executor
         last_poll = 0.0
+        period = self.opt.poll_period
         while True:
             try:
-                executor.spin_once(timeout_sec=0.05)
+                executor.spin_once(timeout_sec=period)
             except Exception as exc:  # a node callback of the inprocess engine failed
-                raise GraphRunError(f"a node callback failed: {exc!r}") from exc
+                raise self.fail(GraphRunError(f"a node callback failed: {exc!r}")) from exc
             if rec.complete and self.lockstep:
                 self.t_done = time.monotonic()
                 return "done"
             now = time.monotonic()
-            if now - last_poll >= 0.1:
+            if self.stop_request.requested:
+                name = signal.Signals(self.stop_request.signum).name
+                self.send_neutral(f"fish-run stopped by {name}")
+                if not self.lockstep:
+                    self._await_plant_neutral()
+                return name
+            if now - last_poll >= period:
                 last_poll = now
-                if self.stop_request.requested:
-                    return signal.Signals(self.stop_request.signum).name
-                if self._poll(now):
-                    return "done"
+                try:
+                    if self._poll(now):
+                        return "done"
+                except GraphRunError as exc:
+                    raise self.fail(exc) from None
 
     def _poll(self, now: float) -> bool:
         rec = self.recorder
+        self._arm_if_ready(now)
+        if now >= self._next_guard:  # the domain guard: before step 0, then once a second
+            self._next_guard = now + (0.1 if rec.first_state_ns is None else 1.0)
+            self._guard_domain()
         for c in self.children:
-            c.pump(self.stream)
             rc = c.proc.poll()
+            if rc is None:
+                c.pump(self.stream)
+                continue
             if rc is not None and c.name not in self._may_exit:
                 c.pump(self.stream)
                 tail = "\n".join(f"    {line}" for line in list(c.tail)[-8:] if line)
@@ -398,6 +553,33 @@ class _Run:
                     f"no publisher yet for: {what}"
                 )
             return False
+        fins = rec.counts[self._fin_index]
+        if fins != self._last_fin[0]:
+            self._last_fin = (fins, now)
+        elif (
+            not self.lockstep
+            and fins > 0
+            and self._realtime_end is None
+            and now - self._last_fin[1] > self.opt.realtime_command_timeout
+        ):
+            ctl = next((c for c in self.children if c.name == graph.CONTROLLER.name), None)
+            who = f"the controller (pid {ctl.pid})" if ctl else "the controller node"
+            raise GraphRunError(
+                f"{who} published no fin command for {now - self._last_fin[1]:.2f} s at sim "
+                f"t = {rec.sim_time:.2f} s: it is alive but not answering (stopped, hung or "
+                f"starved)"
+            )
+        seen_ns, seen_at = self._last_state_seen
+        if rec.last_state_ns != seen_ns:
+            self._last_state_seen = (rec.last_state_ns, now)
+        elif not self.lockstep and now - seen_at > self.opt.realtime_stall:
+            plant = next((c for c in self.children if c.name == graph.PLANT.name), None)
+            who = f"the plant (pid {plant.pid})" if plant else "the plant node"
+            raise GraphRunError(
+                f"{who} published no new state for {now - seen_at:.1f} s (last state stamped "
+                f"{(rec.last_state_ns or 0) / 1e9:.3f} s): it is alive but silent, or its "
+                f"stamps stopped advancing"
+            )
         if now - self._last_change > self.opt.stall_timeout:
             behind = [
                 f"{name} ({c})" for name, c in rec.topic_counts().items() if c < rec.state_count
@@ -409,8 +591,11 @@ class _Run:
         self._progress(rec.sim_time)
         if not self.lockstep:
             span = (rec.last_state_ns - rec.first_state_ns) / 1e9
-            if self._realtime_end is None and span >= (self.n_steps - 1.5) / self.rate:
+            # fish-plant stops after n_steps of its own clock, which the arm's origin is into
+            late = (self.time_origin_ns or 0) / 1e9 if not self.opt.plant_cmd else 0.0
+            if self._realtime_end is None and span >= (self.n_steps - 1.5) / self.rate - late:
                 self._realtime_end = now
+                self.send_neutral(END_OF_RUN, fin=False)  # the nodes latch quietly
                 for c in self.children:  # a foreign plant runs on: stop it first
                     if c.name == graph.PLANT.name and c.proc.poll() is None:
                         self._may_exit.add(c.name)
@@ -535,6 +720,10 @@ class _Run:
         print(text, file=self.stream, flush=True)
 
 
+#: /diagnostics names of the graph's own nodes (whose latched faults fail a run).
+_GRAPH_NODE_NAMES = {f"/{graph.NAMESPACE}/{n.name}" for n in graph.NODES}
+
+
 def _node_class(spec: graph.NodeSpec) -> type:
     if spec is graph.PLANT:
         from fish_nodes.plant_node import PlantNode
@@ -596,6 +785,7 @@ def run_graph(
     realtime = None if run.lockstep else rec.realtime_stats()
     first_wall, last_ns = rec.first_state_wall, rec.last_state_ns
     rejected = rec.rejected
+    faults = dict(rec.faults)  # latched failsafes the nodes reported (real time)
     run.close()
     for note in notes:
         run._say(f"fish-run: warning: {note}")
@@ -628,8 +818,12 @@ def run_graph(
         expected_count=expected,
         complete=complete,
         rejected_messages=rejected,
+        time_origin_ns=run.time_origin_ns,
         interrupted=None if outcome == "done" else outcome,
-        ok=complete or outcome != "done",
+        faults=faults,
+        # a failsafe latched by a node of this graph spoils the run (neutral from then on);
+        # other nodes' reports (a bridge's own link status) are kept as warnings
+        ok=(complete and not (set(faults) & _GRAPH_NODE_NAMES)) or outcome != "done",
     )
     if realtime is not None:
         metrics["realtime"] = realtime

@@ -50,6 +50,7 @@ class InverseSlidingModeGains:
     phi_u: float = 0.01  # m/s, boundary layer (10 % of cruise speed)
     phi_r: float = 0.02  # rad/s, boundary layer (20 % of the steering yaw rates)
     tau_d: float = 0.3  # s, derivative filter of u_r, r_r (two beats at 3.3 Hz)
+    beat_sync: bool = False  # average nu over one beat in fin phase (fish_plant.beat)
 
     def __post_init__(self) -> None:
         """Every gain finite and >= 0, the boundary layers > 0 (FishConfigError names it)."""

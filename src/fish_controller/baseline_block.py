@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from fish_controller.acquisition import reference_sample  # issue 9 hook
 from fish_controller.blocks import ControlInputs, ControlStep, initial_fin_command
 from fish_controller.fin_inverse import FinInverse, FinInverseResult
 from fish_controller.guidance import steady_turn_sway
@@ -217,8 +218,10 @@ class BaselineBlock(ABC):
             )
         self.nu_raw = nu  # the un-averaged velocity of this sample (the MPC's drift estimate)
         nu_avg = self.filter.step(nu, self._last.freq)
-        ref = self.trajectory.sample(inputs.t)
-        tau_x, tau_psi, solve_time = self.law(inputs.t, eta, nu_avg, d_hat, ref)
+        # issue 9 hook: the reference time of the guidance (acquisition), lead-in before 0
+        t_ref = inputs.t if inputs.t_ref is None else float(inputs.t_ref)
+        ref = reference_sample(self.trajectory, t_ref)
+        tau_x, tau_psi, solve_time = self.law(max(t_ref, 0.0), eta, nu_avg, d_hat, ref)
         fin = self.fin_inverse.solve(tau_x, tau_psi, self._last, self.dt)
         self._last = fin.command
         self._last_fin = fin

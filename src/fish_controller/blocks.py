@@ -12,16 +12,40 @@ Every controller block, the paper's and the baselines', has one interface
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
 
+from fish_controller.acquisition import (
+    PHASE_ACQUIRING,
+    PHASE_DIVERGED,
+    PHASE_FAILED,
+    PHASE_TRACKING,
+    AcquisitionState,
+    AcquisitionTolerances,
+    TrimErrors,
+    acquisition_step,
+    first_projection,
+    paper_start,
+    project_time,
+    reference_sample,
+    tracking_time,
+)
 from fish_controller.asmc import InverseSlidingMode, InverseSlidingModeGains
 from fish_controller.fin_inverse import FinCommand, FinInverse, FinInverseResult
-from fish_controller.guidance import Guidance, GuidanceGains, GuidanceOutput
+from fish_controller.guidance import (
+    Guidance,
+    GuidanceGains,
+    GuidanceOutput,
+    steady_turn_sway,
+    water_velocity_world,
+)
 from fish_controller.trajectories import RefSample, Trajectory
-from fish_plant.agent_model import AgentModel
+from fish_controller.watch import WatchState, divergence_message, watch_step
+from fish_plant.agent_model import AgentModel, disturbance_crab_angle, lateral_force
+from fish_plant.beat import BeatAverage
 from fish_plant.filters import TailBeatFilter
 from fish_plant.params import FishParams
 
@@ -33,6 +57,20 @@ class GuidanceStep:
 
     ref: RefSample
     out: GuidanceOutput
+    phase: int = PHASE_TRACKING  # fish_controller.acquisition.PHASE_*
+    t_clock: float | None = 0.0  # s, when the reference clock started (None: not yet)
+    message: str = ""  # why the run must end (divergence or failed acquisition), else ''
+
+    @property
+    def t_ref(self) -> float:
+        """Reference time of this step [s] (topic /fish/reference/phase, vector.z)."""
+        return float(self.ref.t)
+
+    @property
+    def phase_vector(self) -> tuple[float, float, float]:
+        """(phase, t_clock or -1, t_ref): the /fish/reference/phase message's vector."""
+        tc = -1.0 if self.t_clock is None else float(self.t_clock)
+        return float(self.phase), tc, self.t_ref
 
     @property
     def ref_pose(self) -> np.ndarray:
@@ -53,22 +91,153 @@ class GuidanceBlock:
     ) -> None:
         """Guidance on ``trajectory`` at ``rate`` [Hz] with the fish's tail-beat filter."""
         self.dt = 1.0 / rate
+        self.rate = float(rate)
+        self.gains = gains
         self.trajectory = trajectory
         self.guidance = Guidance(gains, params)
-        self.filter = TailBeatFilter(3, rate)
+        if gains.beat_sync:  # beat-synchronous averages (fish_plant.beat), issue 9
+            self.filter: TailBeatFilter | BeatAverage = BeatAverage(3, rate, params.f_slew)
+            self.heading_filter: TailBeatFilter | BeatAverage = BeatAverage(
+                1, rate, params.f_slew, angle_index=(0,)
+            )
+        else:
+            self.filter = TailBeatFilter(3, rate)
+            self.heading_filter = TailBeatFilter(1, rate, angle_index=(0,))
+        # the position's beat ripple is ~0.1 mm sideways, but the line of sight turns it into
+        # k_psi dy / lookahead of yaw-rate demand: averaged in fin phase like the heading
+        self.position_filter = BeatAverage(2, rate, params.f_slew)
         self._state = self.guidance.initial_state()
+        self.tolerances = AcquisitionTolerances(
+            position=gains.acq_tol_position,
+            heading=gains.acq_tol_heading,
+            speed=gains.acq_tol_speed,
+            yaw_rate=gains.acq_tol_yaw_rate,
+            hold=gains.acq_hold,
+            timeout=gains.acq_timeout,
+        )
+        self.acquisition = AcquisitionState() if gains.acquire else paper_start()
+        self.watch = WatchState()
+        self._first = True
+        #: Extra crab angle [rad] fed to the guidance each step: the hook where a lateral
+        #: disturbance feedforward (the observer's d_hat_y, issue 10) enters the guidance.
+        self.crab_feedforward = 0.0
+
+    def feedback_heading(self, psi: float, r_avg: float, freq: float) -> float:
+        """The heading the guidance feeds back [rad]: beat-averaged, advanced by half a beat.
+
+        A moving average over one beat removes the yaw ripple at the beat frequency and its
+        harmonics and delays the heading by half a window; the averaged yaw rate times that
+        half window puts the delay back to first order (the yaw rate changes slowly against
+        a beat).
+        """
+        hf = self.heading_filter
+        avg = float(hf.step(np.array([psi]), freq)[0])
+        if isinstance(hf, BeatAverage):
+            half = hf.half_window
+        else:
+            f_win = hf._freq if hf._freq is not None else freq
+            half = 0.5 * hf.window(f_win) / self.rate
+        return avg + r_avg * half
 
     def step(
-        self, t: float, eta: np.ndarray, nu: np.ndarray, fin_prev: tuple[float, float]
+        self,
+        t: float,
+        eta: np.ndarray,
+        nu: np.ndarray,
+        fin_prev: tuple[float, float],
+        d_hat: np.ndarray | None = None,
     ) -> GuidanceStep:
-        """Guidance at t from the pose eta (3,), raw velocity nu (3,) and the last (f, bias)."""
-        # the pose ripples by < 1 mm and < 0.005 rad over a beat: guidance takes the raw pose
-        # (an average would lag it by half a beat, 10-20 mm at the reference speed) and the
-        # averaged velocity (whose beat ripple is as large as the steering yaw rates)
+        """Guidance at t from the pose eta (3,), raw velocity nu (3,) and the last (f, bias).
+
+        ``d_hat`` (3,), the observer's estimate at t, feeds the crab angle (issue 10).
+
+        Acquisition first (fish_controller.acquisition): the reference is the path point
+        nearest the fish until it is in trim; then the reference clock runs. While it runs the
+        divergence watch (fish_controller.watch) checks the error; once fired, or once
+        acquisition failed, the guidance asks u_r = 0, r_r = 0 (a safe command).
+        """
+        # the position ripples by < 1 mm over a beat: guidance takes the raw position (an
+        # average would lag it by half a beat, 10-20 mm at the reference speed); the heading
+        # and the velocity are beat-averaged (their ripple is as large as steering needs)
         nu_avg = self.filter.step(nu, fin_prev[0])
-        ref = self.trajectory.sample(t)
-        self._state, out = self.guidance.step(self._state, eta, nu_avg, ref, self.dt, nu_raw=nu)
-        return GuidanceStep(ref=ref, out=out)
+        eta = np.asarray(eta, dtype=float)
+        # --- issue 10 hook: the crab a slowly varying lateral disturbance needs, from the
+        # observer's estimate low-passed below the lateral loop's bandwidth (u_d / lookahead
+        # ~ 0.2 1/s): a wave-frequency estimate fed forward makes the tracking worse
+        if d_hat is not None and self.gains.disturbance_feedforward:
+            prm = self.guidance.params
+            beta_d = disturbance_crab_angle(prm, lateral_force(prm, d_hat), float(nu_avg[0]))
+            a_ff = self.dt / (self.gains.crab_tau + self.dt)
+            self.crab_feedforward += a_ff * (beta_d - self.crab_feedforward)
+        # --- end of issue 10 hook ---
+        if self.gains.heading_average:
+            psi_fb = self.feedback_heading(float(eta[2]), float(nu_avg[2]), fin_prev[0])
+            # position: beat-averaged and advanced by half a window with the averaged
+            # velocity (through the water, plus the current estimate), which puts the
+            # average's half-beat delay back to first order
+            p_fb = eta[:2]
+            if self.gains.position_average:
+                pf = self.position_filter
+                p_avg = pf.step(eta[:2], fin_prev[0])
+                v_ground = water_velocity_world(psi_fb, nu_avg) + self._state.v_f_hat
+                p_fb = p_avg + v_ground * pf.half_window
+            eta_g = np.array([p_fb[0], p_fb[1], psi_fb])
+        else:
+            eta_g = eta
+        acq = self.acquisition
+        p = eta[:2]
+        if acq.phase == PHASE_ACQUIRING:
+            tau = (
+                first_projection(self.trajectory, p)
+                if self._first
+                else project_time(self.trajectory, acq.tau, p)
+            )
+        elif acq.phase == PHASE_TRACKING or acq.t_clock is not None:
+            tau = tracking_time(acq, t)
+        else:
+            tau = acq.tau
+        self._first = False
+        ref = reference_sample(self.trajectory, tau)
+        self._state, out = self.guidance.step(
+            self._state,
+            eta_g,
+            nu_avg,
+            ref,
+            self.dt,
+            nu_raw=nu,
+            crab_feedforward=self.crab_feedforward,
+            eta_raw=eta,
+        )
+        message = ""
+        if acq.phase == PHASE_ACQUIRING:
+            beta = (
+                math.atan2(steady_turn_sway(self.guidance.params, out.u_d, out.r_d), out.u_d)
+                if self.gains.sideslip_feedforward
+                else 0.0
+            )
+            errors = TrimErrors(
+                tau=tau,
+                cross_track=out.y_e,
+                heading=out.psi_e,
+                speed=float(nu_avg[0]) - out.u_d * math.cos(beta),
+                yaw_rate=float(nu_avg[2]) - out.r_d,
+            )
+            self.acquisition = acquisition_step(acq, t, errors, self.tolerances)
+            if self.acquisition.phase == PHASE_FAILED:
+                message = self.acquisition.reason
+        elif acq.phase == PHASE_TRACKING:
+            g = self.gains
+            err = float(math.hypot(out.z1[0], out.z1[1]))
+            self.watch = watch_step(self.watch, t, err, g.watch_bound, g.watch_time)
+            if self.watch.fired_at is not None:
+                self.acquisition = replace(acq, phase=PHASE_DIVERGED)
+                message = divergence_message(self.watch, g.watch_bound, g.watch_time)
+        phase = self.acquisition.phase
+        if phase in (PHASE_DIVERGED, PHASE_FAILED):
+            out = replace(out, u_r=0.0, r_r=0.0)  # the safe command: tail stops, bias centred
+        return GuidanceStep(
+            ref=ref, out=out, phase=phase, t_clock=self.acquisition.t_clock, message=message
+        )
 
 
 # --- the one controller interface --------------------------------------------------------------
@@ -86,6 +255,9 @@ class ControlInputs:
             read it (registry ``needs_pose``).
         ref_pose: (3,) reference pose x_d, y_d [m], psi_d [rad] (Eq 17,
             /fish/reference/pose), or None like ``eta``.
+        t_ref: the reference time of the step [s] (/fish/reference/phase, vector.z: the
+            guidance's path time, which lags t by the acquisition), or None for t. A law that
+            samples the trajectory itself (a baseline) samples it there.
     """
 
     t: float
@@ -95,6 +267,7 @@ class ControlInputs:
     d_hat: np.ndarray
     eta: np.ndarray | None = None
     ref_pose: np.ndarray | None = None
+    t_ref: float | None = None
 
 
 @dataclass(frozen=True)
@@ -149,7 +322,9 @@ class InverseSlidingModeBlock:
         self.use_observer = bool(use_observer)
         self.fin_inverse = FinInverse(params)
         self.law = InverseSlidingMode(AgentModel(params), gains, self.fin_inverse)
-        self.filter = TailBeatFilter(3, rate)
+        self.filter: TailBeatFilter | BeatAverage = (
+            BeatAverage(3, rate, params.f_slew) if gains.beat_sync else TailBeatFilter(3, rate)
+        )
         self.initial_command = initial_fin_command(params)
         self._state = self.law.initial_state(self.initial_command)
         self._last = self.initial_command

@@ -45,6 +45,27 @@ class GuidanceGains:
     sideslip_feedforward: bool = True  # errors in the frame of the reference turn's crab angle
     adapt_current: bool = True  # run the current estimate (False: v_f_hat stays 0)
     current_law: str = "kinematic"  # "kinematic" (measurable error) or "paper" (Eq 35)
+    # --- issue 9: no windup, beat-clean heading, acquisition, divergence watch -------------
+    u_min_fraction: float = 0.5  # surge-reference floor as a fraction of u_d: a fish ahead of
+    # its reference slows to half speed instead of stopping, so it keeps steerage (the fin's
+    # yaw authority scales with f^2; at u_r = 0 the tail stops and the bias saturates uselessly)
+    beat_sync: bool = False  # beat averages in fin phase (fish_plant.beat), else in time
+    position_average: bool = False  # beat-average the position fed back too (LOS input)
+    heading_average: bool = True  # heading feedback on the beat-averaged yaw, advanced by half
+    # a beat with the averaged yaw rate (the raw yaw ripples ~4 mrad at the beat frequency)
+    acquire: bool = True  # start by acquisition (fish_controller.acquisition); False: the
+    # paper's literal start, the reference clock runs from t = 0 (scenario ``start: paper``)
+    acq_tol_position: float = 0.01  # m, cross-track error to start the clock (2.2 % of 0.45 m)
+    acq_tol_heading: float = 0.05  # rad, course error (a 10 mm lateral drift per 0.2 m of path)
+    acq_tol_speed: float = 0.005  # m/s, surge error (6 % of the 0.08 m/s reference speed)
+    acq_tol_yaw_rate: float = 0.02  # rad/s, yaw-rate error (the yaw loop's boundary layer)
+    acq_hold: float = 2.0  # s, the bounds hold this long (about half the surge time constant)
+    acq_timeout: float = 90.0  # s, acquisition gives up (20 surge time constants of 4.5 s)
+    watch_bound: float = 0.225  # m, divergence-watch error bound: 0.5 body length (Table 1)
+    watch_time: float = 10.0  # s, how long the error may stay above the bound (issue 9)
+    disturbance_feedforward: bool = True  # issue 10 hook: the observer's lateral estimate
+    # Y + N / c_t enters the crab angle (fish_plant.agent_model.disturbance_crab_angle)
+    crab_tau: float = 10.0  # s, its low-pass: 1 / 0.1 1/s, below the lateral bandwidth 0.2 1/s
 
     def __post_init__(self) -> None:
         """current_law one of the two laws, every number finite and >= 0 (FishConfigError)."""
@@ -62,10 +83,23 @@ class GuidanceGains:
             "v_f_max",
             "u_max",
             "r_max",
+            "u_min_fraction",
+            "acq_tol_position",
+            "acq_tol_heading",
+            "acq_tol_speed",
+            "acq_tol_yaw_rate",
+            "acq_hold",
+            "acq_timeout",
+            "watch_bound",
+            "watch_time",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
                 raise FishConfigError(f"guidance gain {name}={value!r} must be finite and >= 0")
+        if self.u_min_fraction > 1.0:
+            raise FishConfigError(
+                f"guidance gain u_min_fraction={self.u_min_fraction!r} must be <= 1"
+            )
 
 
 @dataclass(frozen=True)
@@ -168,6 +202,8 @@ class Guidance:
         ref: RefSample,
         dt: float,
         nu_raw: np.ndarray | None = None,
+        crab_feedforward: float = 0.0,
+        eta_raw: np.ndarray | None = None,
     ) -> tuple[GuidanceState, GuidanceOutput]:
         """One guidance step (module docstring).
 
@@ -179,6 +215,12 @@ class Guidance:
             dt: control period [s].
             nu_raw: (3,) un-averaged velocity of this sample, which feeds the current
                 estimate (default nu).
+            crab_feedforward: an extra crab angle [rad] added to the steady-turn one: the
+                place where a lateral disturbance feedforward enters (a side force F_y or a
+                yaw torque makes the fish crab; issue 10 feeds the observer's estimate here).
+            eta_raw: (3,) the un-averaged pose of this sample for the current estimate, whose
+                ground and water velocities must carry the same beat ripple (default eta,
+                when eta is the raw pose).
 
         Returns:
             The new state and this step's output.
@@ -210,7 +252,7 @@ class Guidance:
         # so the errors are taken in the frame of the course chi = psi + beta (Eq 16-22 with
         # psi -> chi), beta the crab angle the reference turn needs on the agent model (a
         # feedforward: the measured sideslip answers the fin the wrong way first)
-        beta = 0.0
+        beta = float(crab_feedforward)
         if g.sideslip_feedforward:
             beta += math.atan2(steady_turn_sway(self.params, u_d, r_d), u_d)
         chi = psi + beta
@@ -220,7 +262,10 @@ class Guidance:
         y_e = -s * ex + c * ey
         psi_e = math.remainder(chi - psi_d, 2.0 * math.pi)  # Eq 18
         speed_r = u_d * math.cos(psi_e) - g.k_x * x_e  # Eq 22, speed along the course
-        u_r = min(max(speed_r * math.cos(beta), 0.0), g.u_max)  # its surge component
+        # its surge component, floored at u_min_fraction u_d (anti-windup: a fish ahead of its
+        # reference slows but never stops, so it keeps steerage and rejoins the timing)
+        u_floor = min(g.u_min_fraction * u_d * math.cos(beta), g.u_max)
+        u_r = min(max(speed_r * math.cos(beta), u_floor), g.u_max)
         # Eq 22: r_r = r_d - k_y u_d y_e - k_psi sin(psi_e). The lateral term is put inside the
         # heading error, k_psi sin(psi_e + atan(k_y u_d y_e / k_psi)): identical to first order,
         # but a large y_e then asks at most a 90-degree correction instead of an unbounded
@@ -232,9 +277,10 @@ class Guidance:
         r_r = r_d - g.k_psi * math.sin(psi_e + los)
         r_r = min(max(r_r, -g.r_max), g.r_max)
         z1 = np.array([ex, ey])  # Eq 24
-        p_now = np.array([x, y])
+        er = eta if eta_raw is None else np.asarray(eta_raw, dtype=float)
+        p_now = np.array([float(er[0]), float(er[1])])
         nr = nu if nu_raw is None else np.asarray(nu_raw, dtype=float)
-        water_now = water_velocity_world(psi, nr)
+        water_now = water_velocity_world(float(er[2]), nr)
         v_new = v_f_hat
         if g.adapt_current and state.last_p is not None:
             if g.current_law == "kinematic":

@@ -514,6 +514,329 @@ class CloverleafTrajectory(_TimeScaledCurve):
         return _polar(tau, big_r * s2, 2.0 * big_r * c2, -4.0 * big_r * s2, -8.0 * big_r * c2, m)
 
 
+class FigureEightTrajectory(_TimeScaledCurve):
+    """A figure-eight, the lemniscate of Gerono ``c = (a sin tau, (b/2) sin 2 tau)`` (issue 9).
+
+    Flown at constant path speed. ``|c'|^2 = a^2 cos^2 tau + b^2 cos^2 2tau > 0`` (the two
+    cosines never vanish together); the curvature is 0 where the lobes cross and peaks near
+    the lobe tips at about ``a / b^2``.
+
+    Args:
+        length: a [m], half the figure's length (tip to tip 2a). Default 4.0.
+        width: b [m], each lobe is b wide. Default 3.0 (tip curvature ~0.44 1/m).
+        speed, tau0, origin, rotation, t_max: see :class:`SineTrajectory`.
+    """
+
+    name = "figure_eight"
+
+    def __init__(
+        self,
+        length: float = 4.0,
+        width: float = 3.0,
+        speed: float = 0.08,
+        tau0: float = 0.0,
+        origin: Any = (0.0, 0.0),
+        rotation: float = 0.0,
+        t_max: float = 600.0,
+    ) -> None:
+        """The curve of the class docstring (Args there)."""
+        self.length = _real(self.name, "length", length, "m", positive=True)
+        self.width = _real(self.name, "width", width, "m", positive=True)
+        taus = np.linspace(0.0, 2.0 * math.pi, 20001)
+        dc = np.hypot(self.length * np.cos(taus), self.width * np.cos(2.0 * taus))
+        super().__init__(speed, tau0, origin, rotation, t_max, min_dc=float(0.99 * dc.min()))
+
+    def _curve(self, tau: Any, m: Any) -> _CurveDerivs:
+        a, b = self.length, self.width
+        s1, c1 = m.sin(tau), m.cos(tau)
+        s2, c2 = m.sin(2.0 * tau), m.cos(2.0 * tau)
+        return (
+            (a * s1, 0.5 * b * s2),
+            (a * c1, b * c2),
+            (-a * s1, -2.0 * b * s2),
+            (-a * c1, -4.0 * b * c2),
+        )
+
+
+def smootherstep(x: Any) -> Any:
+    """6x^5 - 15x^4 + 10x^3 on [0, 1] (C2: zero first and second derivative at both ends)."""
+    return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
+
+
+class CurvatureTrajectory(Trajectory):
+    """A path given by its curvature along the arc length, flown at constant speed (issue 9).
+
+    The curvature profile kappa(s) is a list of knots ``(s_i, kappa_i)``; between two knots it
+    moves from one value to the next by a smootherstep (C2), so kappa, kappa' and with them the
+    reference's third derivative are continuous: a straight is two knots of kappa 0, an arc two
+    of 1/R, and the ramps between them are clothoid-like transitions. The heading is
+    theta(s) = rotation + integral of kappa, the position p(s) = origin + integral of
+    (cos theta, sin theta), both integrated once on a 2 mm grid (trapezoid rule) and
+    interpolated by cubic Hermite with the exact slopes. With s = V t, T and N the unit
+    tangent and normal: dp = V T, ddp = V^2 kappa N, dddp = V^3 (kappa' N - kappa^2 T), all
+    from the closed-form kappa(s). Past the last knot the path goes on with the last curvature.
+
+    Args:
+        knots: ``[(s_0 = 0, kappa_0), (s_1, kappa_1), ...]`` [m, 1/m], s strictly increasing.
+        speed: V [m/s].
+        origin: start point [m].
+        rotation: start heading [rad].
+        name: a label for messages.
+    """
+
+    _DS = 0.002  # m, integration grid
+
+    def __init__(
+        self,
+        knots: Sequence[Sequence[float]],
+        speed: float = 0.08,
+        origin: Any = (0.0, 0.0),
+        rotation: float = 0.0,
+        name: str = "curvature",
+    ) -> None:
+        """The path of the class docstring (Args there)."""
+        self.name = name
+        owner = f"trajectory '{name}'"
+        self.path_speed = _real(owner, "speed", speed, "m/s", positive=True)
+        self.origin = _point(owner, "origin", origin)
+        self.rotation = _real(owner, "rotation", rotation, "rad")
+        k = np.asarray(knots, dtype=float)
+        if k.ndim != 2 or k.shape[1] != 2 or len(k) < 2:
+            raise FishConfigError(f"{owner}: knots must be >= 2 pairs (s [m], kappa [1/m])")
+        if not np.all(np.isfinite(k)) or k[0, 0] != 0.0 or np.any(np.diff(k[:, 0]) <= 0.0):
+            raise FishConfigError(
+                f"{owner}: knot arc lengths must start at 0 and strictly increase, got "
+                f"{k[:, 0].tolist()}"
+            )
+        self._ks = k[:, 0].copy()
+        self._kk = k[:, 1].copy()
+        self.length = float(k[-1, 0])
+        n = int(math.ceil(self.length / self._DS)) + 1
+        s_grid = np.linspace(0.0, self.length, n)
+        kap, _ = self.kappa_array(s_grid)
+        h = np.diff(s_grid)
+        theta = self.rotation + np.concatenate(([0.0], np.cumsum(0.5 * h * (kap[1:] + kap[:-1]))))
+        cx, cy = np.cos(theta), np.sin(theta)
+        px = self.origin[0] + np.concatenate(([0.0], np.cumsum(0.5 * h * (cx[1:] + cx[:-1]))))
+        py = self.origin[1] + np.concatenate(([0.0], np.cumsum(0.5 * h * (cy[1:] + cy[:-1]))))
+        self._s = s_grid
+        self._h = float(s_grid[1] - s_grid[0])
+        self._theta, self._kap = theta, kap
+        self._px, self._py = px, py
+        self.t0 = 0.0
+        self.t_end = math.inf
+
+    def kappa_array(self, s: Any) -> tuple[FloatArray, FloatArray]:
+        """kappa(s) [1/m] and kappa'(s) [1/m^2] (smootherstep between the knots)."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        ks, kk = self._ks, self._kk
+        i = np.clip(np.searchsorted(ks, s, side="right") - 1, 0, len(ks) - 2)
+        span = ks[i + 1] - ks[i]
+        x = np.clip((s - ks[i]) / span, 0.0, 1.0)
+        dk = kk[i + 1] - kk[i]
+        kap = kk[i] + dk * smootherstep(x)
+        dkap = np.where((x > 0.0) & (x < 1.0), dk * 30.0 * x * x * (1.0 - x) ** 2 / span, 0.0)
+        return kap, dkap
+
+    def _state(self, s: FloatArray) -> tuple[FloatArray, ...]:
+        """(px, py, theta, kappa, kappa') at arc lengths s (beyond the end: last curvature)."""
+        inside = np.minimum(s, self.length)
+        j = np.clip((inside / self._h).astype(np.int64), 0, len(self._s) - 2)
+        u = (inside - self._s[j]) / self._h
+        h = self._h
+        h00 = 2 * u**3 - 3 * u**2 + 1
+        h10 = u**3 - 2 * u**2 + u
+        h01 = -2 * u**3 + 3 * u**2
+        h11 = u**3 - u**2
+        th0, th1 = self._theta[j], self._theta[j + 1]
+        k0, k1 = self._kap[j], self._kap[j + 1]
+        theta = h00 * th0 + h10 * h * k0 + h01 * th1 + h11 * h * k1
+        c0, s0 = np.cos(th0), np.sin(th0)
+        c1, s1 = np.cos(th1), np.sin(th1)
+        px = h00 * self._px[j] + h10 * h * c0 + h01 * self._px[j + 1] + h11 * h * c1
+        py = h00 * self._py[j] + h10 * h * s0 + h01 * self._py[j + 1] + h11 * h * s1
+        kap, dkap = self.kappa_array(inside)
+        beyond = s - inside
+        if np.any(beyond > 0.0):  # constant-curvature continuation past the last knot
+            kl = float(self._kk[-1])
+            th_e = theta
+            if abs(kl) > 1e-12:
+                theta = th_e + kl * beyond
+                px = px + (np.sin(theta) - np.sin(th_e)) / kl
+                py = py - (np.cos(theta) - np.cos(th_e)) / kl
+            else:
+                px = px + beyond * np.cos(th_e)
+                py = py + beyond * np.sin(th_e)
+            kap = np.where(beyond > 0.0, kl, kap)
+            dkap = np.where(beyond > 0.0, 0.0, dkap)
+        return px, py, theta, kap, dkap
+
+    def sample_array(self, ts: Any) -> SampleArrays:
+        """Vectorised :meth:`sample` over times ``ts`` >= 0 [s]."""
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        if ts.size and not (np.all(np.isfinite(ts)) and ts.min() >= 0.0):
+            raise FishConfigError(f"trajectory '{self.name}' sampled before t=0 s or at NaN")
+        v = self.path_speed
+        px, py, th, kap, dkap = self._state(v * ts)
+        c, sn = np.cos(th), np.sin(th)
+        n = ts.size
+        v2, v3 = v * v, v * v * v
+        return (
+            _vec(px, py, n),
+            _vec(v * c, v * sn, n),
+            _vec(-v2 * kap * sn, v2 * kap * c, n),
+            _vec(v3 * (-dkap * sn - kap * kap * c), v3 * (dkap * c - kap * kap * sn), n),
+        )
+
+    def sample(self, t: float) -> RefSample:
+        """Position and derivatives at time ``t`` >= 0 [s]."""
+        p, dp, ddp, dddp = self.sample_array([t])
+        return RefSample(float(t), p[0], dp[0], ddp[0], dddp[0])
+
+
+def _turn_knots(
+    s: float, kappa: float, angle: float, ramp: float
+) -> tuple[list[list[float]], float]:
+    """Knots of a turn by ``angle`` [rad] at curvature ``kappa`` with ramps of ``ramp`` [m].
+
+    Each smootherstep ramp turns by kappa ramp / 2, so the arc between them is
+    (|angle| - |kappa| ramp) / |kappa| long. Returns the knots after ``s`` and the end s.
+    """
+    arc = (abs(angle) - abs(kappa) * ramp) / abs(kappa)
+    if arc < 0.0:
+        raise FishConfigError(
+            f"turn of {angle:.3g} rad at curvature {kappa:.3g} 1/m is shorter than its ramps "
+            f"({ramp} m): lower the ramp or the curvature"
+        )
+    k = math.copysign(abs(kappa), angle)
+    out = [[s + ramp, k], [s + ramp + arc, k], [s + 2 * ramp + arc, 0.0]]
+    return out, s + 2 * ramp + arc
+
+
+#: Length of the curvature ramps of the racetrack and the lawnmower [m]: 1.3 body lengths, so
+#: the yaw rate builds up over ~7 s at 0.08 m/s, slower than the yaw loop (engineering choice).
+RAMP = 0.6
+
+
+def racetrack_knots(straight: float, radius: float, laps: int = 3) -> list[list[float]]:
+    """A racetrack: straights of ``straight`` [m] and left half circles of ``radius`` [m]."""
+    knots: list[list[float]] = [[0.0, 0.0]]
+    s = 0.0
+    for _ in range(2 * laps):
+        s += straight
+        knots.append([s, 0.0])
+        more, s = _turn_knots(s, 1.0 / radius, math.pi, RAMP)
+        knots.extend(more)
+    return knots
+
+
+def figure_eight_knots(radius: float, laps: int = 2) -> list[list[float]]:
+    """A figure-eight of two circles of ``radius`` [m] joined by straights through a crossing.
+
+    A left turn of 270 degrees, a straight of 2 radius through the crossing, a right turn of
+    270 degrees, the straight back.
+
+    With the circles' centres sqrt(2) radius either side of the crossing, the straights are
+    their common tangents at +-45 degrees and 2 radius long; the smootherstep ramps make the
+    closure approximate (the path need not close exactly, it stays smooth).
+    """
+    knots: list[list[float]] = [[0.0, 0.0]]
+    s = 0.0
+    straight = 2.0 * radius
+    for i in range(2 * laps):
+        angle = 1.5 * math.pi if i % 2 == 0 else -1.5 * math.pi
+        s += 0.5 * straight if i == 0 else straight
+        knots.append([s, 0.0])
+        more, s = _turn_knots(s, 1.0 / radius, angle, RAMP)
+        knots.extend(more)
+    knots.append([s + 0.5 * straight, 0.0])
+    return knots
+
+
+def lawnmower_knots(leg: float, radii: Sequence[float], legs: int = 8) -> list[list[float]]:
+    """A lawnmower survey: legs of ``leg`` [m] joined by U-turns alternating left and right.
+
+    The turn radii cycle through ``radii`` [m] (the lane spacing is twice the radius).
+    """
+    knots: list[list[float]] = [[0.0, 0.0]]
+    s = 0.0
+    for i in range(legs):
+        s += leg
+        knots.append([s, 0.0])
+        angle = math.pi if i % 2 == 0 else -math.pi
+        more, s = _turn_knots(s, 1.0 / float(radii[i % len(radii)]), angle, RAMP)
+        knots.extend(more)
+    return knots
+
+
+def random_knots(
+    seed: int, length: float, max_curvature: float, spacing: float = 1.5
+) -> list[list[float]]:
+    """A seeded random smooth path: a curvature knot every ``spacing`` [m].
+
+    Each kappa is uniform in +-``max_curvature`` [1/m] (numpy ``default_rng(seed)``); the
+    first knot is straight.
+    """
+    rng = np.random.default_rng(int(seed))
+    n = max(2, int(math.ceil(length / spacing)))
+    knots = [[0.0, 0.0], [spacing, 0.0]]
+    for i in range(2, n + 1):
+        knots.append([i * spacing, float(rng.uniform(-max_curvature, max_curvature))])
+    return knots
+
+
+def _racetrack(
+    straight: float = 4.0,
+    radius: float = 2.0,
+    laps: int = 3,
+    speed: float = 0.08,
+    origin: Any = (0.0, 0.0),
+    rotation: float = 0.0,
+) -> Trajectory:
+    """make_trajectory's ``racetrack`` (:func:`racetrack_knots`)."""
+    knots = racetrack_knots(float(straight), float(radius), int(laps))
+    return CurvatureTrajectory(knots, speed, origin, rotation, name="racetrack")
+
+
+def _figure_eight_circles(
+    radius: float = 2.5,
+    laps: int = 2,
+    speed: float = 0.08,
+    origin: Any = (0.0, 0.0),
+    rotation: float = 0.0,
+) -> Trajectory:
+    """make_trajectory's ``figure_eight_circles`` (:func:`figure_eight_knots`)."""
+    knots = figure_eight_knots(float(radius), int(laps))
+    return CurvatureTrajectory(knots, speed, origin, rotation, name="figure_eight_circles")
+
+
+def _lawnmower(
+    leg: float = 5.0,
+    radii: Sequence[float] = (1.5, 2.0, 2.5),
+    legs: int = 8,
+    speed: float = 0.08,
+    origin: Any = (0.0, 0.0),
+    rotation: float = 0.0,
+) -> Trajectory:
+    """make_trajectory's ``lawnmower`` (:func:`lawnmower_knots`)."""
+    knots = lawnmower_knots(float(leg), [float(r) for r in radii], int(legs))
+    return CurvatureTrajectory(knots, speed, origin, rotation, name="lawnmower")
+
+
+def _random_path(
+    seed: int = 0,
+    length: float = 30.0,
+    max_curvature: float = 0.3,
+    spacing: float = 1.5,
+    speed: float = 0.08,
+    origin: Any = (0.0, 0.0),
+    rotation: float = 0.0,
+) -> Trajectory:
+    """make_trajectory's ``random`` (:func:`random_knots`)."""
+    knots = random_knots(int(seed), float(length), float(max_curvature), float(spacing))
+    return CurvatureTrajectory(knots, speed, origin, rotation, name=f"random-{int(seed)}")
+
+
 # ----------------------------------------------------------------------------------------
 # tabulated trajectory
 # ----------------------------------------------------------------------------------------
@@ -661,6 +984,33 @@ class CsvTrajectory(Trajectory):
         return p, v @ rot.T, acc @ rot.T, jerk @ rot.T
 
 
+class Retimed(Trajectory):
+    """``trajectory`` flown ``factor`` times slower: p(t) = p_0(t / factor) (``--retime``).
+
+    Any trajectory spec may carry ``time_scale: factor`` (issue 9); make_trajectory wraps it.
+    """
+
+    def __init__(self, trajectory: Trajectory, factor: float) -> None:
+        """The stretch of the class docstring; ``factor`` > 0."""
+        self.base = trajectory
+        self.factor = float(factor)
+        self.name = f"{trajectory.name} (retimed x{self.factor:.3f})"
+        self.t0 = trajectory.t0 * self.factor
+        self.t_end = trajectory.t_end * self.factor
+
+    def sample(self, t: float) -> RefSample:
+        """The base sample at t / factor with its derivatives scaled by the chain rule."""
+        k = self.factor
+        s = self.base.sample(t / k)
+        return RefSample(t, s.p, s.dp / k, s.ddp / k**2, s.dddp / k**3)
+
+    def sample_array(self, ts: Any) -> SampleArrays:
+        """Vectorised :meth:`sample`."""
+        k = self.factor
+        p, dp, ddp, dddp = self.base.sample_array(np.asarray(ts, dtype=float) / k)
+        return p, dp / k, ddp / k**2, dddp / k**3
+
+
 # ----------------------------------------------------------------------------------------
 # factory and feasibility
 # ----------------------------------------------------------------------------------------
@@ -670,6 +1020,18 @@ _FACTORIES: dict[str, tuple[Callable[..., Trajectory], tuple[str, ...]]] = {
     "spiral": (SpiralTrajectory, ("r0", "k", *_COMMON)),
     "cloverleaf": (CloverleafTrajectory, ("radius", *_COMMON)),
     "csv": (CsvTrajectory, ("path", "origin", "rotation")),
+    # issue 9: the path family
+    "figure_eight": (FigureEightTrajectory, ("length", "width", *_COMMON)),
+    "figure_eight_circles": (
+        _figure_eight_circles,
+        ("radius", "laps", "speed", "origin", "rotation"),
+    ),
+    "racetrack": (_racetrack, ("straight", "radius", "laps", "speed", "origin", "rotation")),
+    "lawnmower": (_lawnmower, ("leg", "radii", "legs", "speed", "origin", "rotation")),
+    "random": (
+        _random_path,
+        ("seed", "length", "max_curvature", "spacing", "speed", "origin", "rotation"),
+    ),
 }
 
 
@@ -693,7 +1055,10 @@ def make_trajectory(spec: Mapping[str, Any], *, base_dir: str | Path | None = No
     if not isinstance(kind, str) or kind not in _FACTORIES:
         raise FishConfigError(f"unknown trajectory type {kind!r}; allowed: {allowed_types}")
     factory, keys = _FACTORIES[kind]
-    params = {k: v for k, v in spec.items() if k != "type"}
+    params = {k: v for k, v in spec.items() if k not in ("type", "time_scale")}
+    scale = spec.get("time_scale")  # issue 9 (--retime): the path flown this much slower
+    if scale is not None:
+        scale = _real("trajectory", "time_scale", scale, "", positive=True)
     for key in params:
         if key not in keys:
             raise FishConfigError(
@@ -709,7 +1074,8 @@ def make_trajectory(spec: Mapping[str, Any], *, base_dir: str | Path | None = No
         if base_dir is not None and not path.is_absolute():
             path = Path(base_dir) / path
         params["path"] = path
-    return factory(**params)
+    traj = factory(**params)
+    return traj if scale is None or scale == 1.0 else Retimed(traj, scale)
 
 
 def check_feasible(

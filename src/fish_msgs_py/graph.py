@@ -18,6 +18,7 @@ from fish_msgs_py.topics import (
     DIST_TRUE,
     FIN,
     POSE,
+    REF_PHASE,
     REF_POSE,
     REF_TWIST,
     TWIST,
@@ -83,8 +84,8 @@ GUIDANCE = NodeSpec(
     "guidance",
     "fish-guidance",
     "fish_nodes.guidance_node",
-    publishes=(REF_POSE, REF_TWIST, CURRENT_HAT),
-    subscribes=(POSE, TWIST, FIN),
+    publishes=(REF_POSE, REF_TWIST, CURRENT_HAT, REF_PHASE),
+    subscribes=(POSE, TWIST, FIN, DIST_HAT),  # DIST_HAT: issue 10 hook (crab feedforward)
 )
 CONTROLLER = NodeSpec(
     "controller",
@@ -92,7 +93,7 @@ CONTROLLER = NodeSpec(
     "fish_nodes.controller_node",
     publishes=(WRENCH, FIN),
     subscribes=(TWIST, REF_TWIST, DIST_HAT),
-    pose_inputs=(POSE, REF_POSE),
+    pose_inputs=(POSE, REF_POSE, REF_PHASE),  # REF_PHASE: issue 9 (the reference time)
 )
 RECORDER = NodeSpec(
     "recorder",
@@ -141,6 +142,17 @@ def reader_names(
         for n in members(recorder=recorder, disturbance=disturbance)
         if reads(n, topic, pose_controller=pose_controller)
     ]
+
+
+#: Besides each topic's writer, fish-run's own node (the recorder's process, the orchestrator)
+#: publishes the neutral fin command when it stops a failed graph (docs/safety.md, rule O).
+SAFETY_WRITERS: dict[str, tuple[str, ...]] = {FIN.name: (RECORDER.name,)}
+
+
+def expected_writers(topic: TopicSpec) -> tuple[str, ...]:
+    """Names of the nodes that may publish ``topic`` in one graph (the domain guard's rule)."""
+    w = writer_of(topic)
+    return ((w.name,) if w is not None else ()) + SAFETY_WRITERS.get(topic.name, ())
 
 
 def writer_of(topic: TopicSpec) -> NodeSpec | None:

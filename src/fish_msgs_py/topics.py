@@ -6,7 +6,9 @@ a :class:`QosSpec` into an ``rclpy.qos.QoSProfile``.
 
 Conventions shared by all topics:
 
-- Every header stamp is the time since the start of the run (simulated time), not wall time.
+- Every header stamp is the time since the start of the run (simulated time) in lockstep; in
+  real time the plant's own clock (any that advances), made the run's time base by the
+  graph's arm (:data:`ARM`; docs/safety.md).
 - All messages of one control step carry the same stamp, so consumers join on stamps.
 - All topics are reliable, volatile, keep-last depth 10 for readers and 1000 for writers, also
   the sensor-style state topics: a lockstep simulation and its recording must not drop a
@@ -31,6 +33,8 @@ TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
 VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
 CLOCK_MSG = "rosgraph_msgs/msg/Clock"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+STRING_MSG = "std_msgs/msg/String"
 
 Reliability = Literal["reliable", "best_effort"]
 Durability = Literal["volatile"]
@@ -42,7 +46,8 @@ class QosSpec:
 
     Attributes:
         reliability: ``"reliable"`` or ``"best_effort"``.
-        durability: only ``"volatile"`` is used in this project.
+        durability: only ``"volatile"`` is used in this project (the one latched topic, the
+            graph's arm, is named in :data:`LATCHED_TOPICS`).
         depth: keep-last history depth of the subscribers, >= 1.
         deadline_s: expected maximum period between messages [s], or ``None`` for no deadline.
         writer_depth: keep-last history depth of the publishers, >= 1. A reliable keep-last
@@ -196,6 +201,17 @@ CURRENT_TRUE = TopicSpec(
     content="injected water current: linear.x, linear.y",
     units="m/s, m/s",
 )
+#: Issue 9 (acquisition): the guidance's phase and reference clock, one message per step.
+REF_PHASE = TopicSpec(
+    name="/fish/reference/phase",
+    msg_type=VECTOR3_STAMPED,
+    frame_id=WORLD,
+    qos=DEFAULT_QOS,
+    content="vector.x = phase (0 acquiring, 1 tracking, 2 diverged, 3 acquisition failed), "
+    "vector.y = time the reference clock started t_c (-1 until it starts), "
+    "vector.z = reference (path) time t_ref",
+    units="-, s, s",
+)
 #: Simulated time. Not in ALL_TOPICS. Published reliable: a reliable publisher also matches
 #: rclpy's own best-effort /clock subscription.
 CLOCK = TopicSpec(
@@ -226,6 +242,52 @@ RECORD_PROGRESS_EVERY = 20
 #: (DEFAULT_QOS.writer_depth), so no sample is overwritten before the recorder has it.
 RECORD_MAX_AHEAD = 500
 
+#: Health of every node (ROS convention: absolute ``/diagnostics``, one DiagnosticStatus per
+#: node named after it): level OK / WARN / ERROR, the latched fault, the refused inputs by
+#: reason (fish_system.safety.REASONS). Published once a second and at once on a fault. Not
+#: recorded (not in ALL_TOPICS): the bag keeps the control topics, metrics.json the faults.
+DIAGNOSTICS = TopicSpec(
+    name="/diagnostics",
+    msg_type=DIAGNOSTIC_ARRAY,
+    frame_id="",
+    qos=DEFAULT_QOS,
+    content="status[]: name = node, level, message, values = counters and the fault",
+    units="-",
+)
+#: The orchestrator's stop (fish-run on a node failure or a signal, docs/safety.md rule O):
+#: data = the reason. The controller latches its failsafe (neutral command) and the plant its
+#: neutral on it; a bridge should do the same. Not recorded.
+SAFETY_STOP = TopicSpec(
+    name="/fish/safety/stop",
+    msg_type=STRING_MSG,
+    frame_id="",
+    qos=DEFAULT_QOS,
+    content="data = why the graph is being stopped",
+    units="-",
+)
+
+#: The graph's arm (docs/safety.md, time base): fish-run publishes it once, in real time, when
+#: every node listens to the state and a first state has arrived; clock = the stamp of that
+#: state, the run's time origin in the plant's own time base (ROS-clock epoch, sim time or a
+#: bridge's monotonic clock). Real-time nodes start stepping then, with t = stamp - origin;
+#: the recorder writes stamps relative to it. Latched (transient local, LATCHED_TOPICS): a
+#: node that starts late still gets it. Not recorded; lockstep has no arm (origin 0).
+ARM = TopicSpec(
+    name="/fish/safety/arm",
+    msg_type=CLOCK_MSG,
+    frame_id="",
+    qos=QosSpec(depth=1, writer_depth=1),
+    content="clock = the time origin (stamp of the first state of the run) (no header)",
+    units="s",
+)
+
+#: Topics whose writer keeps its last sample for readers that match later (transient local
+#: durability, on top of their QosSpec).
+LATCHED_TOPICS: tuple[TopicSpec, ...] = (ARM,)
+
+#: SAFETY_STOP's data at the normal end of a real-time run (nodes latch without an error).
+END_OF_RUN = "end of run"
+
 #: Every topic of the fish graph, in contract order (CLOCK excluded).
 ALL_TOPICS: tuple[TopicSpec, ...] = (
     POSE,
@@ -238,10 +300,12 @@ ALL_TOPICS: tuple[TopicSpec, ...] = (
     CURRENT_HAT,
     DIST_TRUE,
     CURRENT_TRUE,
+    REF_PHASE,
 )
 
 _BY_NAME: dict[str, TopicSpec] = {
-    spec.name: spec for spec in (*ALL_TOPICS, CLOCK, RECORD_PROGRESS)
+    spec.name: spec
+    for spec in (*ALL_TOPICS, CLOCK, RECORD_PROGRESS, DIAGNOSTICS, SAFETY_STOP, ARM)
 }
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, cast
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -53,11 +54,13 @@ from fish_msgs_py.graph import NAMESPACE, STATE_TOPICS, NodeSpec, readers, relat
 from fish_msgs_py.lockstep import StepGrid
 from fish_msgs_py.topics import (
     CLOCK,
+    DIAGNOSTICS,
     TopicSpec,
 )
-from fish_nodes.msgs import MSG_TYPES, qos_profile
+from fish_nodes.msgs import MSG_TYPES, qos_profile, topic_qos_profile
 from fish_plant.params import FishParams
 from fish_system.ros_params import fish_params_of
+from fish_system.safety import REASONS
 
 # --- parameters ----------------------------------------------------------------------------------
 ParamValue = bool | int | float | str | tuple[float, ...] | tuple[bool, ...]
@@ -319,7 +322,7 @@ class FishNode(Node):
         return self.create_publisher(
             MSG_TYPES[spec.msg_type],
             relative_name(spec),
-            qos_profile(spec.qos, spec.qos.writer_depth),
+            topic_qos_profile(spec, spec.qos.writer_depth),
         )
 
     def add_time_output(self, spec: TopicSpec) -> tuple[Publisher, ClockCodec]:
@@ -360,7 +363,7 @@ class FishNode(Node):
             MSG_TYPES[spec.msg_type],
             relative_name(spec),
             callback,
-            qos_profile(spec.qos, depth),
+            topic_qos_profile(spec, depth),
             raw=True,
         )
 
@@ -405,9 +408,17 @@ class FishNode(Node):
         """Stamp [ns] of join key ``key``."""
         return self.grid.ns(key) if self.lockstep else key
 
+    #: Real time: the run's time origin [ns] in the plant's time base (the graph's arm,
+    #: fish_msgs_py.topics.ARM); None until armed. Lockstep: 0.
+    origin_ns: int | None = 0
+
     def time_of(self, key: int) -> float:
-        """Time [s] the blocks get for key ``key``: k * dt as in the core loop, else ns / 1e9."""
-        return key * self.dt if self.lockstep else key / 1e9
+        """Time [s] the blocks get for key ``key``.
+
+        Lockstep: k * dt as in the core loop; real time: the time since the arm's origin,
+        (ns - origin) / 1e9.
+        """
+        return key * self.dt if self.lockstep else (key - (self.origin_ns or 0)) / 1e9
 
     # --- input checks -----------------------------------------------------------------------
     def unpack(
@@ -451,6 +462,60 @@ class FishNode(Node):
         """Log a refused step (at most once a second)."""
         self.bad_inputs += 1
         self.get_logger().error(what, throttle_duration_sec=1.0)
+
+    # --- /diagnostics -----------------------------------------------------------------------
+    #: The node's refusals by reason (fish_system.safety.REASONS), set by nodes that validate.
+    refusals: dict[str, int] | None = None
+    #: The node's latched fault (docs/safety.md), None while healthy.
+    fault: str | None = None
+    #: When it latched (time.monotonic() [s]), None while healthy.
+    fault_at: float | None = None
+
+    def enable_diagnostics(self, period: float = 1.0) -> None:
+        """Publish its DiagnosticStatus on /diagnostics every ``period`` s (and on faults)."""
+        self._diag_pub = self.create_publisher(
+            MSG_TYPES[DIAGNOSTICS.msg_type], DIAGNOSTICS.name, qos_profile(DIAGNOSTICS.qos)
+        )
+        self._diag_timer = self.create_timer(
+            period, self.publish_diagnostics, clock=RclClock(clock_type=ClockType.STEADY_TIME)
+        )
+
+    def publish_diagnostics(self) -> None:
+        """One DiagnosticArray with this node's status: fault, refusals by reason, counters."""
+        pub = getattr(self, "_diag_pub", None)
+        if pub is None:
+            return
+        refusals = self.refusals or {}
+        values = {r: int(refusals.get(r, 0)) for r in REASONS}
+        values["bad_inputs"] = self.bad_inputs
+        if self.fault is not None:
+            level, message = DiagnosticStatus.ERROR, f"failsafe: {self.fault}"
+        elif self.bad_inputs:
+            level, message = DiagnosticStatus.WARN, f"{self.bad_inputs} inputs refused"
+        else:
+            level, message = DiagnosticStatus.OK, "ok"
+        status = DiagnosticStatus(
+            level=level,
+            name=self.get_fully_qualified_name(),
+            message=message,
+            hardware_id="fish",
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()]
+            + [
+                KeyValue(key="fault", value=self.fault or ""),
+                # when the fault latched, time.monotonic() of this host [s] ("" if none)
+                KeyValue(
+                    key="fault_at_monotonic",
+                    value="" if self.fault_at is None else repr(self.fault_at),
+                ),
+            ],
+        )
+        msg = MSG_TYPES[DIAGNOSTICS.msg_type]()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [status]
+        try:
+            pub.publish(msg)
+        except Exception:  # noqa: BLE001 - the context may be shutting down
+            pass
 
 
 # --- processes -----------------------------------------------------------------------------------

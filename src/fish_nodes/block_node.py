@@ -14,19 +14,47 @@ k's inputs are in, strictly in order; real time: the joined inputs of one stamp,
 their latest value), the continuous yaw of a pose, the hold of the last valid output when an
 input is refused or the block fails (logged, counted in ``bad_inputs``), and the send with the
 step's stamp.
+
+Safety (docs/safety.md), also done here once for every block node:
+
+- every pose and twist input passes :class:`fish_system.safety.StateValidator` (non-finite,
+  implausible, position jump, repeated / backward / jumping stamps): a refused state is counted
+  by reason, logged, and the step is answered with the last valid output;
+- every node publishes its status on ``/diagnostics`` (once a second, and at once on a fault);
+- a node with ``FAILSAFE`` (the controller) in real time runs
+  :class:`fish_system.safety.StateWatchdog` on a steady wall-clock timer: no step with valid
+  inputs for ``state_timeout`` (dead, frozen or garbage upstream) or the orchestrator's stop
+  (``/fish/safety/stop``) -> the neutral outputs at once and for every step after, latched
+  until the ``~/arm`` service (``std_srvs/Trigger``) is called. In lockstep (simulated time)
+  there is no wall-clock watchdog: the loop waits for its inputs by construction.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, cast
 
-from fish_msgs_py.cdr import PlanarCodec
+from rclpy.clock import Clock as RclClock
+from rclpy.clock import ClockType
+from std_srvs.srv import Trigger
+
+from fish_msgs_py.cdr import ClockCodec, PlanarCodec, stamp_ns
 from fish_msgs_py.lockstep import StampJoin, YawUnwrap
-from fish_msgs_py.topics import TopicSpec
+from fish_msgs_py.topics import ARM, END_OF_RUN, POSE, SAFETY_STOP, TWIST, TopicSpec
 from fish_nodes.base import FishNode, Output
+from fish_nodes.msgs import MSG_TYPES, qos_profile
+from fish_system.safety import (
+    LIMITS,
+    MALFORMED,
+    NON_FINITE,
+    STAMP_REASONS,
+    StateValidator,
+    StateWatchdog,
+)
 
 #: Three planar values of one message (the columns of the contract's field layout).
 Triple = tuple[float, float, float]
@@ -62,6 +90,8 @@ class BlockNode(FishNode):
     #: Output topics, in the order they are sent (a downstream node waiting on the first one
     #: finds the others already there).
     OUTPUTS: ClassVar[tuple[TopicSpec, ...]]
+    #: Real time: run the latched state watchdog and answer with :meth:`neutral_outputs`.
+    FAILSAFE: ClassVar[bool] = False
 
     def inlets(self) -> tuple[Inlet, ...]:
         """The node's inputs (may depend on its parameters)."""
@@ -74,6 +104,10 @@ class BlockNode(FishNode):
     def step_block(self, t: float, inputs: Sequence[tuple[float, ...]]) -> tuple[Triple, ...]:
         """One control step of the block at t [s]; ``inputs`` in :meth:`inlets` order."""
         raise NotImplementedError
+
+    def neutral_outputs(self) -> tuple[Triple, ...]:
+        """What a ``FAILSAFE`` node sends while its fault is latched (default: zeros)."""
+        return tuple((0.0, 0.0, 0.0) for _ in self.OUTPUTS)
 
     def wire(self) -> None:
         """Create the outputs and the subscriptions; call at the end of ``__init__``."""
@@ -96,16 +130,124 @@ class BlockNode(FishNode):
             else:
                 self._latest[i] = inlet.initial
         self._unwrap = {i: YawUnwrap() for i, inlet in enumerate(inlets) if inlet.unwrap_yaw}
+        self.validator = StateValidator(self.fish_params)
+        self.refusals = self.validator.counts
+        self._last_ns = 0
+        self.watchdog: StateWatchdog | None = None
+        if self.FAILSAFE and not self.lockstep:
+            self.watchdog = StateWatchdog(LIMITS)
+            self.create_timer(
+                LIMITS.state_timeout / 5.0,
+                self._check_watchdog,
+                clock=RclClock(clock_type=ClockType.STEADY_TIME),
+            )
+            self.create_subscription(
+                MSG_TYPES[SAFETY_STOP.msg_type],
+                SAFETY_STOP.name,
+                self._on_stop,
+                qos_profile(SAFETY_STOP.qos),
+            )
+            self.create_service(Trigger, "~/arm", self._on_arm)
+        if not self.lockstep:  # real time: steps start at the graph's arm (its time origin)
+            self.origin_ns = None
+            self._pre_arm: deque[tuple[Callable[[bytes], None], bytes]] = deque(maxlen=64)
+            self._arm_codec = ClockCodec()
+            self.add_input(ARM, self._on_arm_topic, wait=False, defer=False)
         for i, inlet in enumerate(inlets):
             self.add_input(inlet.topic, self._callback(i, PlanarCodec(inlet.topic)))
+        self.enable_diagnostics()
+
+    # --- the time base (real time) ----------------------------------------------------------
+    def _on_arm_topic(self, raw: bytes) -> None:
+        """The graph's arm: set the time origin, run what arrived since at or after it."""
+        origin = self._arm_codec.unpack(raw)
+        if self.origin_ns is not None:
+            return  # armed once per run; a re-arm of the failsafe keeps the time base
+        self.origin_ns = origin
+        self.get_logger().info(f"armed: time origin {origin / 1e9:.6f} s (plant time base)")
+        pending, self._pre_arm = list(self._pre_arm), deque(maxlen=64)
+        for callback, msg in pending:
+            try:
+                if stamp_ns(msg) >= origin:
+                    callback(msg)
+            except ValueError:
+                callback(msg)  # let the inlet count what does not decode
+
+    # --- the failsafe (real time) -----------------------------------------------------------
+    def _check_watchdog(self) -> None:
+        if self.watchdog is not None:
+            reason = self.watchdog.check(time.monotonic())
+            if reason is not None:
+                self._failsafe(reason)
+
+    def _failsafe(self, reason: str, *, quiet: bool = False) -> None:
+        """Latched fault: log, /diagnostics error, the neutral outputs at once.
+
+        ``quiet``: the normal end of a run (logged as info; no extra message is sent, the
+        plant has stopped already).
+        """
+        self.fault = reason
+        self.fault_at = time.monotonic()
+        self.held = self.neutral_outputs()
+        log = self.get_logger().info if quiet else self.get_logger().error
+        log(f"failsafe: {reason}; sending the neutral command until re-armed")
+        self.publish_diagnostics()
+        if quiet:
+            return
+        for output, (a, b, c) in zip(self._outputs, self.held, strict=True):
+            output.send(self._last_ns, a, b, c)
+
+    def _on_stop(self, msg: Any) -> None:
+        if self.watchdog is not None:
+            reason = self.watchdog.trip(
+                time.monotonic(), f"stop from the orchestrator: {msg.data}"
+            )
+            if reason is not None:
+                self._failsafe(reason, quiet=msg.data == END_OF_RUN)
+
+    def _on_arm(self, _request: Any, response: Any) -> Any:
+        if self.watchdog is None:
+            response.success, response.message = False, "no failsafe in lockstep"
+            return response
+        response.message = self.watchdog.arm(time.monotonic())
+        response.success = True
+        self.fault = self.fault_at = None
+        self.validator.reset_time_base()
+        self.get_logger().warning(f"re-armed: {response.message}")
+        self.publish_diagnostics()
+        return response
 
     def _callback(self, i: int, codec: PlanarCodec) -> Any:
         inlet = self._inlets[i]
+        state = {POSE.name: self.validator.check_pose, TWIST.name: self.validator.check_twist}.get(
+            inlet.topic.name
+        )
 
         def on_message(raw: bytes) -> None:
+            if self.origin_ns is None:  # real time, before the arm: kept for it
+                self._pre_arm.append((on_message, raw))
+                return
             ns, v = self.unpack(codec, raw)
             if ns < 0:
+                if state is not None:
+                    self.validator.counts[MALFORMED] += 1
                 return
+            if ns < self.origin_ns:  # before the run's time origin: not a step of this run
+                return
+            if v is None and state is not None:
+                self.validator.counts[NON_FINITE] += 1
+            elif v is not None and state is not None:
+                why = state(ns, *v)
+                if why is not None:
+                    stamp_fault = why in STAMP_REASONS
+                    self.report(
+                        f"{codec.spec.name} at stamp {ns / 1e9:.3f} s refused ({why}: "
+                        f"{v}); limits: {self.validator.limit_text()}; "
+                        + ("dropped (no step to answer)" if stamp_fault else self.HOLD_ACTION)
+                    )
+                    if stamp_fault:  # its stamp names no step: it must not enter the join
+                        return
+                    v = None
             value: tuple[float, ...] | None = None if v is None else v[: inlet.width]
             if i in self._latest:  # real time, latest value
                 if value is not None:
@@ -131,6 +273,9 @@ class BlockNode(FishNode):
             for i in range(len(self._inlets))
         ]
         t = self.time_of(key)
+        dog = self.watchdog
+        if dog is not None and dog.neutral:
+            inputs = [None]  # latched: no block step, the neutral outputs
         if all(v is not None for v in inputs):
             try:
                 # every input checked not None just above
@@ -143,11 +288,13 @@ class BlockNode(FishNode):
             else:
                 if all(math.isfinite(x) for part in out for x in part):
                     self.held = out
+                    if dog is not None:
+                        dog.fresh(time.monotonic())
                 else:
                     self.report(
                         f"{self.SPEC.name} step gave {out} at t = {t:.3f} s; "
                         f"{self.HOLD_ACTION} {self.held}"
                     )
-        ns = self.stamp_of(key)
+        ns = self._last_ns = self.stamp_of(key)
         for output, (a, b, c) in zip(self._outputs, self.held, strict=True):
             output.send(ns, a, b, c)

@@ -9,7 +9,9 @@ names the law), ``trajectory`` and the law's ``gains.*`` (fish_system.ros_params
 
 The fin command never carries a NaN: a refused input or a failing or non-finite control step
 is logged and answered with the last valid command (with the new stamp, so a lockstep run goes
-on).
+on). In real time the node runs the latched failsafe of the node base (``FAILSAFE``,
+docs/safety.md): no fresh valid step for ``state_timeout`` or the orchestrator's stop -> the
+neutral command (f = 0, bias 0) until ``/fish/controller/arm`` (std_srvs/Trigger).
 """
 
 from __future__ import annotations
@@ -19,14 +21,26 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from fish_controller.blocks import ControlInputs
+from fish_controller.model_watch import ModelWatch, ModelWatchState  # issue 11 hook
 from fish_controller.registry import REGISTRY
 from fish_msgs_py import graph
-from fish_msgs_py.topics import DIST_HAT, FIN, POSE, REF_POSE, REF_TWIST, TWIST, WRENCH
+from fish_msgs_py.topics import (
+    DIST_HAT,
+    FIN,
+    POSE,
+    REF_PHASE,  # issue 9 hook
+    REF_POSE,
+    REF_TWIST,
+    TWIST,
+    WRENCH,
+)
 from fish_nodes.base import ParamSpec, gain_params, run_node_main
 from fish_nodes.block_node import BlockNode, Inlet, Triple
 from fish_system.ros_params import build_controller
+from fish_system.safety import LIMITS
 
 
 class ControllerNode(BlockNode):
@@ -38,11 +52,17 @@ class ControllerNode(BlockNode):
         ParamSpec("trajectory", "", "JSON trajectory spec (laws that plan on it: the MPC)"),
     )
     HOLD_ACTION = "holding the last valid fin command"
+    FAILSAFE = True
 
     def __init__(self, **kwargs: Any) -> None:
         """Build the control law named by ``controller`` and wire the topics."""
         super().__init__(**kwargs)
         self.block = build_controller(self.param_values, self.fish_params)
+        # --- issue 11 hook: the model watch, reported on /diagnostics ---
+        self.model_watch = ModelWatch(self.fish_params, self.rate)
+        self.model_watch_state = ModelWatchState()
+        self._watch_saturation = not REGISTRY[str(self.param_values["controller"])].uses_observer
+        # --- end of issue 11 hook ---
         self.wire()
 
     def extra_params(self, controller: str) -> tuple[ParamSpec, ...]:
@@ -52,14 +72,19 @@ class ControllerNode(BlockNode):
     def inlets(self) -> tuple[Inlet, ...]:
         """Reference twist, disturbance estimate, twist (and pose, reference pose)."""
         base = (Inlet(REF_TWIST), Inlet(DIST_HAT), Inlet(TWIST))
-        if self.pose_controller:
-            return (*base, Inlet(POSE, unwrap_yaw=True), Inlet(REF_POSE))
+        if self.pose_controller:  # (REF_PHASE: issue 9 hook, the reference time)
+            return (*base, Inlet(POSE, unwrap_yaw=True), Inlet(REF_POSE), Inlet(REF_PHASE))
         return base
 
     def initial_outputs(self) -> tuple[Triple, ...]:
         """Before the first step: the law's initial command (tail still), no wrench."""
         c0 = self.block.initial_command
         return (float(c0.freq), float(c0.bias), float(c0.amplitude)), (0.0, 0.0, 0.0)
+
+    def neutral_outputs(self) -> tuple[Triple, ...]:
+        """The neutral command (f = 0, bias 0, the law's amplitude) and no wrench."""
+        amplitude = float(self.block.initial_command.amplitude)
+        return (LIMITS.neutral_freq, LIMITS.neutral_bias, amplitude), (0.0, 0.0, 0.0)
 
     def step_block(self, t: float, inputs: Sequence[tuple[float, ...]]) -> tuple[Triple, ...]:
         """The fin command and the virtual wrench at t."""
@@ -74,13 +99,49 @@ class ControllerNode(BlockNode):
                 d_hat=np.array(d_hat),
                 eta=np.array(inputs[3]) if pose else None,
                 ref_pose=np.array(inputs[4]) if pose else None,
+                t_ref=float(inputs[5][2]) if pose else None,  # issue 9 hook
             )
         )
         cmd, tau = ctl.command, ctl.tau
+        # --- issue 11 hook: the model watch (fish_controller.model_watch) ---
+        was = self.model_watch_state.fired_at
+        self.model_watch_state = self.model_watch.step(
+            self.model_watch_state,
+            t,
+            np.array(d_hat),
+            (float(cmd.freq), float(cmd.bias)),
+            self._watch_saturation,
+        )
+        if was is None and self.model_watch_state.fired_at is not None:
+            self.get_logger().warning(self.model_watch_state.message)
+            self.publish_diagnostics()
+        # --- end of issue 11 hook ---
         return (
             (float(cmd.freq), float(cmd.bias), float(cmd.amplitude)),
             (float(tau[0]), float(tau[1]), float(tau[2])),
         )
+
+    def publish_diagnostics(self) -> None:
+        """The base's status, plus a WARN status of the model watch once it fired (issue 11)."""
+        super().publish_diagnostics()
+        pub = getattr(self, "_diag_pub", None)
+        state = getattr(self, "model_watch_state", None)
+        if pub is None or state is None or state.fired_at is None:
+            return
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [
+            DiagnosticStatus(
+                level=DiagnosticStatus.WARN,
+                name=f"{self.get_fully_qualified_name()}/model_watch",
+                message=state.message,
+                hardware_id="fish",
+            )
+        ]
+        try:
+            pub.publish(msg)
+        except Exception:  # noqa: BLE001 - the context may be shutting down
+            pass
 
 
 def main(args: list[str] | None = None) -> None:

@@ -16,10 +16,20 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # issue 9 hook
 
 from fish_controller.guidance import GuidanceGains
 from fish_msgs_py import graph
-from fish_msgs_py.topics import CURRENT_HAT, FIN, POSE, REF_POSE, REF_TWIST, TWIST
+from fish_msgs_py.topics import (
+    CURRENT_HAT,
+    DIST_HAT,
+    FIN,
+    POSE,
+    REF_PHASE,  # issue 9 hook
+    REF_POSE,
+    REF_TWIST,
+    TWIST,
+)
 from fish_nodes.base import ParamSpec, gain_params, run_node_main
 from fish_nodes.block_node import BlockNode, Inlet, Triple
 from fish_system.ros_params import build_guidance, check_trajectory, trajectory_of
@@ -29,7 +39,8 @@ class GuidanceNode(BlockNode):
     """Reference at t_k and the corrected velocity reference (see module docstring)."""
 
     SPEC = graph.GUIDANCE
-    OUTPUTS = (REF_TWIST, REF_POSE, CURRENT_HAT)  # the controller waits for the first
+    OUTPUTS = (REF_TWIST, REF_POSE, CURRENT_HAT, REF_PHASE)  # the controller waits for the first
+    # (REF_PHASE: issue 9 hook, the acquisition phase and the reference clock)
     EXTRA_PARAMS = (
         ParamSpec("trajectory", "", "JSON trajectory spec (fish_controller.trajectories)"),
         *gain_params("gains", GuidanceGains),
@@ -47,24 +58,62 @@ class GuidanceNode(BlockNode):
     def inlets(self) -> tuple[Inlet, ...]:
         """The fin command of the step before, the pose and the twist."""
         fin = Inlet(FIN, width=2, offset=1, initial=(0.0, 0.0), latest_in_realtime=True)
-        return (fin, Inlet(POSE, unwrap_yaw=True), Inlet(TWIST))
+        # issue 10 hook: the observer's estimate at t_k feeds the crab angle (low-passed at
+        # 10 s: in real time the latest one, so the observer adds no hop to the latency)
+        d_hat = Inlet(DIST_HAT, initial=(0.0, 0.0, 0.0), latest_in_realtime=True)
+        return (fin, Inlet(POSE, unwrap_yaw=True), Inlet(TWIST), d_hat)
 
     def initial_outputs(self) -> tuple[Triple, ...]:
         """Before the first step: the reference's start pose, no velocity, no current."""
         ref0 = self.block.trajectory.sample(0.0)
         psi0 = math.atan2(ref0.dp[1], ref0.dp[0])
-        return (0.0, 0.0, 0.0), (float(ref0.p[0]), float(ref0.p[1]), psi0), (0.0, 0.0, 0.0)
+        phase0 = (0.0, -1.0, 0.0) if self.block.gains.acquire else (1.0, 0.0, 0.0)  # issue 9
+        return (
+            (0.0, 0.0, 0.0),
+            (float(ref0.p[0]), float(ref0.p[1]), psi0),
+            (0.0, 0.0, 0.0),
+            phase0,
+        )
 
     def step_block(self, t: float, inputs: Sequence[tuple[float, ...]]) -> tuple[Triple, ...]:
         """Reference at t, (u_r, r_r) of Eq 22 and the current estimate."""
-        fin_prev, eta, nu = inputs
-        gd = self.block.step(t, np.array(eta), np.array(nu), (fin_prev[0], fin_prev[1]))
+        fin_prev, eta, nu, d_hat = inputs  # d_hat: issue 10 hook
+        gd = self.block.step(
+            t, np.array(eta), np.array(nu), (fin_prev[0], fin_prev[1]), np.array(d_hat)
+        )
         rp, rt, vf = gd.ref_pose, gd.ref_twist, gd.out.v_f_hat
+        if gd.message:  # issue 9 hook: divergence watch fired / acquisition failed
+            self.guidance_stop = gd.message
+            self.get_logger().error(gd.message)
+            self.publish_diagnostics()
         return (
             (float(rt[0]), 0.0, float(rt[1])),
             (float(rp[0]), float(rp[1]), float(rp[2])),
             (float(vf[0]), float(vf[1]), 0.0),
+            gd.phase_vector,  # issue 9 hook: /fish/reference/phase
         )
+
+    def publish_diagnostics(self) -> None:
+        """The base's status, plus an ERROR status once the guidance ended the run (issue 9)."""
+        super().publish_diagnostics()
+        pub = getattr(self, "_diag_pub", None)
+        why = getattr(self, "guidance_stop", "")
+        if pub is None or not why:
+            return
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [
+            DiagnosticStatus(
+                level=DiagnosticStatus.ERROR,
+                name=f"{self.get_fully_qualified_name()}/divergence_watch",
+                message=why,
+                hardware_id="fish",
+            )
+        ]
+        try:
+            pub.publish(msg)
+        except Exception:  # noqa: BLE001 - the context may be shutting down
+            pass
 
 
 def main(args: list[str] | None = None) -> None:

@@ -15,10 +15,12 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped, WrenchStamped
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
 
 from fish_msgs_py.convert import NS_PER_S, check_finite, seconds_from_stamp, stamp_from_seconds
 from fish_msgs_py.layouts import (
@@ -34,7 +36,10 @@ from fish_msgs_py.topics import (
     BASE_LINK,
     CAUDAL_FIN,
     CLOCK_MSG,
+    DIAGNOSTIC_ARRAY,
+    LATCHED_TOPICS,
     POSE_STAMPED,
+    STRING_MSG,
     TWIST_STAMPED,
     VECTOR3_STAMPED,
     WORLD,
@@ -50,6 +55,8 @@ MSG_TYPES: dict[str, type] = {
     WRENCH_STAMPED: WrenchStamped,
     VECTOR3_STAMPED: Vector3Stamped,
     CLOCK_MSG: Clock,
+    DIAGNOSTIC_ARRAY: DiagnosticArray,
+    STRING_MSG: String,
 }
 
 
@@ -68,6 +75,14 @@ def qos_profile(spec: QosSpec, depth: int | None = None) -> QoSProfile:
     )
     if spec.deadline_s is not None:
         profile.deadline = Duration(nanoseconds=round(spec.deadline_s * NS_PER_S))
+    return profile
+
+
+def topic_qos_profile(topic: TopicSpec, depth: int | None = None) -> QoSProfile:
+    """:func:`qos_profile` of ``topic``'s QoS, transient local for a latched topic (the arm)."""
+    profile = qos_profile(topic.qos, depth)
+    if topic in LATCHED_TOPICS:
+        profile.durability = DurabilityPolicy.TRANSIENT_LOCAL
     return profile
 
 

@@ -31,6 +31,15 @@ class ObserverNode(BlockNode):
         ParamSpec("observer_gain", 0.78, "NDO gain K (Eq 9; paper Section 4)", "1/s", 1e-3, 1e3),
         ParamSpec("switch_times", (0.0,), "times the observer output is switched", "s"),
         ParamSpec("switch_on", (True,), "on (true) or off at each of switch_times"),
+        # --- issue 10 hook: the observer kind and its options (fish_observer.block) ---
+        ParamSpec("observer_kind", "paper", "observer: paper (Eq 9-10) or internal_model"),
+        ParamSpec("observer_frequencies", (1.0,), "internal model's wave frequencies", "rad/s"),
+        ParamSpec(
+            "observer_bandwidth", 0.8, "internal model's poles at -bandwidth", "rad/s", 1e-3, 1e3
+        ),
+        ParamSpec("observer_estimate_frequency", False, "estimate the wave frequency (FLL)"),
+        ParamSpec("observer_fin_map", True, "internal model on the identified fin map"),
+        # --- end of issue 10 hook ---
     )
     HOLD_ACTION = "publishing the last valid disturbance estimate"
 

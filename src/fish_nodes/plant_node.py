@@ -8,6 +8,12 @@ decodes, hands over and publishes. A fin command that is not finite is refused (
 valid command is held): the plant never integrates a NaN. Parameters: the common ones and
 ``initial_pose``, ``initial_twist`` (fish_system.ros_params), ``publish_clock``,
 ``stall_warning``.
+
+Real time: the plant side's rule of docs/safety.md (``fish_system.safety.CommandWatchdog``,
+what every bridge implements too): no valid fin command for ``cmd_timeout`` (0.5 s) or one
+older than that by its stamp, or the orchestrator's ``/fish/safety/stop`` -> the neutral
+command (f = 0, bias 0), latched until ``/fish/plant/arm`` (std_srvs/Trigger); /diagnostics
+error at once.
 """
 
 from __future__ import annotations
@@ -20,14 +26,26 @@ from typing import Any
 import numpy as np
 from rclpy.clock import Clock as RclClock
 from rclpy.clock import ClockType
+from std_srvs.srv import Trigger
 
 from fish_msgs_py import graph
 from fish_msgs_py.cdr import ClockCodec, PlanarCodec
-from fish_msgs_py.topics import CURRENT_TRUE, DIST_TRUE, FIN, POSE, RECORD_PROGRESS, TWIST
+from fish_msgs_py.topics import (
+    CURRENT_TRUE,
+    DIST_TRUE,
+    END_OF_RUN,
+    FIN,
+    POSE,
+    RECORD_PROGRESS,
+    SAFETY_STOP,
+    TWIST,
+)
 from fish_nodes.base import FishNode, ParamSpec, run_node_main
+from fish_nodes.msgs import MSG_TYPES, qos_profile
 from fish_system.plant_driver import CURRENT, DISTURBANCE, INPUT_NAMES, PlantDriver
 from fish_system.plant_driver import FIN as FIN_INPUT
 from fish_system.ros_params import build_plant
+from fish_system.safety import LIMITS, CommandWatchdog
 
 
 class PlantNode(FishNode):
@@ -77,6 +95,17 @@ class PlantNode(FishNode):
         self.add_input(
             CURRENT_TRUE, self._input(CURRENT, PlanarCodec(CURRENT_TRUE), 2), wait=self.lockstep
         )
+        self.cmd_watchdog: CommandWatchdog | None = None
+        if not self.lockstep:
+            self.cmd_watchdog = CommandWatchdog(LIMITS)
+            self.create_subscription(
+                MSG_TYPES[SAFETY_STOP.msg_type],
+                SAFETY_STOP.name,
+                self._on_stop,
+                qos_profile(SAFETY_STOP.qos),
+            )
+            self.create_service(Trigger, "~/arm", self._on_arm)
+        self.enable_diagnostics()
         mode = "lockstep" if self.lockstep else "real time"
         self.get_logger().info(
             f"{mode}, {self.n_steps} steps at {self.rate:g} Hz: waiting for peers"
@@ -137,6 +166,11 @@ class PlantNode(FishNode):
             value: Any = None
             if v is not None:
                 value = (v[0], v[1]) if index == FIN_INPUT else np.array(v[:width])
+                dog = self.cmd_watchdog
+                if dog is not None and index == FIN_INPUT:
+                    age = (self.grid.ns(self.driver.k) - ns) * 1e-9
+                    dog.command(time.monotonic(), value, stamp_age=age)
+                    self._note_fault()
             try:
                 due = self.driver.put(index, ns, value)
             except ValueError as exc:
@@ -166,7 +200,38 @@ class PlantNode(FishNode):
             self._stalled_since = time.monotonic()
 
     # --- real time --------------------------------------------------------------------------
+    def _note_fault(self, quiet: bool = False) -> None:
+        """Publish /diagnostics and log once when the command watchdog has just latched."""
+        dog = self.cmd_watchdog
+        if dog is not None and dog.fault is not None and self.fault is None:
+            self.fault = dog.fault
+            self.fault_at = dog.fault_at if dog.fault_at is not None else time.monotonic()
+            log = self.get_logger().info if quiet else self.get_logger().error
+            log(f"neutral fin command (latched until re-armed): {dog.fault}")
+            self.publish_diagnostics()
+
+    def _on_stop(self, msg: Any) -> None:
+        if self.cmd_watchdog is not None:
+            self.cmd_watchdog.trip(f"stop from the orchestrator: {msg.data}", time.monotonic())
+            self.driver.fin = self.cmd_watchdog.neutral_command
+            self._note_fault(quiet=msg.data == END_OF_RUN)
+
+    def _on_arm(self, _request: Any, response: Any) -> Any:
+        if self.cmd_watchdog is None:
+            response.success, response.message = False, "no watchdog in lockstep"
+            return response
+        response.message = self.cmd_watchdog.arm()
+        response.success = True
+        self.fault = self.fault_at = None
+        self.get_logger().warning(f"re-armed: {response.message}")
+        self.publish_diagnostics()
+        return response
+
     def _tick(self) -> None:
+        dog = self.cmd_watchdog
+        if dog is not None:  # what the fin does over the coming interval
+            self.driver.fin = dog.output(time.monotonic(), horizon=self.dt)
+            self._note_fault()
         self._publish(self.driver.tick())
         self.driver.ticked()
         if self.driver.finished:

@@ -15,6 +15,12 @@ one control period after its state, or never, is a missed control deadline.
 
 ``fish-run`` runs this node inside its own process; ``fish-record`` runs it alone (e.g. next to
 the real fish), until Ctrl-C.
+
+Real time: the recording starts at the graph's arm (``/fish/safety/arm``, docs/safety.md time
+base): states before it are not part of the run, and every message is written with its stamp
+relative to the arm's time origin (``restamp_cdr``), so the bag has the same time axis (time
+since the start of the run) whatever clock the plant stamps with. Lockstep: no arm, the bytes
+as received.
 """
 
 from __future__ import annotations
@@ -27,14 +33,24 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock as RclClock
 from rclpy.clock import ClockType
 
 from fish_msgs_py import graph
-from fish_msgs_py.cdr import PlanarCodec, stamp_ns
-from fish_msgs_py.topics import ALL_TOPICS, FIN, POSE, RECORD_PROGRESS, RECORD_PROGRESS_EVERY
+from fish_msgs_py.cdr import ClockCodec, PlanarCodec, stamp_ns
+from fish_msgs_py.topics import (
+    ALL_TOPICS,
+    ARM,
+    DIAGNOSTICS,
+    FIN,
+    POSE,
+    RECORD_PROGRESS,
+    RECORD_PROGRESS_EVERY,
+)
 from fish_nodes.base import FishNode, ParamSpec, run_node_main
-from fish_system.bag import BagRecorder, default_out_dir, typestore
+from fish_nodes.msgs import MSG_TYPES, qos_profile
+from fish_system.bag import BagRecorder, default_out_dir, restamp_cdr, typestore
 
 _POSE_I = ALL_TOPICS.index(POSE)
 _FIN_I = ALL_TOPICS.index(FIN)
@@ -87,6 +103,24 @@ class RecorderNode(FishNode):
         self._next_progress = RECORD_PROGRESS_EVERY  # complete steps at the next message
         self._flush_ns = int(float(self.param_values["flush_period"]) * 1e9)
         self._last_flush_ns = time.perf_counter_ns()
+        #: real time: the time origin of the arm [ns] (None before it); lockstep 0
+        self.origin_ns: int | None = 0 if self.lockstep else None
+        #: real time, before the arm: stamp of the latest state seen (the arm's origin)
+        self.latest_state_ns: int | None = None
+        self._pre_arm: deque[tuple[Any, bytes]] = deque(maxlen=256)
+        #: real time: the latched faults the nodes reported on /diagnostics (node -> text)
+        self.faults: dict[str, str] = {}
+        #: real time: nodes that have reported an ERROR (the orchestrator's stop confirmed)
+        self.errors_from: set[str] = set()
+        if not self.lockstep:
+            self._arm_codec = ClockCodec()
+            self.add_input(ARM, self._on_arm, wait=False, defer=False)
+            self.create_subscription(
+                MSG_TYPES[DIAGNOSTICS.msg_type],
+                DIAGNOSTICS.name,
+                self._on_diagnostics,
+                qos_profile(DIAGNOSTICS.qos),
+            )
         depth = int(self.param_values["depth"])
         for i, spec in enumerate(ALL_TOPICS):
             self.add_input(
@@ -106,8 +140,22 @@ class RecorderNode(FishNode):
 
         def on_message(raw: bytes) -> None:
             recv = time.perf_counter_ns()
+            origin = self.origin_ns
+            if origin is None:  # real time, before the arm
+                if i == _POSE_I:
+                    try:
+                        self.latest_state_ns = stamp_ns(raw)
+                    except ValueError:
+                        pass
+                self._pre_arm.append((on_message, raw))
+                return
             try:
                 ns = stamp_ns(raw)
+                if origin:
+                    if ns < origin:
+                        return  # before the run's time origin
+                    ns -= origin
+                    raw = restamp_cdr(raw, ns)
                 write(name, ns, raw)
             except ValueError as exc:  # does not decode, NaN, negative stamp: not written
                 self.rejected += 1
@@ -131,6 +179,28 @@ class RecorderNode(FishNode):
                     self.latency_stamp_ns.append(ns)
 
         return on_message
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        """Keep the first latched fault of each node (not those the orchestrator caused)."""
+        for status in msg.status:
+            if status.level != DiagnosticStatus.ERROR:
+                continue
+            self.errors_from.add(status.name)
+            if status.name in self.faults:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            fault = values.get("fault", status.message)
+            if "stop from the orchestrator" not in fault:
+                self.faults[status.name] = fault
+
+    def _on_arm(self, raw: bytes) -> None:
+        """The graph's arm: record from its time origin on (also what came since)."""
+        if self.origin_ns is not None:
+            return
+        self.origin_ns = self._arm_codec.unpack(raw)
+        pending, self._pre_arm = list(self._pre_arm), deque(maxlen=256)
+        for callback, msg in pending:
+            callback(msg)
 
     def _on_state(self, ns: int, recv: int) -> None:
         if self.first_state_ns is None:

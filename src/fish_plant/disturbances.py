@@ -491,6 +491,375 @@ class GaussMarkovCurrent(DisturbanceComponent):
         )
 
 
+# --- disturbances a fish really meets (issue 10) ------------------------------------------
+#: Standard gravity [m/s^2] (deep-water dispersion omega^2 = g k).
+GRAVITY = 9.81
+#: Density of sea water [kg/m^3] (the default of FishParams.rho, fish_params.yaml).
+RHO_SEA = 1025.0
+
+
+def deep_water_wavenumber(omega: float) -> float:
+    """Wavenumber k [1/m] of a deep-water gravity wave of angular frequency omega [rad/s].
+
+    Linear (Airy) dispersion in deep water, omega^2 = g k (Faltinsen 1990, Table 2.1).
+    """
+    return omega * omega / GRAVITY
+
+
+class WaveOrbitalCurrent(DisturbanceComponent):
+    """First-order (linear) wave: the orbital velocity of the water at the fish's depth.
+
+    A fish of 0.45 m in a wave of 40-200 m length is a small, neutrally buoyant body: the
+    Froude-Krylov force plus the added-mass force, (m + m_a) a_water, accelerate it exactly
+    with the water around it (Morison's inertia term with C_M = 1 + C_a on a body of the
+    water's density). In the relative-velocity form of the plant (Eq 25) this is a current:
+    the water and the fish in it are moved together, with no force on the fish relative to
+    the water. So the first-order wave enters the kinematics, and the observer, which
+    estimates forces, cannot see it; the fish can only counter the displacement it causes.
+
+    Horizontal orbital velocity of a deep-water Airy wave (Faltinsen 1990, Table 2.1)::
+
+        v(t) = (H / 2) omega e^{-k depth} cos(omega (t - onset) + phase) (cos beta, sin beta)
+
+    with omega = 2 pi / period, k = omega^2 / g, beta the direction the waves travel (ENU).
+    The vertical orbital motion is outside the 3-DOF model.
+
+    Args:
+        height: wave height H (crest to trough) [m], >= 0.
+        period: wave period [s], > 0 (swell: 5-12 s; the paper's 1 rad/s: 6.28 s).
+        depth: depth of the fish below the mean surface [m], >= 0.
+        direction: direction the waves travel, beta [rad] in ENU; default 0 (towards +x).
+        phase: phase [rad]; default 0.
+        onset, until: as for the other components.
+    """
+
+    kind = "current"
+
+    def __init__(
+        self,
+        height: float,
+        period: float,
+        depth: float,
+        direction: float = 0.0,
+        phase: float = 0.0,
+        onset: float = 0.0,
+        until: float | None = None,
+    ) -> None:
+        self.height = _nonneg("height", height, "a wave height in m")
+        self.period = _positive("period", period)
+        self.depth = _nonneg("depth", depth, "below the mean surface, in m")
+        self.direction = _finite("direction", direction)
+        self.phase = _finite("phase", phase)
+        self.onset, self.until = _window(onset, until)
+        self.omega = 2.0 * math.pi / self.period
+        self.wavenumber = deep_water_wavenumber(self.omega)
+        self.amplitude = 0.5 * self.height * self.omega * math.exp(-self.wavenumber * self.depth)
+
+    def current_world(self, t: float) -> np.ndarray:
+        """The orbital velocity (vx, vy) [m/s] (ENU) at t."""
+        if not self.active(t):
+            return np.zeros(2)
+        s = self.amplitude * math.cos(self.omega * (t - self.onset) + self.phase)
+        return np.array([s * math.cos(self.direction), s * math.sin(self.direction)])
+
+    def max_current_speed(self) -> float:
+        """The orbital velocity amplitude (H/2) omega e^{-k depth} [m/s]."""
+        return self.amplitude
+
+    def __repr__(self) -> str:
+        return (
+            f"WaveOrbitalCurrent(height={self.height}, period={self.period}, "
+            f"depth={self.depth}, direction={self.direction}, phase={self.phase}, "
+            f"onset={self.onset}, until={self.until})"
+        )
+
+
+class WaveDriftForce(_ForceComponent):
+    """Second-order wave drift: a slowly varying force with a non-zero mean, ~ H^2.
+
+    The mean drift force of a body that reflects part of the incoming waves is, per unit of
+    its length across the waves, 1/2 rho g A^2 R^2 (Maruo 1960; Faltinsen 1990, Sec. 5.3),
+    with A = H / 2 the wave amplitude and R the reflection coefficient. A submerged body
+    feels the wave field decayed by e^{-k depth} in amplitude, so by e^{-2 k depth} in A^2.
+    In a wave group the amplitude beats; with two equal components a period T_g apart the
+    squared envelope is A^2 (1 + m cos(2 pi t / T_g + phase)) (Newman's approximation: the
+    slow drift follows the squared envelope), so::
+
+        F(t) = 1/2 rho g (H/2)^2 R^2 L e^{-2 k depth} (1 + m cos(2 pi (t - onset) / T_g + phase))
+
+    along the direction the waves travel (a world-frame force, rotated into the body by psi),
+    with a yaw moment ``yaw_arm`` times its body-frame side component (the centre of pressure
+    ``yaw_arm`` ahead of the centre of mass). It scales with H^2 by construction.
+
+    Args:
+        height: wave height H [m], >= 0.
+        period: wave period [s], > 0 (k = omega^2 / g, deep water).
+        depth: depth of the fish [m], >= 0.
+        reflection: reflection coefficient R, 0..1.
+        length: length of the body across the waves L [m], > 0.
+        group_period: period of the wave group's envelope T_g [s], > 0.
+        modulation: m, 0..1 (0: a steady drift force; 1: two equal components).
+        direction: direction the waves travel [rad] (ENU); default 0.
+        yaw_arm: centre of pressure ahead of the centre of mass [m]; default 0.
+        rho: water density [kg/m^3]; default 1025 (sea water).
+        phase: phase of the envelope [rad]; default 0.
+        onset, until: as for the other components.
+    """
+
+    def __init__(
+        self,
+        height: float,
+        period: float,
+        depth: float,
+        reflection: float,
+        length: float,
+        group_period: float,
+        modulation: float = 1.0,
+        direction: float = 0.0,
+        yaw_arm: float = 0.0,
+        rho: float = RHO_SEA,
+        phase: float = 0.0,
+        onset: float = 0.0,
+        until: float | None = None,
+    ) -> None:
+        self.height = _nonneg("height", height, "a wave height in m")
+        self.period = _positive("period", period)
+        self.depth = _nonneg("depth", depth, "below the mean surface, in m")
+        self.reflection = _nonneg("reflection", reflection, "a reflection coefficient")
+        if self.reflection > 1.0:
+            raise FishConfigError(f"reflection={reflection!r} is above the limit 1")
+        self.length = _positive("length", length)
+        self.group_period = _positive("group_period", group_period)
+        self.modulation = _nonneg("modulation", modulation, "an envelope depth 0..1")
+        if self.modulation > 1.0:
+            raise FishConfigError(f"modulation={modulation!r} is above the limit 1")
+        self.direction = _finite("direction", direction)
+        self.yaw_arm = _finite("yaw_arm", yaw_arm)
+        self.rho = _positive("rho", rho)
+        self.phase = _finite("phase", phase)
+        self.onset, self.until = _window(onset, until)
+        self.frame = "world"
+        k = deep_water_wavenumber(2.0 * math.pi / self.period)
+        a = 0.5 * self.height
+        self.mean_force = (
+            0.5 * self.rho * GRAVITY * a * a * self.reflection**2 * self.length
+        ) * math.exp(-2.0 * k * self.depth)
+
+    def magnitude(self, t: float) -> float:
+        """|F| [N] at t (zero outside the window)."""
+        if not self.active(t):
+            return 0.0
+        arg = 2.0 * math.pi * (t - self.onset) / self.group_period + self.phase
+        return self.mean_force * (1.0 + self.modulation * math.cos(arg))
+
+    def _raw(self, t: float) -> np.ndarray:
+        f = self.magnitude(t)
+        return np.array([f * math.cos(self.direction), f * math.sin(self.direction), 0.0])
+
+    def _raw_bound(self) -> np.ndarray:
+        f = self.mean_force * (1.0 + self.modulation)
+        return np.array(
+            [f * abs(math.cos(self.direction)), f * abs(math.sin(self.direction)), 0.0]
+        )
+
+    def force_body(self, t: float, psi: float) -> np.ndarray:
+        """The drift force in the body frame and its yaw moment yaw_arm * Fy_body."""
+        f = super().force_body(t, psi)
+        f[2] = self.yaw_arm * f[1]
+        return f
+
+    def max_force_amplitude(self) -> np.ndarray:
+        """Per-axis bound: the peak force on x and y, yaw_arm times it on z."""
+        f = self.mean_force * (1.0 + self.modulation)
+        return np.array([f, f, abs(self.yaw_arm) * f])
+
+    def __repr__(self) -> str:
+        return (
+            f"WaveDriftForce(height={self.height}, period={self.period}, depth={self.depth}, "
+            f"reflection={self.reflection}, length={self.length}, "
+            f"group_period={self.group_period}, modulation={self.modulation}, "
+            f"direction={self.direction}, yaw_arm={self.yaw_arm}, onset={self.onset}, "
+            f"until={self.until})"
+        )
+
+
+class TurningCurrent(DisturbanceComponent):
+    """A current of constant speed whose direction turns at a constant rate.
+
+    ``v(t) = speed (cos theta, sin theta)``, ``theta = heading + turn_rate (t - onset)``. A
+    tidal current turns by 2 pi in 12.42 h (1.4e-4 rad/s); a fish crossing an eddy of radius
+    R_e at speed U sees the current turn at about U / R_e (0.016 rad/s for 5 m at 0.08 m/s).
+
+    Args:
+        speed: current speed [m/s], >= 0.
+        heading: direction at onset [rad] (ENU).
+        turn_rate: rate of turn [rad/s] (positive: counter-clockwise).
+        onset, until: as for the other components.
+    """
+
+    kind = "current"
+
+    def __init__(
+        self,
+        speed: float,
+        heading: float,
+        turn_rate: float,
+        onset: float = 0.0,
+        until: float | None = None,
+    ) -> None:
+        self.speed = _nonneg("speed", speed, "a speed in m/s")
+        self.heading = _finite("heading", heading)
+        self.turn_rate = _finite("turn_rate", turn_rate)
+        self.onset, self.until = _window(onset, until)
+
+    def current_world(self, t: float) -> np.ndarray:
+        """The current (vx, vy) [m/s] (ENU) at t."""
+        if not self.active(t):
+            return np.zeros(2)
+        th = self.heading + self.turn_rate * (t - self.onset)
+        return np.array([self.speed * math.cos(th), self.speed * math.sin(th)])
+
+    def max_current_speed(self) -> float:
+        """The speed [m/s]."""
+        return self.speed
+
+    def __repr__(self) -> str:
+        return (
+            f"TurningCurrent(speed={self.speed}, heading={self.heading}, "
+            f"turn_rate={self.turn_rate}, onset={self.onset}, until={self.until})"
+        )
+
+
+class TetherDrag(_ForceComponent):
+    """Drag of a tether (communication or safety line) carried by the fish.
+
+    Cross-flow drag of a cylinder, 1/2 rho C_D d l |v|^2 (Hoerner 1965; C_D ~ 1.2 for a
+    circular cylinder at the Reynolds numbers of a thin line, 10^2-10^3), of which the fish
+    end carries the fraction ``share`` (about half for a line whose other end is held). Two
+    parts, both constant:
+
+    * the line dragged through the water at the fish's swimming speed ``tow_speed``: a force
+      against the fish's surge, -1/2 rho C_D d l share tow_speed^2 (body x);
+    * the line streaming in the ambient current ``current`` (world), 1/2 rho C_D d l share
+      |v_c| v_c (a world-frame pull, rotated into the body by psi).
+
+    The injector is a function of time and yaw only, so the swimming speed is a parameter (the
+    reference speed): a designed simplification of the u-dependence of the first part.
+
+    Args:
+        length: wetted tether length l [m], > 0.
+        diameter: tether diameter d [m], > 0.
+        tow_speed: speed the fish drags the line through the water [m/s], >= 0.
+        current: (vx, vy) ambient current on the line [m/s] (ENU); default (0, 0).
+        cd: cross-flow drag coefficient; default 1.2.
+        share: fraction of the line's drag carried by the fish, 0..1; default 0.5.
+        rho: water density [kg/m^3]; default 1025.
+        onset, until: as for the other components.
+    """
+
+    def __init__(
+        self,
+        length: float,
+        diameter: float,
+        tow_speed: float,
+        current: Sequence[float] = (0.0, 0.0),
+        cd: float = 1.2,
+        share: float = 0.5,
+        rho: float = RHO_SEA,
+        onset: float = 0.0,
+        until: float | None = None,
+    ) -> None:
+        self.length = _positive("length", length)
+        self.diameter = _positive("diameter", diameter)
+        self.tow_speed = _nonneg("tow_speed", tow_speed, "a speed in m/s")
+        self.current = _vector("current", current, 2)
+        self.cd = _nonneg("cd", cd, "a drag coefficient")
+        self.share = _nonneg("share", share, "a fraction 0..1")
+        if self.share > 1.0:
+            raise FishConfigError(f"share={share!r} is above the limit 1")
+        self.rho = _positive("rho", rho)
+        self.onset, self.until = _window(onset, until)
+        self.frame = "body"
+        q = 0.5 * self.rho * self.cd * self.diameter * self.length * self.share
+        self.tow_force = q * self.tow_speed**2  # N, against surge
+        vc = float(math.hypot(*self.current))
+        self.current_force = q * vc * np.asarray(self.current)  # N, world frame
+
+    def force_body(self, t: float, psi: float) -> np.ndarray:
+        """-tow_force on body x plus the current pull rotated into the body by psi."""
+        if not self.active(t):
+            return np.zeros(3)
+        c, s = math.cos(psi), math.sin(psi)
+        fx, fy = float(self.current_force[0]), float(self.current_force[1])
+        return np.array([-self.tow_force + c * fx + s * fy, -s * fx + c * fy, 0.0])
+
+    def max_force_amplitude(self) -> np.ndarray:
+        """Per-axis bound: tow force plus the current pull's magnitude."""
+        h = float(math.hypot(*self.current_force))
+        return np.array([self.tow_force + h, h, 0.0])
+
+    def __repr__(self) -> str:
+        return (
+            f"TetherDrag(length={self.length}, diameter={self.diameter}, "
+            f"tow_speed={self.tow_speed}, current={self.current.tolist()}, cd={self.cd}, "
+            f"share={self.share}, onset={self.onset}, until={self.until})"
+        )
+
+
+class FinAsymmetry(_ForceComponent):
+    """A fin that does not beat symmetrically: a constant side force and yaw torque.
+
+    A zero error ``bias_offset`` of the tail servo (or a bent fin) turns the fin's mean thrust
+    F by that angle: the fin adds Fy = F sin(offset) and, through the fin's lever c_t
+    (Tz = -c_t Fy, Section 3.4), Tz = -c_t F sin(offset), and loses F (1 - cos offset) of
+    thrust. An appendage on one side (a sensor pod of frontal area A at lateral arm a) adds
+    the yaw torque a 1/2 rho C_D A u^2, given as ``extra_yaw_torque``. F is the mean thrust
+    at the swimming speed (the drag there), a parameter: the injector does not see the fin.
+
+    Args:
+        bias_offset: servo zero error [rad].
+        thrust: mean thrust at which it acts [N], >= 0.
+        lever: c_t [m], > 0 (FishParams.c_t).
+        extra_yaw_torque: further constant yaw torque [N m]; default 0.
+        onset, until: as for the other components.
+    """
+
+    def __init__(
+        self,
+        bias_offset: float,
+        thrust: float,
+        lever: float,
+        extra_yaw_torque: float = 0.0,
+        onset: float = 0.0,
+        until: float | None = None,
+    ) -> None:
+        self.bias_offset = _finite("bias_offset", bias_offset)
+        self.thrust = _nonneg("thrust", thrust, "a thrust in N")
+        self.lever = _positive("lever", lever)
+        self.extra_yaw_torque = _finite("extra_yaw_torque", extra_yaw_torque)
+        self.onset, self.until = _window(onset, until)
+        self.frame = "body"
+        fy = self.thrust * math.sin(self.bias_offset)
+        fx = -self.thrust * (1.0 - math.cos(self.bias_offset))
+        wrench = np.array([fx, fy, -self.lever * fy + self.extra_yaw_torque])
+        wrench.setflags(write=False)
+        self.wrench = wrench
+
+    def _raw(self, t: float) -> np.ndarray:
+        return np.array(self.wrench)
+
+    def _raw_bound(self) -> np.ndarray:
+        bound: np.ndarray = np.abs(self.wrench)
+        return bound
+
+    def __repr__(self) -> str:
+        return (
+            f"FinAsymmetry(bias_offset={self.bias_offset}, thrust={self.thrust}, "
+            f"lever={self.lever}, extra_yaw_torque={self.extra_yaw_torque}, "
+            f"onset={self.onset}, until={self.until})"
+        )
+
+
 # --- injector ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class DisturbanceSample:
@@ -515,9 +884,34 @@ COMPONENT_TYPES: dict[str, tuple[type[DisturbanceComponent], tuple[str, ...], tu
         ("sigma", "tau"),
         ("mean", "seed", "onset", "until", "dt"),
     ),
+    "wave_orbital": (
+        WaveOrbitalCurrent,
+        ("height", "period", "depth"),
+        ("direction", "phase", "onset", "until"),
+    ),
+    "wave_drift": (
+        WaveDriftForce,
+        ("height", "period", "depth", "reflection", "length", "group_period"),
+        ("modulation", "direction", "yaw_arm", "rho", "phase", "onset", "until"),
+    ),
+    "current_turning": (
+        TurningCurrent,
+        ("speed", "heading", "turn_rate"),
+        ("onset", "until"),
+    ),
+    "tether": (
+        TetherDrag,
+        ("length", "diameter", "tow_speed"),
+        ("current", "cd", "share", "rho", "onset", "until"),
+    ),
+    "fin_asymmetry": (
+        FinAsymmetry,
+        ("bias_offset", "thrust", "lever"),
+        ("extra_yaw_torque", "onset", "until"),
+    ),
 }
 #: Alternative type names.
-TYPE_ALIASES = {"step_current": "current_constant"}
+TYPE_ALIASES = {"step_current": "current_constant", "swell": "wave_orbital"}
 _SEEDED = (RandomWaveForce, GaussMarkovCurrent)
 
 
@@ -571,6 +965,20 @@ class DisturbanceInjector:
         for c in self._currents:
             v += c.current_world(t)
         return DisturbanceSample(d_body=d, current_world=v)
+
+    def steady_current_world(self, t: float) -> np.ndarray:
+        """The current (vx, vy) [m/s] at t without the waves' orbital velocity.
+
+        The orbital velocity of a wave (:class:`WaveOrbitalCurrent`) is zero-mean at the wave
+        frequency: the fish is carried by it, it does not steer with it. A feasibility check
+        of the path through the water wants this slowly varying part.
+        """
+        _check_time(float(t))
+        v = np.zeros(2)
+        for c in self._currents:
+            if not isinstance(c, WaveOrbitalCurrent):
+                v += c.current_world(float(t))
+        return v
 
     def max_force_amplitude(self) -> np.ndarray:
         """Per-axis upper bound of |d_body| (Fx [N], Fy [N], Tz [N m]) over all t and psi."""

@@ -24,7 +24,6 @@ cross-checked against scipy's solve_ivp in tests/unit/test_plant.py.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,22 +170,19 @@ class ExactPlant:
         freq, bias = state.freq, state.bias
         df_max = p.f_slew * h
         db_max = p.bias_slew * h
-        rhs = self.rhs
         try:
             x, freq, bias = self._integrate(
-                x, n_sub, h, freq, bias, freq_cmd, bias_cmd, df_max, db_max, d, cur, rhs
+                x, n_sub, h, freq, bias, freq_cmd, bias_cmd, df_max, db_max, d, cur
             )
         except (ValueError, OverflowError) as exc:  # inf reached math.cos/sin mid-step
             raise NonFiniteError(
                 f"plant state became non-finite at t={state.t + dt:.3f} s ({exc})"
             ) from exc
         x[6] = math.fmod(x[6], TWO_PI)  # keep the phase bounded; sin/cos are unchanged
-        out = np.array(x)
-        if not np.all(np.isfinite(out)):
-            raise NonFiniteError(
-                f"plant state became non-finite at t={state.t + dt:.3f} s: {out.tolist()}"
-            )
-        return PlantState(t=state.t + dt, x=out, freq=freq, bias=bias)
+        isfinite = math.isfinite
+        if not all(isfinite(q) for q in x):
+            raise NonFiniteError(f"plant state became non-finite at t={state.t + dt:.3f} s: {x}")
+        return PlantState(t=state.t + dt, x=np.array(x), freq=freq, bias=bias)
 
     def _integrate(
         self,
@@ -201,27 +197,125 @@ class ExactPlant:
         db_max: float,
         d: tuple[float, float, float],
         cur: tuple[float, float],
-        rhs: Callable[
-            [list[float], float, float, tuple[float, float, float], tuple[float, float]],
-            list[float],
-        ],
     ) -> tuple[list[float], float, float]:
-        """RK4 over n_sub sub-steps with the servo slewing towards the command."""
+        """RK4 over n_sub sub-steps with the servo slewing towards the command.
+
+        The right-hand side of :meth:`rhs`, inlined (no call, no list per stage) with every
+        product and sum in the same order as there, so the result is the same to the last bit
+        (tests/unit/test_plant.py checks it against a loop over :meth:`rhs`). The fin's
+        w = 2 pi f and -delta_A w^2 are computed once per sub-step, as the servo holds f over it.
+        """
+        (m11, m22, m33, x_u, x_uu, y_v, y_vv, y_r, n_v, n_r, n_rr, g, c_t, L, d_a) = self._k
+        sin, cos = math.sin, math.cos
+        # constant factors, grouped as Python evaluates the products of rhs left to right
+        k_fx = -0.5 * g  # Eq 43
+        k_fy = 0.5 * g
+        k_tz1 = -0.5 * g * c_t
+        k_tz2 = g * L / 3.0
+        neg_m11 = -m11
+        m11_m22 = m11 - m22
+        neg_da = -d_a
+        c0, c1 = cur
+        d0, d1, d2 = d
+        hh = 0.5 * h
+        h6 = h / 6.0
+        px, py, psi, u, v, r, phi = x
         for _ in range(n_sub):
             freq += min(max(freq_cmd - freq, -df_max), df_max)
             bias += min(max(bias_cmd - bias, -db_max), db_max)
-            k1 = rhs(x, freq, bias, d, cur)
-            x2 = [a + 0.5 * h * b for a, b in zip(x, k1)]
-            k2 = rhs(x2, freq, bias, d, cur)
-            x3 = [a + 0.5 * h * b for a, b in zip(x, k2)]
-            k3 = rhs(x3, freq, bias, d, cur)
-            x4 = [a + h * b for a, b in zip(x, k3)]
-            k4 = rhs(x4, freq, bias, d, cur)
-            x = [
-                a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-                for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)
-            ]
-        return x, freq, bias
+            w = TWO_PI * freq
+            k_dd = neg_da * w * w  # delta'' = -delta_A w^2 sin(phi), Eq 36
+            # stage 1 at (psi, u, v, r, phi)
+            s_phi = sin(phi)
+            delta = bias + d_a * s_phi
+            dd = k_dd * s_phi
+            sd = sin(delta)
+            cd = cos(delta)
+            cp = cos(psi)
+            sp = sin(psi)
+            a0 = u * cp - v * sp + c0
+            a1 = u * sp + v * cp + c1
+            a2 = r
+            a3 = (m22 * v * r - (x_u + x_uu * abs(u)) * u + k_fx * dd * sd + d0) / m11
+            a4 = (
+                neg_m11 * u * r - (y_v + y_vv * abs(v)) * v - y_r * r + k_fy * dd * cd + d1
+            ) / m22
+            a5 = (
+                m11_m22 * u * v
+                - n_v * v
+                - (n_r + n_rr * abs(r)) * r
+                + (k_tz1 * dd * cd - k_tz2 * dd)
+                + d2
+            ) / m33
+            # stage 2 at x + h/2 k1
+            psi2 = psi + hh * a2
+            u2 = u + hh * a3
+            v2 = v + hh * a4
+            r2 = r + hh * a5
+            phi2 = phi + hh * w
+            s_phi = sin(phi2)
+            delta = bias + d_a * s_phi
+            dd = k_dd * s_phi
+            sd = sin(delta)
+            cd = cos(delta)
+            cp = cos(psi2)
+            sp = sin(psi2)
+            fx2 = k_fx * dd * sd  # Eq 43 at the mid-step phase, shared by stages 2 and 3
+            fy2 = k_fy * dd * cd
+            tz2 = k_tz1 * dd * cd - k_tz2 * dd
+            b0 = u2 * cp - v2 * sp + c0
+            b1 = u2 * sp + v2 * cp + c1
+            b2 = r2
+            b3 = (m22 * v2 * r2 - (x_u + x_uu * abs(u2)) * u2 + fx2 + d0) / m11
+            b4 = (neg_m11 * u2 * r2 - (y_v + y_vv * abs(v2)) * v2 - y_r * r2 + fy2 + d1) / m22
+            b5 = (m11_m22 * u2 * v2 - n_v * v2 - (n_r + n_rr * abs(r2)) * r2 + tz2 + d2) / m33
+            # stage 3 at x + h/2 k2 (the phase, hence the fin wrench, is that of stage 2)
+            psi2 = psi + hh * b2
+            u2 = u + hh * b3
+            v2 = v + hh * b4
+            r2 = r + hh * b5
+            cp = cos(psi2)
+            sp = sin(psi2)
+            e0 = u2 * cp - v2 * sp + c0
+            e1 = u2 * sp + v2 * cp + c1
+            e2 = r2
+            e3 = (m22 * v2 * r2 - (x_u + x_uu * abs(u2)) * u2 + fx2 + d0) / m11
+            e4 = (neg_m11 * u2 * r2 - (y_v + y_vv * abs(v2)) * v2 - y_r * r2 + fy2 + d1) / m22
+            e5 = (m11_m22 * u2 * v2 - n_v * v2 - (n_r + n_rr * abs(r2)) * r2 + tz2 + d2) / m33
+            # stage 4 at x + h k3
+            psi2 = psi + h * e2
+            u2 = u + h * e3
+            v2 = v + h * e4
+            r2 = r + h * e5
+            phi2 = phi + h * w
+            s_phi = sin(phi2)
+            delta = bias + d_a * s_phi
+            dd = k_dd * s_phi
+            sd = sin(delta)
+            cd = cos(delta)
+            cp = cos(psi2)
+            sp = sin(psi2)
+            f0 = u2 * cp - v2 * sp + c0
+            f1 = u2 * sp + v2 * cp + c1
+            f3 = (m22 * v2 * r2 - (x_u + x_uu * abs(u2)) * u2 + k_fx * dd * sd + d0) / m11
+            f4 = (
+                neg_m11 * u2 * r2 - (y_v + y_vv * abs(v2)) * v2 - y_r * r2 + k_fy * dd * cd + d1
+            ) / m22
+            f5 = (
+                m11_m22 * u2 * v2
+                - n_v * v2
+                - (n_r + n_rr * abs(r2)) * r2
+                + (k_tz1 * dd * cd - k_tz2 * dd)
+                + d2
+            ) / m33
+            px += h6 * (a0 + 2.0 * b0 + 2.0 * e0 + f0)
+            py += h6 * (a1 + 2.0 * b1 + 2.0 * e1 + f1)
+            psi += h6 * (a2 + 2.0 * b2 + 2.0 * e2 + r2)
+            u += h6 * (a3 + 2.0 * b3 + 2.0 * e3 + f3)
+            v += h6 * (a4 + 2.0 * b4 + 2.0 * e4 + f4)
+            r += h6 * (a5 + 2.0 * b5 + 2.0 * e5 + f5)
+            phi += h6 * (w + 2.0 * w + 2.0 * w + w)
+        return [px, py, psi, u, v, r, phi], freq, bias
 
     def _check_command(self, freq: float, bias: float) -> None:
         p = self.params

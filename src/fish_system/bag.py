@@ -29,6 +29,8 @@ from __future__ import annotations
 import datetime as _dt
 import errno
 import math
+import shutil
+import struct
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -203,6 +205,9 @@ class BagRecorder:
             self._writer = None
             raise
         self.message_count = 0
+        # --- hook (issue 15, live view): called with (topic, log time [ns], the bytes written)
+        # for every message written; must not block (fish_system.live_view.LiveView.offer).
+        self.tap: Callable[[str, int, bytes | memoryview], None] | None = None
 
     # --- context manager -------------------------------------------------------------------
     def __enter__(self) -> BagRecorder:
@@ -340,6 +345,8 @@ class BagRecorder:
             msg = f"bag {self.path} is closed"
             raise RuntimeError(msg)
         self._writer.write(conn, ns, data)
+        if self.tap is not None:  # hook (issue 15): the live view gets the same bytes
+            self.tap(conn.topic, ns, data)
         self.message_count += 1
         if (
             self._flush_interval_s is not None
@@ -544,6 +551,132 @@ def recover_bag(src: str | Path, dst: str | Path) -> int:
     finally:
         writer.close()
     return count
+
+
+@dataclass(frozen=True)
+class BagStatus:
+    """What a bag directory holds (``fish-bag info``).
+
+    Attributes:
+        path: the directory.
+        complete: metadata.yaml is there and rosbags opens the bag.
+        crashed: no metadata.yaml but a .mcap: a recording killed outright (recoverable).
+        topic_counts: messages per topic (of the readable part, for a crashed bag).
+        start_s, end_s: first and last log time [s] (None if there is no message).
+        problem: why the bag is not complete ("" if it is).
+    """
+
+    path: Path
+    complete: bool
+    crashed: bool
+    topic_counts: dict[str, int]
+    start_s: float | None
+    end_s: float | None
+    problem: str = ""
+
+
+def _scan_mcap(mcap: Path) -> tuple[dict[str, int], int | None, int | None]:
+    """Topic counts and first/last log time [ns] of the readable part of an MCAP file."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+
+    counts: dict[str, int] = {}
+    first = last = None
+    with mcap.open("rb") as stream:
+        try:
+            for _, channel, message in NonSeekingReader(stream).iter_messages(
+                log_time_order=False
+            ):
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                first = message.log_time if first is None else min(first, message.log_time)
+                last = message.log_time if last is None else max(last, message.log_time)
+        except (McapError, EOFError, ValueError, OSError):
+            pass  # the killed tail
+    return counts, first, last
+
+
+def bag_status(path: str | Path) -> BagStatus:
+    """Inspect bag directory ``path``: complete, crashed (recoverable) or not a bag.
+
+    Raises:
+        FileNotFoundError: ``path`` is not a directory holding a bag (.mcap or metadata.yaml).
+    """
+    path = Path(path)
+    mcaps = sorted(path.glob("*.mcap")) if path.is_dir() else []
+    meta = path / "metadata.yaml"
+    if not path.is_dir() or (not mcaps and not meta.is_file()):
+        raise FileNotFoundError(errno.ENOENT, "not a bag directory (no .mcap file)", str(path))
+    if meta.is_file():
+        try:
+            with Reader(path) as reader:
+                counts = {c.topic: c.msgcount for c in reader.connections}
+                has = reader.message_count > 0
+                start = reader.start_time / 1e9 if has else None
+                end = reader.end_time / 1e9 if has else None
+            return BagStatus(path, True, False, counts, start, end)
+        except Exception as exc:  # noqa: BLE001 - reported, not raised: that is the question
+            problem = f"metadata.yaml is there but the bag does not open: {exc}"
+            return BagStatus(path, False, False, {}, None, None, problem)
+    counts, first, last = _scan_mcap(mcaps[0])
+    return BagStatus(
+        path,
+        False,
+        True,
+        counts,
+        None if first is None else first / 1e9,
+        None if last is None else last / 1e9,
+        "no metadata.yaml: the recording was killed (fish-bag recover makes it readable)",
+    )
+
+
+def recover_in_place(path: str | Path) -> int:
+    """Repair a crashed bag directory in place; returns the messages recovered.
+
+    The readable part is rewritten by :func:`recover_bag` into a complete bag (metadata.yaml
+    and an indexed .mcap with the same name); the original file is kept beside it as
+    ``<name>.mcap.crashed``. Other files of the directory (ros_params.yaml ...) stay.
+
+    Raises:
+        FileNotFoundError: not a bag directory.
+        FileExistsError: the bag is complete already (nothing to do).
+    """
+    path = Path(path)
+    status = bag_status(path)
+    if not status.crashed:
+        raise FileExistsError(errno.EEXIST, "the bag is complete, not recovering", str(path))
+    staging = path.parent / f".{path.name}.recover"
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir()
+    try:
+        dst = staging / path.name
+        count = recover_bag(path, dst)
+        for old in sorted(path.glob("*.mcap")):
+            old.rename(old.with_name(old.name + ".crashed"))
+        for f in dst.iterdir():
+            f.rename(path / f.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return count
+
+
+def restamp_cdr(raw: bytes | memoryview, ns: int) -> bytes:
+    """CDR bytes of a stamped message with its header stamp replaced by ``ns`` [ns, >= 0].
+
+    The recorder writes a real-time run relative to the graph's time origin (docs/safety.md,
+    time base); everything but the stamp stays byte for byte.
+
+    Raises:
+        ValueError: ``ns`` < 0, or the bytes are too short or of unknown encapsulation.
+    """
+    if ns < 0:
+        raise ValueError(f"stamp {ns} ns must be >= 0 (a message before the time origin)")
+    buf = bytearray(raw)
+    if len(buf) < 12 or buf[1] not in (0, 1):
+        raise ValueError(f"not a stamped CDR message ({len(buf)} bytes)")
+    sec, nanosec = divmod(ns, NS_PER_S)
+    struct.pack_into("<iI" if buf[1] == 1 else ">iI", buf, 4, sec, nanosec)
+    return bytes(buf)
 
 
 def default_out_dir(scenario_name: str, root: Path | None = None) -> Path:

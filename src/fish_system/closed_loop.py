@@ -5,9 +5,9 @@ One control step k at t_k = k / rate mirrors the node graph one to one:
   2. injector: d(t_k, psi_k), v_f(t_k)     -> /fish/truth/disturbance, /fish/truth/current
   3. observer: tail-beat average of nu_k, NDO with the mean wrench of fin command k-1
                                            -> /fish/observer/disturbance
-  4. guidance: averaged pose, reference at t_k, current estimate
+  4. guidance: acquisition or the reference at its clock, current estimate
                                            -> /fish/reference/pose, /fish/reference/twist,
-                                              /fish/observer/current
+                                              /fish/observer/current, /fish/reference/phase
   5. controller: the law + fin inverse      -> /fish/control/wrench, /fish/fin/command
      (one interface for every law, fish_controller.blocks.ControllerBlock; which of its
      inputs a law reads: fish_controller.registry)
@@ -17,6 +17,7 @@ Every message of step k carries the stamp t_k.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -24,12 +25,15 @@ from typing import Any
 import numpy as np
 
 from fish_controller.blocks import ControlInputs, ControllerBlock, GuidanceBlock
+from fish_controller.feasibility import check_envelope, yaw_margin_for
 from fish_controller.trajectories import Trajectory
 from fish_msgs_py.cdr import PlanarCodec
+from fish_msgs_py.errors import InfeasibleTrajectoryError
 from fish_msgs_py.lockstep import YawUnwrap
 from fish_msgs_py.topics import POSE, REF_POSE
 from fish_observer.block import ObserverBlock
 from fish_plant.blocks import InjectorBlock, PlantBlock
+from fish_plant.envelope import manoeuvring_envelope
 from fish_plant.params import FishParams
 from fish_system.ros_params import (
     build_controller,
@@ -43,7 +47,7 @@ from fish_system.ros_params import (
     run_parameters,
     trajectory_of,
 )
-from fish_system.scenario import Scenario
+from fish_system.scenario import Scenario, scenario_from_dict
 
 
 @dataclass
@@ -64,6 +68,8 @@ class StepRecord:
     residual: np.ndarray | None = None  # (3,) fin inverse: requested - achieved mean wrench
     compute_time: float = 0.0  # s, wall time of the controller block's step
     solve_time: float | None = None  # s, optimiser time of the step (the MPC), else None
+    phase: tuple[float, float, float] = (1.0, 0.0, 0.0)  # /fish/reference/phase (issue 9)
+    message: str = ""  # why the run must end here (divergence watch, failed acquisition)
 
 
 @dataclass
@@ -106,22 +112,70 @@ def build_system(scenario: Scenario, controller: str | None = None) -> System:
     """
     kind = controller or scenario.controller
     sections = run_parameters(scenario, controller=kind)
-    params = fish_params_of(node_values(sections, "plant"))
+    # issue 11 hook: the plant builds from its own section's file (a variant fish), every
+    # controller-side block from the /** file, as the nodes do
+    plant_params = fish_params_of(node_values(sections, "plant"))
+    params = fish_params_of(node_values(sections, "controller"))
     guidance = node_values(sections, "guidance")
     traj = trajectory_of(guidance)
     check_trajectory(traj, float(scenario.duration), params)
+    injector = build_injector(node_values(sections, "disturbance"))
+    # issue 9: the reference against the exact plant's manoeuvring envelope, through the
+    # scenario's current (Eq 15 above stays as reported context)
+    check_envelope(
+        traj,
+        0.0,
+        float(scenario.duration),
+        manoeuvring_envelope(params),
+        injector.injector.steady_current_world,  # issue 10 hook: without the waves' orbital
+        # velocity (zero-mean at the wave frequency: the fish is carried, it does not steer)
+        yaw_margin=yaw_margin_for(
+            float(injector.injector.max_force_amplitude()[2]),
+            params.c_t * params.max_thrust * math.sin(params.bias_max),  # Tz = -c_t Fy (Eq 46)
+        ),
+    )
     return System(
         scenario=scenario,
         controller=kind,
         params=params,
         rate=float(scenario.control_rate),
         trajectory=traj,
-        plant=build_plant(node_values(sections, "plant"), params),
-        injector=build_injector(node_values(sections, "disturbance")),
+        plant=build_plant(node_values(sections, "plant"), plant_params),  # issue 11 hook
+        injector=injector,
         observer=build_observer(node_values(sections, "observer"), params),
         guidance=build_guidance(guidance, params, traj),
         control=build_controller(node_values(sections, "controller"), params, traj),
     )
+
+
+#: Stretches ``--retime`` tries, in order (the first that passes is used).
+RETIME_FACTORS = (1.05, 1.1, 1.2, 1.35, 1.5, 1.75, 2.0, 2.5, 3.0)
+
+
+def retime_scenario(scenario: Scenario) -> tuple[Scenario, float | None]:
+    """``--retime``: the scenario with its path stretched in time until the envelope accepts it.
+
+    Returns the scenario unchanged and None if it is accepted as it is; else the first
+    stretch of :data:`RETIME_FACTORS` that passes (trajectory spec ``time_scale``).
+
+    Raises:
+        InfeasibleTrajectoryError: no stretch helps (the message of the unstretched refusal).
+    """
+    try:
+        build_system(scenario)
+        return scenario, None
+    except InfeasibleTrajectoryError as first:
+        refusal = first
+    for k in RETIME_FACTORS:
+        d = scenario.to_dict()
+        d["trajectory"] = {**d["trajectory"], "time_scale": k}
+        candidate = scenario_from_dict(d, scenario.path)
+        try:
+            build_system(candidate)
+        except InfeasibleTrajectoryError:
+            continue
+        return candidate, k
+    raise refusal
 
 
 class ClosedLoop:
@@ -159,10 +213,10 @@ class ClosedLoop:
         eta_rx[2] = self._unwrap(float(eta_rx[2]))
         d_true, v_f_true = s.injector.step(t, float(eta_rx[2]))  # 2.
         d_hat = s.observer.step(t, nu, self.fin_prev)  # 3.
-        gd = s.guidance.step(t, eta_rx, nu, self.fin_prev)  # 4.
+        gd = s.guidance.step(t, eta_rx, nu, self.fin_prev, d_hat)  # 4. (d_hat: issue 10 hook)
         ref_rx = self._received(self._ref_pose_codec, gd.ref_pose)
         t_ctl = time.perf_counter()
-        inputs = ControlInputs(t, nu, gd.out.u_r, gd.out.r_r, d_hat, eta_rx, ref_rx)
+        inputs = ControlInputs(t, nu, gd.out.u_r, gd.out.r_r, d_hat, eta_rx, ref_rx, gd.t_ref)
         ctl = s.control.step(inputs)  # 5.
         compute_time = time.perf_counter() - t_ctl
         cmd = ctl.command
@@ -181,6 +235,8 @@ class ClosedLoop:
             residual=ctl.fin.residual,
             compute_time=compute_time,
             solve_time=ctl.solve_time,
+            phase=gd.phase_vector,
+            message=gd.message,
         )
         s.plant.step((cmd.freq, cmd.bias), d_true, v_f_true, self.dt)  # 6.
         self.fin_prev = (cmd.freq, cmd.bias)

@@ -67,8 +67,16 @@ from fish_system.scenario import Scenario, load_scenario, scenario_from_dict
 
 #: All seven controllers, the paper's first (default of --controllers).
 DEFAULT_CONTROLLERS = ("dob_asmc", "asmc", "dob_mpc", "dob_smc", "dob_pid", "smc", "pid")
-#: The scored scenarios (default of --scenarios).
-DEFAULT_SCENARIOS = ("sine", "spiral", "cloverleaf")
+#: The scored scenarios (default of --scenarios): the paper's three paths and the offshore
+#: disturbances of issue 10.
+DEFAULT_SCENARIOS = ("sine", "spiral", "cloverleaf", "offshore")
+#: Length of every run [s] (issue 10: 60 s; the surge and lateral time constants are ~4.5 s).
+DEFAULT_DURATION = 60.0
+#: The observer every controller with an observer uses (issue 10: the same one for all; the
+#: paper's first-order NDO stays reachable with ``--observer paper``).
+DEFAULT_OBSERVER = "internal_model"
+#: Scenario of the ablations (Figs. 4 and 5; issue 10: the offshore scenario).
+DEFAULT_ABLATION_SCENARIO = "offshore"
 #: Paper figure number of a scenario's comparison figure (Figs. 12-14).
 FIGURE_NUMBERS = {"sine": 12, "spiral": 13, "cloverleaf": 14}
 #: The paper's claimed order, best first (Section 4, Figs. 12-14); PID and SMC tie for last.
@@ -165,6 +173,32 @@ def check_controllers(controllers: Sequence[str]) -> None:
     bad = [c for c in controllers if c not in known]
     if bad:
         raise CompareError(f"unknown controller(s) {bad}; known: {list(known)}")
+
+
+def with_start(scenario: Scenario, start: str | None) -> Scenario:
+    """The scenario with its ``start`` mode set (None keeps the scenario's own).
+
+    One start for every run keeps the comparison fair: ``acquire`` (issue 9's acquisition,
+    scored from the reference clock) or ``paper`` (the clock from t = 0).
+    """
+    if start is None or start == scenario.start:
+        return scenario
+    d = scenario.to_dict()
+    d["start"] = start
+    return scenario_from_dict(d, scenario.path)
+
+
+def with_observer(scenario: Scenario, kind: str | None) -> Scenario:
+    """The scenario with ``observer.kind`` set (None keeps the scenario's own observer).
+
+    Every controller that uses an observer then gets this same observer (its frequencies and
+    bandwidth as the scenario gives them), so the comparison is fair.
+    """
+    if kind is None:
+        return scenario
+    d = scenario.to_dict()
+    d["observer"]["kind"] = kind
+    return scenario_from_dict(d, scenario.path)
 
 
 def _with(
@@ -721,29 +755,37 @@ def compare(
     out: Path | None = None,
     engine: str = "core",
     workers: int = 2,
-    duration: float | None = None,
+    duration: float | None = DEFAULT_DURATION,
     seed: int | None = None,
     ablations_on: bool = True,
     switch_time: float = SWITCH_TIME,
-    ablation_scenario: str | None = None,
+    ablation_scenario: str | None = DEFAULT_ABLATION_SCENARIO,
     figures: bool = True,
     stream: Any = None,
     runner: Runner | None = None,
+    observer: str | None = DEFAULT_OBSERVER,
+    start: str | None = None,
 ) -> dict[str, Any]:
     """Run the comparison and write the report; returns summary.json's content.
 
     ``engine`` names the engine in the report; a graph engine's ``runner`` must be given
-    (``launch_scripts.graph_runner.scenario_runner``), ``core`` needs none.
+    (``launch_scripts.graph_runner.scenario_runner``), ``core`` needs none. ``observer``
+    sets the observer kind of every scenario, ``start`` its start mode (None: each
+    scenario's own).
     """
     if engine != "core" and runner is None:
         raise CompareError(f"engine {engine!r} needs a runner (fish-compare supplies it)")
     stream = stream or sys.stderr
     check_controllers(controllers)
-    loaded = [load_scenario(s) for s in scenarios]
-    abl_base = (
-        load_scenario(ablation_scenario)
-        if ablation_scenario
-        else (next((s for s in loaded if s.name == "sine"), None) or load_scenario("sine"))
+    loaded = [with_start(with_observer(load_scenario(s), observer), start) for s in scenarios]
+    abl_base = with_start(
+        with_observer(
+            load_scenario(ablation_scenario)
+            if ablation_scenario
+            else (next((s for s in loaded if s.name == "sine"), None) or load_scenario("sine")),
+            observer,
+        ),
+        start,
     )
     out = out or default_out_dir()
     if out.exists() and any(out.iterdir()):

@@ -14,11 +14,12 @@ from fish_msgs_py import topics as T
 from fish_system.bag import BagRecorder, read_bag
 from fish_system.closed_loop import ClosedLoop, StepRecord
 from fish_system.metrics import compute_metrics, fin_residual_rms, timing_metrics
+from fish_system.model_check import model_watch_metrics  # issue 11 hook
 from fish_system.ros_params import BAG_PARAMS_FILE, run_parameters, write_params_file
 
 
 def write_step(bag: BagRecorder, r: StepRecord) -> None:
-    """The ten topics of one control step, all stamped r.t."""
+    """The eleven topics of one control step, all stamped r.t."""
     t = r.t
     bag.write_pose(T.POSE, t, r.eta[0], r.eta[1], r.eta[2])
     bag.write_twist(T.TWIST, t, r.nu[0], r.nu[1], r.nu[2])
@@ -30,12 +31,20 @@ def write_step(bag: BagRecorder, r: StepRecord) -> None:
     bag.write_twist(T.CURRENT_HAT, t, r.v_f_hat[0], r.v_f_hat[1], 0.0)
     bag.write_wrench(T.DIST_TRUE, t, r.d_true[0], r.d_true[1], r.d_true[2])
     bag.write_twist(T.CURRENT_TRUE, t, r.v_f_true[0], r.v_f_true[1], 0.0)
+    bag.write_vector3(T.REF_PHASE, t, r.phase[0], r.phase[1], r.phase[2])
 
 
 def run_core(
-    scenario: Any, out: Path, progress: bool = True, stream: Any = None
+    scenario: Any,
+    out: Path,
+    progress: bool = True,
+    stream: Any = None,
+    tap: Any = None,  # hook (issue 15): BagRecorder.tap, e.g. a LiveView's offer
 ) -> dict[str, Any]:
-    """Run the scenario in-process, write the bag to ``out`` and return its metrics."""
+    """Run the scenario in-process, write the bag to ``out`` and return its metrics.
+
+    ``tap`` (if given) gets every message written to the bag (``BagRecorder.tap``).
+    """
     stream = stream or sys.stderr
     loop = ClosedLoop(scenario)
     n = loop.n_steps
@@ -44,7 +53,9 @@ def run_core(
     residuals = []
     compute_times = np.empty(n)
     solve_times: list[float] = []
+    stop: tuple[float, int, str] | None = None  # (t, phase, message) of an early end
     with BagRecorder(out) as bag:
+        bag.tap = tap  # hook (issue 15): the live view
         # the bag keeps the parameters a graph run of this scenario would start its nodes with
         write_params_file(out / BAG_PARAMS_FILE, run_parameters(scenario, lockstep=True))
         for k in range(n):
@@ -55,6 +66,10 @@ def run_core(
             compute_times[k] = rec.compute_time
             if rec.solve_time is not None:
                 solve_times.append(rec.solve_time)
+            if rec.message:  # the divergence watch fired or acquisition failed: end here
+                stop = (rec.t, int(rec.phase[0]), rec.message)
+                compute_times = compute_times[: k + 1]
+                break
             if progress and (k + 1) % tick == 0:
                 print(
                     f"  sim t = {rec.t + loop.dt:6.2f} s / {scenario.duration:g} s",
@@ -62,13 +77,17 @@ def run_core(
                     flush=True,
                 )
     wall = time.perf_counter() - t_wall
-    metrics = compute_metrics(read_bag(out), loop.params)
+    bag_data = read_bag(out)
+    metrics = compute_metrics(bag_data, loop.params)
+    metrics["model_watch"] = model_watch_metrics(bag_data, loop.params)  # issue 11 hook
     metrics["engine"] = "core"
     metrics["controller"] = loop.controller
     metrics["scenario"] = scenario.name
     if residuals:
         metrics["fin_residual_rms"] = fin_residual_rms(residuals)
     metrics.update(timing_metrics(compute_times, solve_times, 1.0 / float(scenario.control_rate)))
+    if stop is not None:
+        metrics["stopped"] = {"t_s": stop[0], "phase": stop[1], "message": stop[2]}
     metrics["wall_time_s"] = wall
     metrics["real_time_factor"] = scenario.duration / wall if wall > 0 else None
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))

@@ -56,6 +56,7 @@ __all__ = [
     "TrackingError",
     "after_switch_from",
     "aligned",
+    "bias_beat_line",
     "bias_reversals_per_s",
     "compute_metrics",
     "control_effort",
@@ -68,6 +69,8 @@ __all__ = [
     "fin_scores",
     "finite",
     "format_summary",
+    "guidance_end",
+    "freq_total_variation_per_s",
     "forward_velocity_error",
     "join",
     "longest_run_s",
@@ -76,6 +79,7 @@ __all__ = [
     "observer_figures",
     "peak",
     "reduction_pct",
+    "reference_clock",
     "rms",
     "settling_time",
     "stats",
@@ -102,6 +106,8 @@ Columns = Mapping[str, Array]
 STEADY_FROM = 5.0
 #: Start of the observer-error window [s] (issue #2: t >= 3 s).
 OBSERVER_FROM = 3.0
+#: Start of issue 10's observer-error window [s] (after the observer's transient).
+OBSERVER_LATE_FROM = 10.0
 #: Start of the late window [s]: after the catch-up from the paper's v0 = 0.05 m/s behind a
 #: 0.08 m/s reference (docs/design.md), so its RMS shows the tracking, not the catch-up.
 LATE_FROM = 20.0
@@ -313,25 +319,91 @@ def tracking_error(data: BagData, *, interpolate: bool = False) -> TrackingError
     )
 
 
-def tracking_scores(e: TrackingError) -> dict[str, Any]:
-    """The run's tracking scores (``metrics.json``, fish-compare's table).
+def reference_clock(data: BagData) -> float | None:
+    """When the reference clock started [s], from ``/fish/reference/phase`` (issue 9).
+
+    A bag without the phase topic (a paper-start run recorded before the topic existed, a
+    tracker on the real fish) has its clock at 0. None: the clock never started (the
+    acquisition did not finish).
+    """
+    if not data.has(T.REF_PHASE.name):
+        return 0.0
+    ph = data[T.REF_PHASE.name]
+    started = np.nonzero(ph["y"] >= 0.0)[0]
+    return float(ph["y"][started[0]]) if len(started) else None
+
+
+def guidance_end(data: BagData, e: TrackingError | None) -> dict[str, Any] | None:
+    """When the guidance ended the run (phase 2 diverged, 3 acquisition failed), from the bag.
 
     Returns:
-        ``duration_s``; ``tracking_rms_m`` and ``tracking_max_m`` over the steady window
-        ``t >= STEADY_FROM``; ``tracking_rms_late_m`` over ``t >= LATE_FROM``;
-        ``tracking_final_m`` (last sample); ``settling_time_s`` (:func:`settling_time`).
-        A window without samples gives None.
+        ``{t_s, phase, message}`` (the message names the time and the error), or None.
+    """
+    if not data.has(T.REF_PHASE.name):
+        return None
+    ph = data[T.REF_PHASE.name]
+    end = np.nonzero(ph["x"] >= 2.0)[0]
+    if not len(end):
+        return None
+    i = int(end[0])
+    t, phase = float(ph["t"][i]), int(round(float(ph["x"][i])))
+    err = None
+    if e is not None and len(e.t):
+        err = float(e.norm[int(np.argmin(np.abs(e.t - t)))])
+    what = "the divergence watch fired" if phase == 2 else "acquisition did not finish"
+    where = "" if err is None else f", tracking error {err:.3f} m"
+    return {"t_s": t, "phase": phase, "message": f"{what} at t={t:.2f} s{where}"}
+
+
+def tracking_scores(e: TrackingError, t_clock: float | None = 0.0) -> dict[str, Any]:
+    """The run's tracking scores (``metrics.json``, fish-compare's table).
+
+    Tracking is scored from a fixed time after the reference clock starts (``t_clock``, from
+    :func:`reference_clock`); the acquisition before it is its own figure,
+    ``acquisition_time_s`` (= ``t_clock``), never part of a score.
+
+    Returns:
+        ``duration_s``; ``acquisition_time_s``; ``tracking_rms_m`` and ``tracking_max_m``
+        over the steady window ``t >= t_clock + STEADY_FROM``; ``tracking_rms_late_m`` over
+        ``t >= t_clock + LATE_FROM``; ``tracking_final_m`` (last sample);
+        ``settling_time_s`` (:func:`settling_time` after the clock started, measured from
+        it) and ``tracking_rms_after_settling_m``; ``scored_window_s``. A window without
+        samples (or a clock that never started) gives None.
     """
     t, err = e.t, e.norm
-    steady = t >= STEADY_FROM
-    return {
+    out: dict[str, Any] = {
         "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,
-        "tracking_rms_m": rms(err[steady]),
-        "tracking_max_m": peak(err[steady]),
-        "tracking_rms_late_m": window_rms(t, err, LATE_FROM),
+        "acquisition_time_s": t_clock,
         "tracking_final_m": float(err[-1]) if len(err) else None,
-        "settling_time_s": settling_time(t, err),
     }
+    if t_clock is None:
+        out.update(
+            {
+                "tracking_rms_m": None,
+                "tracking_max_m": None,
+                "tracking_rms_late_m": None,
+                "settling_time_s": None,
+                "tracking_rms_after_settling_m": None,
+                "scored_window_s": 0.0,
+            }
+        )
+        return out
+    steady = t >= t_clock + STEADY_FROM
+    run = t >= t_clock
+    settled = settling_time(t[run], err[run])
+    out.update(
+        {
+            "tracking_rms_m": rms(err[steady]),
+            "tracking_max_m": peak(err[steady]),
+            "tracking_rms_late_m": window_rms(t, err, t_clock + LATE_FROM),
+            "settling_time_s": None if settled is None else settled - t_clock,
+            "tracking_rms_after_settling_m": (
+                None if settled is None else window_rms(t, err, settled)
+            ),
+            "scored_window_s": float(t[-1] - t_clock - STEADY_FROM) if np.any(steady) else 0.0,
+        }
+    )
+    return out
 
 
 def tracking_error_figures(e: TrackingError, body_length: float) -> dict[str, Any]:
@@ -597,6 +669,45 @@ def bias_reversals_per_s(fin: Columns) -> float | None:
     return reversals / dur if dur > 0 else None
 
 
+def freq_total_variation_per_s(fin: Columns) -> float | None:
+    """Total variation of the frequency command per second, sum |f_k+1 - f_k| / T [Hz/s].
+
+    Chattering measure of the fin's frequency (issue 9): a command that jumps between 0 and
+    3.3 Hz several times a second scores tens of Hz/s; a smooth manoeuvre a few tenths.
+    """
+    t = fin["t"]
+    dur = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    return float(np.sum(np.abs(np.diff(fin["x"])))) / dur if dur > 0 else None
+
+
+def bias_beat_line(fin: Columns, t_from: float = 0.0) -> dict[str, float | None]:
+    """The largest line of the bias spectrum in the tail-beat band [rad] (issue 9).
+
+    The single-sided amplitude spectrum of the bias command over ``t >= t_from`` (mean
+    removed, Hann window, amplitude-corrected: a sinusoid of amplitude A shows as A), searched
+    over the band of the commanded beat frequencies (5th to 95th percentile of f over the
+    window, widened by 0.2 Hz, the Hann main lobe at a 10 s window). A bias fed the raw
+    heading shows a line there of about k_psi times the heading ripple.
+
+    Returns:
+        ``bias_beat_line_rad`` and ``bias_beat_line_hz`` (None without enough samples).
+    """
+    w = fin["t"] >= t_from
+    t, b, f = fin["t"][w], fin["y"][w], fin["x"][w]
+    if len(t) < 64:
+        return {"bias_beat_line_rad": None, "bias_beat_line_hz": None}
+    dt = float(np.median(np.diff(t)))
+    win = np.hanning(len(b))
+    spec = np.abs(np.fft.rfft((b - np.mean(b)) * win)) * 2.0 / float(np.sum(win))
+    freqs = np.fft.rfftfreq(len(b), dt)
+    lo, hi = float(np.percentile(f, 5)) - 0.2, float(np.percentile(f, 95)) + 0.2
+    band = (freqs >= max(lo, 0.5)) & (freqs <= hi)
+    if not np.any(band):
+        return {"bias_beat_line_rad": None, "bias_beat_line_hz": None}
+    i = int(np.argmax(np.where(band, spec, -1.0)))
+    return {"bias_beat_line_rad": float(spec[i]), "bias_beat_line_hz": float(freqs[i])}
+
+
 def fin_scores(fin: Columns, f_max: float, bias_max: float) -> dict[str, Any]:
     """The run's fin scores (``metrics.json``, fish-compare's table).
 
@@ -617,6 +728,7 @@ def fin_scores(fin: Columns, f_max: float, bias_max: float) -> dict[str, Any]:
         "freq_saturated_fraction": float(np.mean(f_sat)),
         "bias_saturated_fraction": float(np.mean(b_sat)),
         "bias_reversals_per_s": bias_reversals_per_s(fin),
+        "freq_total_variation_hz_per_s": freq_total_variation_per_s(fin),
         "mean_freq_hz": float(np.mean(f)),
     }
 
@@ -668,16 +780,32 @@ def compute_metrics(data: BagData, fish_params: FishParams | None = None) -> dic
     fp = fish_params if fish_params is not None else FishParams()
     has = data.has
     e = tracking_error(data)
+    t_clock = reference_clock(data)
     if e is not None:
-        out.update(tracking_scores(e))
+        out.update(tracking_scores(e, t_clock))
     else:
         out["missing"].append("tracking error: needs /fish/state/pose and /fish/reference/pose")
+    end = guidance_end(data, e)
+    if end is not None:
+        out["guidance_end"] = end
     if has(T.DIST_HAT.name) and has(T.DIST_TRUE.name):
         t, dh, dt_, _ = join(data[T.DIST_HAT.name], data[T.DIST_TRUE.name], interpolate=False)
         out["observer"] = {
             axis: {k: v[k] for k in OBSERVER_SCORES}
             for axis, v in observer_error(t, dh, dt_).items()
         }
+        # --- issue 10 hook: the same scores over t >= OBSERVER_LATE_FROM (issue 10's window;
+        # the amplitude is max |d| over that window) ---
+        lw = t >= OBSERVER_LATE_FROM
+        out["observer_late"] = {
+            axis: {k: v[k] for k in OBSERVER_SCORES}
+            for axis, v in observer_error(
+                t[lw],
+                {a: dh[a][lw] for a in OBSERVER_AXES},
+                {a: dt_[a][lw] for a in OBSERVER_AXES},
+            ).items()
+        }
+        # --- end of issue 10 hook ---
     else:
         out["missing"].append(
             "observer error: needs /fish/observer/disturbance and /fish/truth/disturbance"
@@ -694,6 +822,7 @@ def compute_metrics(data: BagData, fish_params: FishParams | None = None) -> dic
         )
     if has(T.FIN.name):
         out.update(fin_scores(data[T.FIN.name], fp.f_max, fp.bias_max))
+        out.update(bias_beat_line(data[T.FIN.name], (t_clock or 0.0) + STEADY_FROM))
     else:
         out["missing"].append("fin metrics: needs /fish/fin/command")
     if has(T.WRENCH.name):
@@ -759,15 +888,33 @@ def format_summary(m: Mapping[str, Any]) -> str:
     def mm(v: float | None) -> str:
         return "n/a" if v is None else f"{v * 1000:.2f} mm"
 
+    acq = m.get("acquisition_time_s", 0.0)
     lines = [
-        f"tracking error (t >= {STEADY_FROM:g} s): RMS {mm(m.get('tracking_rms_m'))}, "
+        "acquisition: "
+        + ("did not finish" if acq is None else f"reference clock started at t = {acq:.2f} s"),
+        f"tracking error (t >= clock + {STEADY_FROM:g} s): RMS {mm(m.get('tracking_rms_m'))}, "
         f"max {mm(m.get('tracking_max_m'))}, final {mm(m.get('tracking_final_m'))}",
     ]
     st = m.get("settling_time_s")
     lines.append(
         f"settled below {SETTLED_ERROR * 1000:.1f} mm from: "
-        + ("never" if st is None else f"{st:.2f} s")
+        + ("never" if st is None else f"{st:.2f} s after the clock started")
+        + (
+            f" (RMS after it {mm(m.get('tracking_rms_after_settling_m'))})"
+            if st is not None
+            else ""
+        )
     )
+    if m.get("bias_reversals_per_s") is not None:
+        line = m.get("bias_beat_line_rad")
+        lines.append(
+            f"chatter: bias reversals {m['bias_reversals_per_s']:.2f} /s, frequency command "
+            f"total variation {m.get('freq_total_variation_hz_per_s') or 0.0:.2f} Hz/s, "
+            "bias beat line " + ("n/a" if line is None else f"{line:.4f} rad")
+        )
+    stopped = m.get("stopped")
+    if stopped:
+        lines.append(f"run ended early: {stopped['message']}")
     obs = m.get("observer")
     if obs:
         parts = []

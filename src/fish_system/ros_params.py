@@ -7,7 +7,9 @@
                         controller}
     /fish/plant:       {ros__parameters: {initial_pose, initial_twist}}
     /fish/disturbance: {ros__parameters: {seed, disturbances}}
-    /fish/observer:    {ros__parameters: {observer_gain, switch_times, switch_on}}
+    /fish/observer:    {ros__parameters: {observer_gain, switch_times, switch_on,
+                        observer_kind, observer_frequencies, observer_bandwidth,
+                        observer_estimate_frequency, observer_fin_map}}
     /fish/guidance:    {ros__parameters: {trajectory, gains: {...}}}
     /fish/controller:  {ros__parameters: {trajectory, gains: {...}}}
 
@@ -38,12 +40,14 @@ import numpy as np
 import yaml
 
 from fish_controller.blocks import GuidanceBlock
+from fish_controller.gain_rule import rescaled_gains
 from fish_controller.guidance import GuidanceGains
 from fish_controller.registry import controller_gains, controller_info
 from fish_controller.trajectories import Trajectory, check_feasible, make_trajectory
 from fish_msgs_py.errors import FishConfigError
 from fish_msgs_py.graph import NAMESPACE
-from fish_observer.block import ObserverBlock
+from fish_observer.block import ObserverBlock, observer_config
+from fish_observer.options import config_from_options  # issue 10
 from fish_plant.blocks import InjectorBlock, PlantBlock
 from fish_plant.disturbances import DisturbanceInjector
 from fish_plant.envelope import fish_envelope
@@ -123,7 +127,20 @@ def run_parameters(
     """
     kind = controller or scenario.controller
     info = controller_info(kind)
-    g_gains, c_gains = controller_gains(kind, dict(scenario.gains or {}))
+    # --- issue 11 hook: gains of another fish by the gain rule (the scenario's own win) ---
+    rule = (
+        rescaled_gains(load_fish_params(scenario.params_path()), load_fish_params(None))
+        if info.uses_current_estimate and scenario.params_path() is not None
+        else {}
+    )
+    plant_path = scenario.plant_params_path()
+    plant_section: dict[str, Any] = (
+        {} if plant_path is None else {"fish_params_file": str(plant_path)}
+    )  # the /fish/plant section overrides the /** file: the simulated fish's own parameters
+    # --- end of issue 11 hook ---
+    g_gains, c_gains = controller_gains(kind, {**rule, **dict(scenario.gains or {})})
+    # issue 9: the scenario's start mode is the guidance's ``acquire`` switch
+    g_gains = dataclasses.replace(g_gains, acquire=scenario.start == "acquire")
     params_path = scenario.params_path()
     traj_spec = trajectory_spec(scenario)
     eta0, nu0 = initial_pose(scenario, make_trajectory(dict(traj_spec)))
@@ -139,6 +156,7 @@ def run_parameters(
             "controller": kind,
         },
         section("plant"): {
+            **plant_section,  # issue 11 hook
             "initial_pose": [float(x) for x in eta0],
             "initial_twist": [float(x) for x in nu0],
         },
@@ -150,6 +168,7 @@ def run_parameters(
             "observer_gain": float(scenario.observer_gain),
             "switch_times": times,
             "switch_on": on,
+            **observer_parameters(scenario),  # issue 10 hook: kind, frequencies, ...
         },
         section("guidance"): {
             "trajectory": traj_json,
@@ -298,7 +317,33 @@ def build_observer(values: Mapping[str, Any], params: FishParams) -> ObserverBlo
             f"must have the same length"
         )
     rate = float(values["control_rate"])
-    return ObserverBlock(params, float(values["observer_gain"]), rate, ObserverSchedule(times, on))
+    gain = float(values["observer_gain"])
+    # issue 10 hook: the observer kind and its options (defaults: the paper's NDO)
+    config = observer_config(
+        str(values.get("observer_kind", "paper")),
+        gain,
+        [float(w) for w in values.get("observer_frequencies", (1.0,))],
+        float(values.get("observer_bandwidth", 0.8)),
+        bool(values.get("observer_estimate_frequency", False)),
+        bool(values.get("observer_fin_map", True)),
+    )
+    return ObserverBlock(params, gain, rate, ObserverSchedule(times, on), config)
+
+
+# --- issue 10 hook: the observer section's options -----------------------------------------
+def observer_parameters(scenario: Scenario) -> dict[str, Any]:
+    """The observer node's parameters for the scenario's ``observer`` options (issue 10)."""
+    cfg = config_from_options(scenario.observer_gain, scenario.observer_options)
+    return {
+        "observer_kind": cfg.kind,
+        "observer_frequencies": [float(w) for w in cfg.frequencies],
+        "observer_bandwidth": float(cfg.bandwidth),
+        "observer_estimate_frequency": bool(cfg.estimate_frequency),
+        "observer_fin_map": bool(cfg.fin_map),
+    }
+
+
+# --- end of issue 10 hook ---------------------------------------------------------------
 
 
 def build_guidance(

@@ -6,23 +6,33 @@ unknown key anywhere is an error that names it, its place and the allowed keys):
 
     name: sine                  # str, required
     description: "..."          # str, optional
-    duration: 30.0              # s, 0 < duration <= 3600; default 30 (paper Section 4)
+    duration: 30.0              # s, >= 2 control steps, <= 3600; default 30 (paper Section 4)
     control_rate: 100.0         # Hz, 10..1000; default 100
     seed: 1                     # int >= 0; default 0
     params_file: null           # FishParams YAML, relative to this file; null = packaged one
+    plant_params_file: null     # the simulated plant's own FishParams (issue 11); null: the same
     trajectory: {type: sine, ...}   # required; passed as is to make_trajectory
     initial_state:
-      offset: [0.005, 0.001, 0.005] # x, y [m], psi [rad] added to the reference pose at t = 0
-      nu: [0.05, 0.01, 0.01]        # u, v [m/s], r [rad/s] (paper Section 4 v0)
+      offset: [0.005, 0.001, 0.005] # x, y [m] (|.| <= 100), psi [rad] (|.| <= 2 pi) added to
+                                    # the reference pose at t = 0
+      nu: [0.05, 0.01, 0.01]        # u, v [m/s] (|.| <= 10 L/s), r [rad/s] (|.| <= 2 pi f_max)
+                                    # (paper Section 4 v0; bounds of fish_system.safety)
     controller:                 # required
       type: dob_asmc            # one of CONTROLLERS
       gains: {k_x: 1.35}        # str -> number >= 0 (or list of them); names checked by the law
     observer:
-      K: 0.78                   # NDO gain [1/s], > 0 (paper Section 4)
+      K: 0.78                   # NDO gain [1/s], 0 < K <= 1000 (paper Section 4)
       enabled_from: 0.0         # s, observer output is zero before this (Fig. 4: 15 s)
-    disturbances: []            # component dicts, see fish_plant.disturbances
-    events: []                  # {t: s, action: ..., index: i, note: str}
+    disturbances: []            # component dicts, see fish_plant.disturbances; current <= 3 m/s
+    events: []                  # {t: s (< duration), action: ..., index: i, note: str}
     ratios: {}                  # documented ratios (numbers), kept as is
+    start: acquire              # acquire (default: acquisition, then the reference clock) or
+                                # paper (the clock runs from t = 0); fish_controller.acquisition
+
+Physical upper limits (issue 12; each constant below says its reason): the observer gain,
+the initial offset and twist, the injected current, at least two control steps, events
+before the end. A key given twice in one mapping is refused (YAML would keep the last), and
+so is a file that is not UTF-8 text.
 
 Design decision (initial state): the paper gives ``eta0 = [0.005, 0.001, 0.005]`` next to a
 reference that starts at ``[0, 0, pi/4]``; read literally the fish would start 0.8 rad off in
@@ -39,6 +49,7 @@ starts from zero phase there. At most one of each per component. ``observer_on``
 from __future__ import annotations
 
 import copy
+import dataclasses  # issue 10 hook (observer_options default)
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -51,11 +62,17 @@ import yaml
 from fish_controller.registry import CONTROLLERS
 from fish_controller.trajectories import make_trajectory
 from fish_msgs_py.errors import FishConfigError
+from fish_observer.options import OBSERVER_OPTION_KEYS, check_observer_options  # issue 10
 from fish_plant.disturbances import DisturbanceInjector
 from fish_plant.params import FishParams, load_fish_params
+from fish_system.safety import StateValidator
 
 #: Directory of the shipped scenario files (looked up at call time, so tests may patch it).
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+#: Start modes (issue 9): acquisition onto the path's start (default), or the paper's literal
+#: start (the reference clock runs from t = 0; fish_controller.acquisition).
+START_MODES = ("acquire", "paper")
 
 #: Event actions.
 EVENT_ACTIONS = ("observer_on", "observer_off", "disturbance_on", "disturbance_off")
@@ -67,6 +84,7 @@ TOP_KEYS = (
     "control_rate",
     "seed",
     "params_file",
+    "plant_params_file",  # issue 11: the simulated plant's own parameters (model error)
     "trajectory",
     "initial_state",
     "controller",
@@ -74,11 +92,12 @@ TOP_KEYS = (
     "disturbances",
     "events",
     "ratios",
+    "start",  # issue 9: "acquire" (default) or "paper"
 )
 REQUIRED_TOP_KEYS = ("name", "trajectory", "controller")
 INITIAL_STATE_KEYS = ("offset", "nu")
 CONTROLLER_KEYS = ("type", "gains")
-OBSERVER_KEYS = ("K", "enabled_from")
+OBSERVER_KEYS = ("K", "enabled_from", *OBSERVER_OPTION_KEYS)  # issue 10 hook: + the options
 EVENT_KEYS = ("t", "action", "index", "note")
 
 DEFAULT_DURATION = 30.0  # s, paper Section 4 ("the simulation time is set to 30 s")
@@ -90,6 +109,22 @@ DEFAULT_OFFSET = (0.005, 0.001, 0.005)  # m, m, rad: paper Section 4 eta0 (relat
 DEFAULT_NU = (0.05, 0.01, 0.01)  # m/s, m/s, rad/s: paper Section 4 v0
 DEFAULT_OBSERVER_GAIN = 0.78  # 1/s, paper Section 4 K
 DEFAULT_OBSERVER_ENABLED_FROM = 0.0  # s, observer on from the start
+
+# --- physical upper limits (issue 12: refused up front, exit 2; docs/safety.md) ---------------
+#: NDO gain K [1/s]: the observer node's parameter range (1e-3 .. 1e3, fish_nodes.observer_node);
+#: above it the discretised observer amplifies the measurement noise (K = 1e9 made the estimate
+#: diverge to 2.5e5 N).
+MAX_OBSERVER_GAIN = 1.0e3
+#: Initial offset from the reference's start, |x|, |y| [m]: a start 100 m off the path is a
+#: different mission (the guidance converges from a few body lengths).
+MAX_INITIAL_OFFSET = 100.0
+#: Initial heading offset |psi| [rad]: one full turn either way (more is the same heading).
+MAX_INITIAL_HEADING = 2.0 * math.pi
+#: Largest water current a scenario may inject [m/s]: the strongest ocean currents (the Gulf
+#: Stream's core, about 2.5 m/s) with a margin; 20 times the fish's cruise speed.
+MAX_CURRENT_SPEED = 3.0
+#: Fewest control steps a run may have (metrics need a difference: 2 states).
+MIN_STEPS = 2
 
 
 class _Check:
@@ -208,6 +243,9 @@ class Scenario:
     description: str = ""
     params_file: str | None = None  # as written; relative to the scenario file
     path: Path | None = None  # source file, None for a scenario built from a dict
+    plant_params_file: str | None = None  # issue 11: the plant's own file (None: params_file)
+    start: str = "acquire"  # issue 9: "acquire" (acquisition, the default) or "paper"
+    observer_options: dict[str, Any] = dataclasses.field(default_factory=dict)  # issue 10 hook
 
     # --- derived -------------------------------------------------------------------------
     @property
@@ -236,6 +274,13 @@ class Scenario:
     def params_path(self) -> Path | None:
         """Resolved ``params_file`` (None: the packaged default parameters)."""
         return None if self.params_file is None else self.resolve(self.params_file)
+
+    # --- issue 11 hook: the simulated plant's own parameters -------------------------------
+    def plant_params_path(self) -> Path | None:
+        """Resolved ``plant_params_file`` (None: the plant uses ``params_file`` too)."""
+        return None if self.plant_params_file is None else self.resolve(self.plant_params_file)
+
+    # --- end of issue 11 hook -----------------------------------------------------------
 
     # --- builders ------------------------------------------------------------------------
     def fish_params(self) -> FishParams:
@@ -324,13 +369,19 @@ class Scenario:
             "control_rate": self.control_rate,
             "seed": self.seed,
             "params_file": self.params_file,
+            "plant_params_file": self.plant_params_file,  # issue 11 hook
             "trajectory": copy.deepcopy(self.trajectory),
             "initial_state": {"offset": list(self.initial_offset), "nu": list(self.initial_nu)},
             "controller": {"type": self.controller, "gains": copy.deepcopy(self.gains)},
-            "observer": {"K": self.observer_gain, "enabled_from": self.observer_enabled_from},
+            "observer": {
+                "K": self.observer_gain,
+                "enabled_from": self.observer_enabled_from,
+                **copy.deepcopy(self.observer_options),  # issue 10 hook: kind, frequencies, ...
+            },
             "disturbances": copy.deepcopy(self.disturbances),
             "events": copy.deepcopy(self.events),
             "ratios": copy.deepcopy(self.ratios),
+            "start": self.start,
         }
 
     def with_overrides(
@@ -340,12 +391,16 @@ class Scenario:
         controller: str | None = None,
         gains: Mapping[str, Any] | None = None,
         trajectory_csv: str | Path | None = None,
+        params_file: str | Path | None = None,
+        plant_params_file: str | Path | None = None,
     ) -> Scenario:
         """A new, re-validated Scenario with some values replaced (None keeps a value).
 
         A new ``controller`` type drops the old gains (they belong to the old law; the new law
         uses its defaults) unless ``gains`` is given too. ``trajectory_csv`` replaces the
         trajectory with ``{type: csv, path: <absolute path>}`` (relative to the working dir).
+        ``params_file`` (the controller side's FishParams) and ``plant_params_file`` (the
+        simulated plant's, issue 11) are made absolute relative to the working dir.
         """
         d = self.to_dict()
         if duration is not None:
@@ -360,7 +415,15 @@ class Scenario:
             d["controller"]["gains"] = dict(gains)
         if trajectory_csv is not None:
             d["trajectory"] = {"type": "csv", "path": str(Path(trajectory_csv).resolve())}
-        return _from_dict(d, self.path, f"{self.source} (with overrides)")
+        if params_file is not None:
+            d["params_file"] = str(Path(params_file).expanduser().resolve())
+        if plant_params_file is not None:
+            d["plant_params_file"] = str(Path(plant_params_file).expanduser().resolve())
+        # a shorter --duration may cut off the file's events (they were checked against the
+        # file's own duration): allowed, the run simply ends first
+        return _from_dict(
+            d, self.path, f"{self.source} (with overrides)", events_in_run=duration is None
+        )
 
 
 # --- building and loading ----------------------------------------------------------------------
@@ -371,7 +434,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str | Path | None = None
     return _from_dict(data, path, label)
 
 
-def _from_dict(data: Any, path: Path | None, label: str) -> Scenario:
+def _from_dict(data: Any, path: Path | None, label: str, events_in_run: bool = True) -> Scenario:
     c = _Check(label)
     top = c.keys(data, "", TOP_KEYS, REQUIRED_TOP_KEYS)
 
@@ -393,6 +456,17 @@ def _from_dict(data: Any, path: Path | None, label: str) -> Scenario:
         resolved = p if p.is_absolute() else (path.parent if path else Path.cwd()) / p
         if not resolved.is_file():
             c.fail("params_file", params_file, f"resolves to {resolved}, which does not exist")
+    plant_params_file = top.get("plant_params_file")  # issue 11 hook: checked as params_file
+    if plant_params_file is not None:
+        plant_params_file = c.string("plant_params_file", plant_params_file)
+        pp = Path(plant_params_file).expanduser()
+        resolved = pp if pp.is_absolute() else (path.parent if path else Path.cwd()) / pp
+        if not resolved.is_file():
+            c.fail(
+                "plant_params_file",
+                plant_params_file,
+                f"resolves to {resolved}, which does not exist",
+            )
 
     trajectory = c.mapping("trajectory", top["trajectory"])
     if "type" not in trajectory:
@@ -402,6 +476,7 @@ def _from_dict(data: Any, path: Path | None, label: str) -> Scenario:
     init = c.keys(top.get("initial_state", {}), "initial_state", INITIAL_STATE_KEYS)
     offset = c.vector("initial_state.offset", init.get("offset", list(DEFAULT_OFFSET)), 3)
     nu = c.vector("initial_state.nu", init.get("nu", list(DEFAULT_NU)), 3)
+    _physical_initial_state(c, offset, nu)  # issue 12: physical limits
 
     ctrl = c.keys(top["controller"], "controller", CONTROLLER_KEYS, ("type",))
     controller = ctrl["type"]
@@ -410,7 +485,13 @@ def _from_dict(data: Any, path: Path | None, label: str) -> Scenario:
     gains = _gains(c, ctrl.get("gains", {}))
 
     obs = c.keys(top.get("observer", {}), "observer", OBSERVER_KEYS)
-    k_obs = c.number("observer.K", obs.get("K", DEFAULT_OBSERVER_GAIN), gt=0.0, unit="1/s")
+    k_obs = c.number(
+        "observer.K",
+        obs.get("K", DEFAULT_OBSERVER_GAIN),
+        gt=0.0,
+        le=MAX_OBSERVER_GAIN,
+        unit="1/s (the observer node's range)",
+    )
     enabled_from = c.number(
         "observer.enabled_from",
         obs.get("enabled_from", DEFAULT_OBSERVER_ENABLED_FROM),
@@ -426,13 +507,32 @@ def _from_dict(data: Any, path: Path | None, label: str) -> Scenario:
     disturbances = copy.deepcopy(disturbances)
 
     events = _events(c, top.get("events", []), len(disturbances))
+    n_steps = int(round(duration * control_rate))
+    if n_steps < MIN_STEPS:  # issue 12: a run that would leave an empty bag
+        c.fail(
+            "duration",
+            duration,
+            f"gives {n_steps} control steps at {control_rate:g} Hz: must be >= "
+            f"{MIN_STEPS / control_rate:g} s ({MIN_STEPS} steps)",
+        )
+    for i, ev in enumerate(events):  # issue 12: an event after the end never happens
+        if events_in_run and ev["t"] >= duration:
+            c.fail(
+                f"events[{i}].t",
+                ev["t"],
+                f"is outside its limits: must be < {duration:g} s (the duration)",
+            )
 
     ratios_raw = top.get("ratios", {})
     ratios = c.mapping("ratios", ratios_raw if ratios_raw is not None else {})
     for k, v in ratios.items():
         c.number(f"ratios.{k}", v)
 
+    start = top.get("start", "acquire")  # issue 9 hook: acquisition or the paper's start
+    if start not in START_MODES:
+        c.fail("start", start, f"is not one of {', '.join(START_MODES)}")
     scenario = Scenario(
+        start=start,
         name=name,
         duration=duration,
         control_rate=control_rate,
@@ -442,6 +542,7 @@ def _from_dict(data: Any, path: Path | None, label: str) -> Scenario:
         gains=gains,
         observer_gain=k_obs,
         observer_enabled_from=enabled_from,
+        observer_options=observer_options(c, obs),  # issue 10 hook
         initial_offset=offset,  # type: ignore[arg-type]
         initial_nu=nu,  # type: ignore[arg-type]
         disturbances=disturbances,
@@ -450,12 +551,50 @@ def _from_dict(data: Any, path: Path | None, label: str) -> Scenario:
         description=description,
         params_file=params_file,
         path=path,
+        plant_params_file=plant_params_file,
     )
     try:  # validates every component (cheap: random draws are lazy or small)
-        DisturbanceInjector.from_specs(scenario.disturbance_specs(), seed=seed)
+        injector = DisturbanceInjector.from_specs(scenario.disturbance_specs(), seed=seed)
     except FishConfigError as exc:
         raise FishConfigError(f"{label}: {exc}") from None
+    current = float(injector.max_current_speed())
+    if not current <= MAX_CURRENT_SPEED:  # issue 12: physical limit (NaN refused too)
+        c.fail(
+            "disturbances",
+            f"a current of up to {current:g} m/s",
+            f"is outside its limits: the injected current must be <= {MAX_CURRENT_SPEED:g} m/s "
+            f"(the strongest ocean currents, about 2.5 m/s)",
+        )
     return scenario
+
+
+def _physical_initial_state(c: _Check, offset: tuple[float, ...], nu: tuple[float, ...]) -> None:
+    """Issue 12: the initial state within what the fish and the state validation accept."""
+    for i, axis in enumerate("xy"):
+        if abs(offset[i]) > MAX_INITIAL_OFFSET:
+            c.fail(
+                f"initial_state.offset[{i}]",
+                offset[i],
+                f"is outside its limits: |{axis}| must be <= {MAX_INITIAL_OFFSET:g} m",
+            )
+    if abs(offset[2]) > MAX_INITIAL_HEADING:
+        c.fail(
+            "initial_state.offset[2]",
+            offset[2],
+            f"is outside its limits: |psi| must be <= {MAX_INITIAL_HEADING:.4g} rad (one turn)",
+        )
+    validator = StateValidator(FishParams())
+    speed, rate = validator.max_speed, validator.max_yaw_rate
+    for i, (name, bound, unit) in enumerate(
+        (("u", speed, "m/s"), ("v", speed, "m/s"), ("r", rate, "rad/s"))
+    ):
+        if abs(nu[i]) > bound:
+            c.fail(
+                f"initial_state.nu[{i}]",
+                nu[i],
+                f"is outside its limits: |{name}| must be <= {bound:.4g} {unit} (the state "
+                f"validation's bound, fish_system.safety)",
+            )
 
 
 def _gains(c: _Check, raw: Any) -> dict[str, Any]:
@@ -526,6 +665,45 @@ def _events(c: _Check, raw: Any, n_disturbances: int) -> list[dict[str, Any]]:
     return out
 
 
+# --- issue 10 hook: the observer's options (fish_observer.options checks them) -------------
+def observer_options(c: _Check, obs: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``observer`` keys beyond K and enabled_from (kind, frequencies, ...), checked."""
+    opts = {k: copy.deepcopy(v) for k, v in obs.items() if k in OBSERVER_OPTION_KEYS}
+    try:
+        check_observer_options(opts)
+    except FishConfigError as exc:
+        raise FishConfigError(f"{c.source}: observer.{exc}") from None
+    return opts
+
+
+# --- end of issue 10 hook -------------------------------------------------------------------
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's SafeLoader refusing a key given twice in one mapping (the last would win)."""
+
+
+def _unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> Any:
+    seen: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            first = seen.setdefault(key, key_node.start_mark.line + 1)
+        except TypeError:
+            continue  # an unhashable key: the schema refuses it later
+        if first != key_node.start_mark.line + 1:
+            raise yaml.constructor.ConstructorError(
+                None,
+                None,
+                f"duplicate key {key!r} (first on line {first}): the last would silently win",
+                key_node.start_mark,
+            )
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
 def list_scenarios() -> list[str]:
     """Names of the shipped scenarios (stems of ``src/fish_system/scenarios/*.yaml``)."""
     directory = SCENARIO_DIR
@@ -560,9 +738,17 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load and validate a scenario by shipped name ("sine") or by path."""
     path = scenario_path(name_or_path)
     try:
-        data = yaml.safe_load(path.read_text())
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise FishConfigError(
+            f"{path}: not a text file (byte {exc.start} is not UTF-8); a scenario is YAML text"
+        ) from None
+    except OSError as exc:
+        raise FishConfigError(f"{path}: cannot be read: {exc.strerror}") from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
-        raise FishConfigError(f"{path}: not valid YAML: {exc}") from exc
+        raise FishConfigError(f"{path}: not valid YAML: {exc}") from None
     if data is None:
         raise FishConfigError(f"{path}: the file is empty; required keys: {REQUIRED_TOP_KEYS}")
     return scenario_from_dict(data, path)

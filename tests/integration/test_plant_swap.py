@@ -1,7 +1,11 @@
 """Real time with a plant that is not fish-plant (``fish-run --realtime --plant-cmd``).
 
 This file is also that plant: run as a script it is a small, independent ROS 2 node, as the
-real fish's bridge will be. It integrates the control-oriented agent model (tail-beat averaged
+real fish's bridge will be. With ``--ros-clock`` it stamps with the ROS clock (epoch, as every
+ROS driver does) and publishes from the moment it starts, before the graph listens (no
+handshake: the graph arms on its states, docs/safety.md rule T); it holds the fish at rest
+until the first fin command (a fish in the hand), so both variants start tracking from the
+same state. It integrates the control-oriented agent model (tail-beat averaged
 fin wrench, Euler steps) rather than the exact plant, uses typed geometry_msgs messages and
 rclpy's own spin and signal handling, and stamps its states with its own clock (time since it
 started publishing, so the stamps are not on the control grid). It knows nothing of the
@@ -25,7 +29,7 @@ from fish_system.bag import read_bag
 
 
 # --- the test plant (runs in its own process) ----------------------------------------------------
-def plant_main() -> None:
+def plant_main(ros_clock: bool = False) -> None:
     import rclpy
     from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
     from rclpy.executors import ExternalShutdownException
@@ -57,9 +61,22 @@ def plant_main() -> None:
                 Vector3Stamped, "fin/command", self.on_fin, qos_profile(tp.FIN.qos)
             )
             self.t0: float | None = None
+            self.got_command = False
             self.create_timer(self.dt, self.tick)
 
+        def integrate(self) -> None:
+            tau = self.model.fin_wrench(*self.fin)
+            h = self.dt / 10
+            for _ in range(10):
+                psi, nu = self.x[2], self.x[3:]
+                c, s = math.cos(psi), math.sin(psi)
+                eta_dot = [c * nu[0] - s * nu[1], s * nu[0] + c * nu[1], nu[2]]
+                self.x = self.x + h * np.concatenate(
+                    [eta_dot, self.model.acceleration(nu, tau, np.zeros(3))]
+                )
+
         def on_fin(self, msg: Vector3Stamped) -> None:
+            self.got_command = True
             f, b = msg.vector.x, msg.vector.y
             if math.isfinite(f) and math.isfinite(b):
                 self.fin = (
@@ -68,6 +85,13 @@ def plant_main() -> None:
                 )
 
         def tick(self) -> None:
+            if ros_clock:  # no handshake: publish at once, stamped with the ROS clock
+                if self.got_command:
+                    self.integrate()
+                now = self.get_clock().now().nanoseconds / 1e9
+                self.pose_pub.publish(to_pose_stamped(now, self.x[:3]))  # type: ignore[arg-type]
+                self.twist_pub.publish(to_twist_stamped(now, self.x[3:]))  # type: ignore[arg-type]
+                return
             if self.t0 is None:  # start the clock once the graph listens (docs: bridge rules)
                 if (
                     self.twist_pub.get_subscription_count() < 4
@@ -76,15 +100,7 @@ def plant_main() -> None:
                     return
                 self.t0 = time.monotonic()
             else:
-                tau = self.model.fin_wrench(*self.fin)
-                h = self.dt / 10
-                for _ in range(10):
-                    psi, nu = self.x[2], self.x[3:]
-                    c, s = math.cos(psi), math.sin(psi)
-                    eta_dot = [c * nu[0] - s * nu[1], s * nu[0] + c * nu[1], nu[2]]
-                    self.x = self.x + h * np.concatenate(
-                        [eta_dot, self.model.acceleration(nu, tau, np.zeros(3))]
-                    )
+                self.integrate()
             t = time.monotonic() - self.t0
             # to_msg is typed Sequence[float]; it reads an array as well (float(values[i]))
             self.pose_pub.publish(to_pose_stamped(t, self.x[:3]))  # type: ignore[arg-type]
@@ -155,5 +171,57 @@ def test_realtime_graph_drives_a_foreign_plant(
     assert err.max() < 0.1, f"max tracking error {err.max():.3f} m"  # start transient ~50 mm
 
 
+def _tracking_rms(out: Path) -> tuple[float, int]:
+    """RMS of the position error over the run (pose vs reference pose at common stamps)."""
+    data = read_bag(out)
+    pose, ref = data[tp.POSE.name], data[tp.REF_POSE.name]
+    common, ia, ib = np.intersect1d(
+        np.round(pose["t"] * 1e9), np.round(ref["t"] * 1e9), return_indices=True
+    )
+    err = np.hypot(pose["x"][ia] - ref["x"][ib], pose["y"][ia] - ref["y"][ib])
+    return float(np.sqrt(np.mean(err**2))), len(common)
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_ros_clock_plant_without_handshake_tracks_like_the_handshake_plant(
+    tmp_path: Path,
+    fish_env: dict[str, str],
+    domain_id: int,
+    fish_run: Callable[..., subprocess.CompletedProcess[str]],
+) -> None:
+    """Issue 12 target: same scenario and seed, tracking RMS within 10 %."""
+    rms = {}
+    for variant, extra in (("handshake", ""), ("ros_clock", " --ros-clock")):
+        out = tmp_path / variant
+        r = fish_run(
+            [
+                "--realtime",
+                "--plant-cmd",
+                f"{sys.executable} {Path(__file__).resolve()}{extra}",
+                "--duration",
+                "8",
+                "--seed",
+                "3",
+                "--out",
+                str(out),
+                "--domain-id",
+                str(domain_id),
+                "--quiet",
+            ],
+            fish_env,
+        )
+        assert r.returncode == 0, r.stderr
+        rms[variant], n = _tracking_rms(out)
+        assert n >= 700, (variant, n)  # 8 s at 100 Hz from the arm
+        data = read_bag(out)
+        assert data[tp.POSE.name]["t"][0] < 0.05  # the bag's time axis starts at the arm
+    print(
+        f"tracking RMS: handshake {rms['handshake'] * 1e3:.2f} mm, ROS clock "
+        f"{rms['ros_clock'] * 1e3:.2f} mm"
+    )
+    assert abs(rms["ros_clock"] - rms["handshake"]) <= 0.1 * rms["handshake"], rms
+
+
 if __name__ == "__main__":
-    plant_main()
+    plant_main(ros_clock="--ros-clock" in sys.argv[1:])

@@ -179,6 +179,8 @@ def test_compare_through_the_inprocess_engine_equals_core(tmp_path: Path, domain
                     "sine",
                     "--duration",
                     "7",
+                    "--start",
+                    "paper",  # 7 s end before an acquisition would
                     "--no-ablations",
                     "--no-figures",
                     "--out",

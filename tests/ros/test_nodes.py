@@ -16,6 +16,7 @@ from geometry_msgs.msg import TwistStamped, Vector3Stamped, WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
 
 from fish_msgs_py import topics as tp
 from fish_msgs_py.cdr import PlanarCodec
@@ -24,7 +25,7 @@ from fish_nodes.base import make_executor
 from fish_nodes.controller_node import ControllerNode
 from fish_nodes.disturbance_node import DisturbanceNode
 from fish_nodes.guidance_node import GuidanceNode
-from fish_nodes.msgs import MSG_TYPES, from_msg, qos_profile, to_msg
+from fish_nodes.msgs import MSG_TYPES, from_msg, qos_profile, to_msg, topic_qos_profile
 from fish_nodes.observer_node import ObserverNode
 from fish_nodes.plant_node import PlantNode
 from fish_nodes.recorder_node import RecorderNode
@@ -146,8 +147,10 @@ def test_every_parameter_is_typed_with_units_and_range(
                 assert "[" in d.description, f"{name}: no unit in {d.description!r}"
             if isinstance(value, int) and not isinstance(value, bool):
                 assert d.integer_range or name.startswith("gains."), name
-        assert node.get_parameter("duration").value == 30.0  # typed default, not 30
-        assert node.n_steps == 3000 and node.rate == 100.0
+        sine = load_scenario("sine")
+        assert node.get_parameter("duration").value == sine.duration  # a double, as typed
+        assert isinstance(node.get_parameter("duration").value, float)
+        assert node.n_steps == sine.n_steps and node.rate == 100.0
     finally:
         node.destroy_node()
 
@@ -168,7 +171,11 @@ def test_publishers_keep_the_writer_depth(ros_context: rclpy.Context, params_fil
             for p in ctl.publishers
             if p.topic_name.startswith("/fish/")
         }
-        subs = {s.topic_name: s.qos_profile.depth for s in ctl.subscriptions}
+        subs = {
+            s.topic_name: s.qos_profile.depth
+            for s in ctl.subscriptions
+            if s.topic_name != tp.ARM.name  # the arm: transient local, the last one only
+        }
     finally:
         ctl.destroy_node()
     assert pubs and set(pubs.values()) == {tp.FIN.qos.writer_depth} == {1000}, pubs
@@ -201,6 +208,9 @@ def test_controller_holds_the_last_valid_command_on_nan(
     executor.add_node(peer)
     try:
         _spin(executor, lambda: ctl.ready and pub[tp.TWIST.name].get_subscription_count() > 0)
+        arm = peer.create_publisher(Clock, tp.ARM.name, topic_qos_profile(tp.ARM))
+        arm.publish(Clock())  # the graph's arm, time origin 0 (fish-run does this)
+        _spin(executor, lambda: ctl.origin_ns == 0)
 
         def step(t: float, nu: tuple[float, float, float]) -> None:
             pub[tp.REF_TWIST.name].publish(to_msg(tp.REF_TWIST, t, (0.08, 0.0, 0.0)))

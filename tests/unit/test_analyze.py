@@ -55,6 +55,7 @@ def _signals(t: float, n: int, f_max: float) -> dict[str, tuple[float, ...]]:
         tp.CURRENT_HAT.name: (CURRENT[0] + CURRENT_OFFSET[0], CURRENT[1] + CURRENT_OFFSET[1], 0.0),
         tp.DIST_TRUE.name: d,
         tp.CURRENT_TRUE.name: (*CURRENT, 0.0),
+        tp.REF_PHASE.name: (1.0, 0.0, t),  # tracking, the reference clock started at t = 0
     }
 
 

@@ -17,7 +17,7 @@ from fish_msgs_py import topics as T
 from fish_system.bag import read_bag
 from fish_system.core_runner import run_core
 from fish_system.metrics import compute_metrics
-from fish_system.scenario import load_scenario
+from fish_system.scenario import load_scenario, scenario_from_dict
 
 pytestmark = [pytest.mark.unit, pytest.mark.slow]
 
@@ -27,6 +27,15 @@ def default_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("core") / "sine"
     metrics = run_core(load_scenario("sine"), out, progress=False)
     return out, metrics
+
+
+@pytest.fixture(scope="module")
+def paper_start_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """The paper's literal start (issue 9: opt-in), 30 s as in the paper's Section 4."""
+    out = tmp_path_factory.mktemp("core") / "sine_paper"
+    d = load_scenario("sine").to_dict()
+    d.update(start="paper", duration=30.0)
+    return run_core(scenario_from_dict(d, load_scenario("sine").path), out, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +51,8 @@ def test_bag_round_trip_with_rosbags(default_run: tuple[Path, dict]) -> None:
         names = {c.topic: c.msgtype for c in reader.connections}
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert names == {s.name: s.msg_type for s in T.ALL_TOPICS}
-    assert set(counts.values()) == {3000}  # 30 s at 100 Hz, every topic every step
+    n = load_scenario("sine").n_steps  # every topic every step (95 s at 100 Hz)
+    assert set(counts.values()) == {n}
     data = read_bag(out)
     stamps = [data[s.name]["t"] for s in T.ALL_TOPICS]
     for s in stamps[1:]:  # every message of one control step carries the same stamp
@@ -57,22 +67,23 @@ def test_metrics_from_bag_equal_runner_metrics(default_run: tuple[Path, dict]) -
 
 
 def test_fin_commands_within_limits_and_rarely_saturated(default_run: tuple[Path, dict]) -> None:
-    """Issue #2 asks < 30 % of the time. Measured about 30 %, all of it while the fish, which
-    starts at 0.05 m/s behind a 0.08 m/s reference, catches up (t < 15 s); none after."""
+    """Issue #2 asks < 30 % of the time; with the acquisition start the catch-up happens
+    before the reference clock starts, and the frequency rarely saturates after it."""
     out, m = default_run
     assert m["fin_within_limits"] is True
     assert m["freq_saturated_fraction"] < 0.35
     fin = read_bag(out)[T.FIN.name]
-    late = fin["t"] >= 15.0
+    late = fin["t"] >= m["acquisition_time_s"] + 5.0
     assert np.mean(fin["x"][late] >= 3.3 - 1e-9) < 0.05
 
 
-def test_tracking_converges(default_run: tuple[Path, dict]) -> None:
-    """Regression bounds on what this design reaches (measured 26 mm RMS, 64 mm max)."""
+def test_acquisition_start_meets_the_tracking_target(default_run: tuple[Path, dict]) -> None:
+    """Issue 9: from a real start, RMS <= 9.9 mm and max <= 20 mm from 5 s after the reference
+    clock starts (measured 7.6 / 16.9 mm); the acquisition is its own figure (24.5 s)."""
     _, m = default_run
-    assert m["tracking_rms_m"] < 0.035
-    assert m["tracking_max_m"] < 0.08
-    assert m["tracking_final_m"] < 0.01
+    assert m["tracking_rms_m"] <= 0.0099
+    assert m["tracking_max_m"] <= 0.020
+    assert 0.0 < m["acquisition_time_s"] < 40.0
 
 
 def test_current_estimate_close(default_run: tuple[Path, dict]) -> None:
@@ -89,9 +100,9 @@ def test_observer_tracks_the_wave(default_run: tuple[Path, dict]) -> None:
         assert m["observer"][axis]["rms_error_over_amplitude"] < 0.8
 
 
-@pytest.mark.xfail(strict=True, reason="paper's 0.0099 m not reached on the exact plant")
-def test_paper_tracking_target(default_run: tuple[Path, dict]) -> None:
-    _, m = default_run
+@pytest.mark.xfail(strict=True, reason="paper's start: 0.0099 m from 5 s not reached (18.6 mm)")
+def test_paper_tracking_target(paper_start_run: dict) -> None:
+    m = paper_start_run
     assert m["tracking_rms_m"] <= 0.0099 and m["tracking_max_m"] <= 0.02
 
 

@@ -28,6 +28,8 @@ def test_two_controllers_one_short_scenario(
             "tuning",
             "--duration",
             "6",
+            "--start",
+            "paper",  # 6 s end before an acquisition would: the paper's start scores them
             "--no-ablations",
             "--out",
             str(out),

@@ -217,6 +217,12 @@ def test_allowed_types() -> None:
         "step_current",
         "current_ramp",
         "current_gauss_markov",
+        "wave_orbital",
+        "swell",
+        "wave_drift",
+        "current_turning",
+        "tether",
+        "fin_asymmetry",
     }
 
 
@@ -309,3 +315,124 @@ def test_constructor_errors_name_the_argument() -> None:
         GaussMarkovCurrent(sigma=0.1, tau=-1.0)
     with pytest.raises(FishConfigError, match="components"):
         DisturbanceInjector([{"type": "wave"}])  # type: ignore[list-item]
+
+
+# --- issue 10: disturbances a fish really meets ------------------------------------------------
+def test_wave_orbital_is_the_airy_orbital_velocity() -> None:
+    from fish_plant.disturbances import GRAVITY, WaveOrbitalCurrent
+
+    w = WaveOrbitalCurrent(height=0.2, period=8.0, depth=1.0, direction=0.5)
+    omega = 2.0 * math.pi / 8.0
+    k = omega**2 / GRAVITY
+    amp = 0.1 * omega * math.exp(-k * 1.0)
+    assert w.max_current_speed() == pytest.approx(amp)
+    v0 = w.current_world(0.0)
+    assert v0 == pytest.approx([amp * math.cos(0.5), amp * math.sin(0.5)])
+    assert w.current_world(4.0) == pytest.approx(-v0)  # half a period later
+    assert w.force_body(1.0, 0.3) == pytest.approx([0.0, 0.0, 0.0])  # a current, no force
+
+
+def test_wave_drift_scales_with_height_squared_and_beats_with_the_group() -> None:
+    from fish_plant.disturbances import WaveDriftForce
+
+    kw = dict(period=1.2, depth=0.5, reflection=0.3, length=0.45, group_period=20.0)
+    d1 = WaveDriftForce(height=0.04, modulation=0.5, **kw)  # type: ignore[arg-type]
+    d2 = WaveDriftForce(height=0.08, modulation=0.5, **kw)  # type: ignore[arg-type]
+    assert d2.mean_force == pytest.approx(4.0 * d1.mean_force)
+    ts = np.linspace(0.0, 20.0, 2001)[:-1]
+    mags = np.array([d2.magnitude(t) for t in ts])
+    assert mags.mean() == pytest.approx(d2.mean_force, rel=1e-6)  # non-zero mean
+    assert mags.max() == pytest.approx(1.5 * d2.mean_force)
+    # world frame, towards +x: rotated into the body of a fish heading 90 degrees left
+    f = d2.force_body(0.0, math.pi / 2)
+    assert f == pytest.approx([0.0, -1.5 * d2.mean_force, 0.0], abs=1e-12)
+
+
+def test_turning_current_keeps_its_speed_and_turns() -> None:
+    from fish_plant.disturbances import TurningCurrent
+
+    c = TurningCurrent(speed=0.02, heading=-math.pi / 2, turn_rate=0.016)
+    v = c.current_world(60.0)
+    assert math.hypot(*v) == pytest.approx(0.02)
+    assert math.atan2(v[1], v[0]) == pytest.approx(-math.pi / 2 + 0.96)
+
+
+def test_tether_and_fin_asymmetry_wrenches() -> None:
+    from fish_plant.disturbances import FinAsymmetry, TetherDrag
+
+    t = TetherDrag(length=5.0, diameter=0.002, tow_speed=0.08, current=(0.0, -0.02))
+    q = 0.5 * 1025.0 * 1.2 * 0.002 * 5.0 * 0.5
+    assert t.force_body(0.0, 0.0) == pytest.approx([-q * 0.08**2, -q * 0.02**2, 0.0])
+    a = FinAsymmetry(bias_offset=0.1, thrust=0.04, lever=0.1, extra_yaw_torque=-1e-4)
+    fy = 0.04 * math.sin(0.1)
+    assert a.force_body(3.0, 1.0) == pytest.approx(
+        [-0.04 * (1 - math.cos(0.1)), fy, -0.1 * fy - 1e-4]
+    )
+
+
+def test_new_types_build_from_specs_and_check_their_keys() -> None:
+    inj = DisturbanceInjector.from_specs(
+        [
+            {"type": "swell", "height": 0.1, "period": 10.0, "depth": 1.0},
+            {"type": "current_turning", "speed": 0.02, "heading": 0.0, "turn_rate": 0.01},
+            {"type": "tether", "length": 5.0, "diameter": 0.002, "tow_speed": 0.08},
+            {"type": "fin_asymmetry", "bias_offset": 0.1, "thrust": 0.04, "lever": 0.1},
+            {
+                "type": "wave_drift",
+                "height": 0.08,
+                "period": 1.2,
+                "depth": 0.5,
+                "reflection": 0.3,
+                "length": 0.45,
+                "group_period": 20.0,
+            },
+        ]
+    )
+    assert len(inj) == 5
+    with pytest.raises(FishConfigError, match="reflection"):
+        DisturbanceInjector.from_specs(
+            [
+                {
+                    "type": "wave_drift",
+                    "height": 0.08,
+                    "period": 1.2,
+                    "depth": 0.5,
+                    "reflection": 1.5,
+                    "length": 0.45,
+                    "group_period": 20.0,
+                }
+            ]
+        )
+    with pytest.raises(FishConfigError, match="depth is missing"):
+        DisturbanceInjector.from_specs([{"type": "wave_orbital", "height": 0.1, "period": 8.0}])
+
+
+@pytest.mark.parametrize(
+    "name", ["swell", "wave_drift", "current_turning", "tether", "fin_asymmetry", "offshore"]
+)
+def test_issue10_scenarios_state_their_strengths_truthfully(name: str) -> None:
+    """Each ratio a scenario states is recomputed from its components and FishParams."""
+    from fish_plant.params import load_fish_params
+    from fish_system.scenario import load_scenario
+
+    p = load_fish_params()
+    sc = load_scenario(name)
+    assert sc.duration == 60.0
+    inj = sc.build_injector()
+    drift = [c for c in inj.components if type(c).__name__ == "WaveDriftForce"]
+    tether = [c for c in inj.components if type(c).__name__ == "TetherDrag"]
+    asym = [c for c in inj.components if type(c).__name__ == "FinAsymmetry"]
+    orbital = [c for c in inj.components if type(c).__name__ == "WaveOrbitalCurrent"]
+    max_yaw = p.c_t * p.max_thrust * math.sin(p.bias_max)
+    computed = {
+        "drift_mean_over_max_thrust": drift and drift[0].mean_force / p.max_thrust,
+        "drift_peak_over_max_thrust": drift
+        and drift[0].mean_force * (1 + drift[0].modulation) / p.max_thrust,
+        "tether_over_max_thrust": tether and tether[0].tow_force / p.max_thrust,
+        "yaw_torque_over_max_yaw_torque": asym and abs(asym[0].wrench[2]) / max_yaw,
+        "orbital_over_cruise": orbital and orbital[0].max_current_speed() / p.cruise_speed,
+        "current_over_ref_speed": 0.02 / sc.trajectory["speed"],
+    }
+    assert sc.ratios
+    for key, stated in sc.ratios.items():
+        assert computed[key] == pytest.approx(stated, abs=0.01), key

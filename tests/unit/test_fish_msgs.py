@@ -46,6 +46,8 @@ CONTRACT = {
     "CURRENT_HAT": ("/fish/observer/current", "geometry_msgs/msg/TwistStamped", "world"),
     "DIST_TRUE": ("/fish/truth/disturbance", "geometry_msgs/msg/WrenchStamped", "base_link"),
     "CURRENT_TRUE": ("/fish/truth/current", "geometry_msgs/msg/TwistStamped", "world"),
+    # issue 9 hook: the guidance's phase and reference clock
+    "REF_PHASE": ("/fish/reference/phase", "geometry_msgs/msg/Vector3Stamped", "world"),
 }
 
 

@@ -85,7 +85,9 @@ def test_current_estimate_is_taken_out_of_the_reference() -> None:
 
 # --- Eq 16, 18, 22 ----------------------------------------------------------------------------
 def test_eq16_rotation_eq18_and_eq22_los_form() -> None:
-    gains = GuidanceGains(r_max=10.0)  # r_r unclipped here; the clip is tested below
+    # r_r unclipped here (the clip is tested below); the literal Eq 22 without the issue-9
+    # surge floor (tested in test_reference_limits)
+    gains = GuidanceGains(r_max=10.0, u_min_fraction=0.0)
     g = Guidance(gains, P)
     psi = 0.6
     ref = RefSample(
@@ -146,8 +148,12 @@ def test_reference_limits() -> None:
     _, out = g.step(g.initial_state(), np.array([-5.0, -5.0, 0.0]), np.zeros(3), ref, DT)
     assert out.u_r == gains.u_max
     assert out.r_r == gains.r_max
-    # far ahead: u_r never negative (the fish cannot swim backwards)
+    # far ahead: u_r floored at u_min_fraction u_d (issue 9: it keeps steerage, no windup)
     _, out = g.step(g.initial_state(), np.array([5.0, 0.0, 0.0]), np.zeros(3), ref, DT)
+    assert out.u_r == pytest.approx(gains.u_min_fraction * U_D)
+    # the paper's law (floor 0): never negative (the fish cannot swim backwards)
+    g0 = Guidance(GuidanceGains(u_min_fraction=0.0), P)
+    _, out = g0.step(g0.initial_state(), np.array([5.0, 0.0, 0.0]), np.zeros(3), ref, DT)
     assert out.u_r == 0.0
 
 

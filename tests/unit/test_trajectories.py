@@ -305,7 +305,10 @@ def test_make_trajectory_builds_each_type(tmp_path: Path) -> None:
 
 
 def test_make_trajectory_unknown_type() -> None:
-    with pytest.raises(FishConfigError, match=r"'zigzag'.*allowed: cloverleaf, csv, sine, spiral"):
+    # (issue 9 added the path family: figure_eight, figure_eight_circles, lawnmower, ...)
+    with pytest.raises(
+        FishConfigError, match=r"'zigzag'.*allowed: cloverleaf, csv, .*sine, spiral"
+    ):
         make_trajectory({"type": "zigzag"})
 
 

@@ -3,7 +3,9 @@
 # turn), flown at a constant 0.08 m/s from tau0 = pi/8; in 60 s the fish rounds one leaf tip.
 name: cloverleaf
 description: Cloverleaf rose r = 8 sin(2 tau) at 0.08 m/s with the sine's wave and current.
-duration: 60.0
+duration: 95.0          # s: acquisition (24-32 s, reported) + >= 60 s of reference clock
+start: acquire          # issue 9: onto the path's start in trim, then the clock (paper: the
+                        # paper's literal start, the clock runs from t = 0)
 control_rate: 100.0
 seed: 3
 trajectory: {type: cloverleaf, radius: 8.0, speed: 0.08, tau0: 0.39269908169872414}

@@ -7,7 +7,9 @@ name: sine
 description: >-
   Figs. 4-11 of the paper, time-scaled: sine of amplitude 2.0 m at 0.08 m/s, wave force
   0.02 N / 0.02 N / 0.0013 N m at 1 rad/s on every axis, cross current 0.02 m/s.
-duration: 30.0          # s, paper Section 4
+duration: 95.0          # s: acquisition (24-32 s, reported) + >= 60 s of reference clock
+start: acquire          # issue 9: onto the path's start in trim, then the clock (paper: the
+                        # paper's literal start, the clock runs from t = 0)
 control_rate: 100.0     # Hz
 seed: 1
 trajectory:

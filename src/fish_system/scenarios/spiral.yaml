@@ -5,7 +5,9 @@
 # constant 0.08 m/s. Same disturbances as the sine, so the comparison differs only in the path.
 name: spiral
 description: Archimedean spiral r = 2.0 + 1.0 tau at 0.08 m/s with the sine's wave and current.
-duration: 40.0
+duration: 95.0          # s: acquisition (24-32 s, reported) + >= 60 s of reference clock
+start: acquire          # issue 9: onto the path's start in trim, then the clock (paper: the
+                        # paper's literal start, the clock runs from t = 0)
 control_rate: 100.0
 seed: 2
 trajectory: {type: spiral, r0: 2.0, k: 1.0, speed: 0.08}

@@ -2,10 +2,13 @@
 # cloverleaf). Same fish, a different sine, other disturbances and another seed.
 name: tuning
 description: Gain tuning only; differs from every scored scenario in path, waves and current.
-duration: 40.0
+duration: 80.0          # s: acquisition + 40 s of reference clock
+start: acquire
 control_rate: 100.0
 seed: 7
-trajectory: {type: sine, amplitude: 2.6, speed: 0.07, tau0: -1.2}
+# tau0 -0.9 (was -1.2, issue 9): at -1.2 the start sat in a bend the envelope refuses through
+# this current (yaw rate 0.026 rad/s at 0.055 m/s through the water, limit 0.022 rad/s)
+trajectory: {type: sine, amplitude: 2.6, speed: 0.07, tau0: -0.9}
 initial_state:
   offset: [-0.01, 0.005, -0.01]
   nu: [0.04, 0.0, 0.0]

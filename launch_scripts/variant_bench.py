@@ -1,0 +1,70 @@
+"""Fly the shipped paths on the variant fish, nominal and identified (issue 11).
+
+  python -m launch_scripts.variant_bench [--variants A B ...] [--controllers dob_asmc dob_mpc]
+      [--sides nominal identified] [--paths sine spiral cloverleaf] [--duration 60]
+      [--work DIR] [--out ROWS.jsonl]
+
+One line per flight (fish_system.variant_bench); the identified parameters of each variant are
+written to WORK/identified/<variant>.yaml first (core engine, the shipped programme).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from fish_plant.params import load_fish_params
+from fish_plant.variants import list_variants
+from fish_system.variant_bench import BenchRow, fly, format_rows, identify_variant, rows_json
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: fly every combination, print the table, write the JSON lines."""
+    p = argparse.ArgumentParser(prog="variant_bench", description=__doc__.splitlines()[0])
+    p.add_argument("--variants", nargs="+", default=None)
+    p.add_argument("--controllers", nargs="+", default=["dob_asmc"])
+    p.add_argument("--sides", nargs="+", default=["nominal", "identified"])
+    p.add_argument("--paths", nargs="+", default=["sine", "spiral", "cloverleaf"])
+    p.add_argument("--duration", type=float, default=60.0)
+    p.add_argument("--work", type=Path, default=Path("/tmp/fish_variant_bench"))
+    p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--start", choices=("acquire", "paper"), default=None)
+    args = p.parse_args(argv)
+    variants = {v.name: v for v in list_variants()}
+    names = args.variants or list(variants)
+    args.work.mkdir(parents=True, exist_ok=True)
+    (args.work / "identified").mkdir(exist_ok=True)
+    rows: list[BenchRow] = []
+    for name in names:
+        v = variants[name]
+        ident = None
+        if "identified" in args.sides:
+            ident = args.work / "identified" / f"{name}.yaml"
+            if not ident.exists():
+                identify_variant(load_fish_params(v.path), ident)
+        for ctl in args.controllers:
+            for side in args.sides:
+                for path in args.paths:
+                    row = fly(
+                        name,
+                        v.path,
+                        v.max_deviation(),
+                        ctl,
+                        side,
+                        ident if side == "identified" else None,
+                        path,
+                        args.duration,
+                        args.work,
+                        args.start,
+                    )
+                    rows.append(row)
+                    print(format_rows([row]).splitlines()[1], flush=True)
+                    if args.out:
+                        args.out.write_text(rows_json(rows) + "\n")
+    print(format_rows(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

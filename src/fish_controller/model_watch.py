@@ -1,0 +1,173 @@
+"""Model watch (issue 11): notice that the fish responds very differently from its model.
+
+The NDO (Eq 9) estimates everything the agent model does not explain: the water's forces and
+the model's own error. On the right model its estimate is the disturbance, which averages out
+over a few seconds (a wave) or stays a fraction of the fin's authority (the shipped scenarios
+size every disturbance at about 20 % of it). On the wrong fish it is the model error, which
+is a force of the size of the fin's own: a fish with twice the drag, half the fin or twice the
+lever arm makes d_hat run at the size of the force the fin actually delivers. The watch
+therefore compares the low-passed estimate with the fin's authority on the model,
+
+    e_x   = LP(|d_hat_x|)   / max_thrust                        (surge)
+    e_psi = LP(|d_hat_psi|) / (c_t max_thrust sin(bias_max))    (yaw)
+
+(LP: first-order low-pass of time constant ``window``, which takes the mean out of a wave), and
+the saturation of the fin, the fraction of time the command sits at f_max or +-bias_max (also
+low-passed), for the laws without observer. It fires when one of them stays above its bound
+for ``hold`` seconds, after ``start`` seconds (the observer's own transient). Once fired it
+stays fired and names the signal, its value and the bound, with the advice to identify the
+fish (``fish-identify``, docs/bringing_up_a_fish.md).
+
+Defaults (docs/bringing_up_a_fish.md has the measured margins): ``bound`` 0.4, twice the
+20 % that the shipped disturbances take of the authority; saturation 0.9 (only counted while
+tracking: acquisition from rest drives the fin to f_max on any fish; the nominal fish flying
+the sine has its bias at a limit up to about 70 % of a 5 s window in the bends); ``window``
+5 s (five wave periods of the paper's 1 rad/s wave: its mean is attenuated to about 1/5);
+``hold`` 2 s; ``start`` 5 s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fish_msgs_py.errors import FishConfigError
+from fish_plant.params import FishParams
+
+ADVICE = "the fish does not respond like its model: identify it (fish-identify)"
+
+
+@dataclass(frozen=True)
+class ModelWatchConfig:
+    """Bounds and times of the model watch (module docstring for the defaults' reasons)."""
+
+    bound: float = 0.4  # -, LP(|d_hat|) as a fraction of the fin's authority on that axis
+    saturation_bound: float = 0.9  # -, LP(fraction of time the fin command is at a limit)
+    window: float = 5.0  # s, low-pass time constant
+    hold: float = 2.0  # s, a signal must stay above its bound this long
+    start: float = 5.0  # s, no verdict before this time
+
+    def __post_init__(self) -> None:
+        """Every value finite and > 0 (``start`` >= 0), FishConfigError naming it."""
+        for name in ("bound", "saturation_bound", "window", "hold", "start"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+                raise FishConfigError(f"model watch {name}={v!r} must be finite and >= 0")
+        if self.window <= 0.0 or self.bound <= 0.0 or self.saturation_bound <= 0.0:
+            raise FishConfigError(
+                f"model watch window={self.window}, bound={self.bound}, "
+                f"saturation_bound={self.saturation_bound} must be > 0"
+            )
+
+
+@dataclass(frozen=True)
+class ModelWatchState:
+    """Low-passed signals, since when each is above its bound, and the verdict."""
+
+    e_x: float = 0.0
+    e_psi: float = 0.0
+    saturation: float = 0.0
+    above_since: tuple[float | None, float | None, float | None] = (None, None, None)
+    fired_at: float | None = None
+    message: str = ""
+    peak: tuple[float, float, float] = (0.0, 0.0, 0.0)  # largest value of each after start
+
+
+#: Names of the watched signals, in the order of ``ModelWatchState.above_since``.
+SIGNALS = ("surge estimate", "yaw estimate", "fin saturation")
+
+
+class ModelWatch:
+    """The pure model watch: ``step`` per control period (module docstring)."""
+
+    def __init__(
+        self, params: FishParams, rate: float, config: ModelWatchConfig | None = None
+    ) -> None:
+        """The watch for the model ``params`` at ``rate`` [Hz]."""
+        if not (math.isfinite(rate) and rate > 0.0):
+            raise FishConfigError(f"model watch rate={rate} Hz must be > 0")
+        self.params = params
+        self.config = config or ModelWatchConfig()
+        self.dt = 1.0 / rate
+        self.alpha = self.dt / (self.config.window + self.dt)
+        self.max_force = params.max_thrust
+        self.max_torque = params.c_t * params.max_thrust * math.sin(params.bias_max)
+
+    def step(
+        self,
+        state: ModelWatchState,
+        t: float,
+        d_hat: np.ndarray,
+        fin: tuple[float, float],
+        tracking: bool = True,
+    ) -> ModelWatchState:
+        """One step: the estimate d_hat (3,) [N, N, N m] and fin command (f [Hz], bias [rad]).
+
+        ``tracking``: the reference clock runs (issue 9's phase); the fin saturation is only
+        counted then (acquisition from rest drives the fin to its limits on any fish).
+        """
+        c, p, a = self.config, self.params, self.alpha
+        at_limit = fin[0] >= 0.98 * p.f_max or abs(fin[1]) >= 0.98 * p.bias_max
+        sat = float(tracking and at_limit)
+        e_x = state.e_x + a * (abs(float(d_hat[0])) / self.max_force - state.e_x)
+        e_psi = state.e_psi + a * (abs(float(d_hat[2])) / self.max_torque - state.e_psi)
+        s = state.saturation + a * (sat - state.saturation)
+        values = (e_x, e_psi, s)
+        peak = state.peak
+        if t >= c.start:
+            peak = (max(peak[0], e_x), max(peak[1], e_psi), max(peak[2], s))
+        if state.fired_at is not None:
+            return ModelWatchState(
+                e_x, e_psi, s, state.above_since, state.fired_at, state.message, peak
+            )
+        bounds = (c.bound, c.bound, c.saturation_bound)
+        since: list[float | None] = []
+        fired_at, message = None, ""
+        for i, (v, b, was) in enumerate(zip(values, bounds, state.above_since)):
+            if t < c.start or not v > b:
+                since.append(None)
+                continue
+            start = t if was is None else was
+            since.append(start)
+            if fired_at is None and t - start >= c.hold:
+                fired_at = t
+                message = (
+                    f"model watch at t = {t:.1f} s: {SIGNALS[i]} {100 * v:.0f} % of the fin's "
+                    f"authority (bound {100 * b:.0f} %) for {c.hold:g} s: {ADVICE}"
+                )
+        return ModelWatchState(
+            e_x, e_psi, s, (since[0], since[1], since[2]), fired_at, message, peak
+        )
+
+
+def run_model_watch(
+    params: FishParams,
+    t: np.ndarray,
+    d_hat: np.ndarray,
+    fin: np.ndarray,
+    config: ModelWatchConfig | None = None,
+    tracking: np.ndarray | None = None,
+) -> ModelWatchState:
+    """The watch over recorded arrays t (n,), d_hat (n, 3), fin (n, >= 2); the final state.
+
+    ``tracking`` (n,) bool: the reference clock runs at that sample (default: always).
+    """
+    rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 100.0
+    watch = ModelWatch(params, rate, config)
+    state = ModelWatchState()
+    for k in range(len(t)):
+        on = True if tracking is None else bool(tracking[k])
+        state = watch.step(state, float(t[k]), d_hat[k], (float(fin[k, 0]), float(fin[k, 1])), on)
+    return state
+
+
+__all__ = [
+    "ADVICE",
+    "SIGNALS",
+    "ModelWatch",
+    "ModelWatchConfig",
+    "ModelWatchState",
+    "run_model_watch",
+]

@@ -1,0 +1,167 @@
+"""fish_system.campaign: the grid, the keys, failures as rows, resuming, the table."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from fish_system import campaign as C
+from fish_system.scenario import Scenario
+from launch_scripts import campaign as cli
+
+pytestmark = pytest.mark.unit
+
+
+def _write(tmp_path: Path, **over: Any) -> Path:
+    data: dict[str, Any] = {
+        "name": "t",
+        "description": "test",
+        "duration": 3.0,
+        "axes": {
+            "scenarios": ["sine", {"scenario": "no_such_scenario", "optional": True}],
+            "controllers": ["dob_asmc", "pid"],
+            "disturbances": {"classes": ["scenario", "none"], "strengths": [0.5, 2.0]},
+            "seeds": 2,
+        },
+        "randomize": {"wave_phase": True, "current_rotation_deg": 90.0},
+        "keep": {"bags": "none", "worst": 0},
+    }
+    data.update(over)
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+def test_grid_is_the_product_of_the_axes_and_optional_scenarios_are_noted(tmp_path: Path) -> None:
+    exp = C.expand(C.load_campaign(_write(tmp_path)))
+    assert exp.grid_size == 1 * 2 * 2 * 2 * 2
+    assert any("no_such_scenario" in n for n in exp.notes)
+    # "none" at two strengths is one run twice: same inputs, same key, run once
+    assert len(exp.specs) == len({s.key for s in exp.specs}) == 16 - 4
+    assert any("run once" in n for n in exp.notes)
+    # the same file expands to the same keys (resuming relies on it)
+    again = C.expand(C.load_campaign(_write(tmp_path)))
+    assert [s.key for s in again.specs] == [s.key for s in exp.specs]
+
+
+def test_strength_scales_magnitudes_and_none_removes_disturbances(tmp_path: Path) -> None:
+    exp = C.expand(C.load_campaign(_write(tmp_path)))
+    by = {(s.axes["disturbance"], s.axes["strength"], s.axes["seed"]): s for s in exp.specs}
+    weak = by[("scenario", 0.5, 0)].scenario["disturbances"]
+    strong = by[("scenario", 2.0, 0)].scenario["disturbances"]
+    assert strong[0]["amplitude"] == pytest.approx([4 * a for a in weak[0]["amplitude"]])
+    assert math.hypot(*strong[1]["velocity"]) == pytest.approx(0.04)
+    assert by[("none", 0.5, 0)].scenario["disturbances"] == []
+    # the seed draws the wave phase: two seeds, two phases
+    assert weak[0]["phase"] != by[("scenario", 0.5, 1)].scenario["disturbances"][0]["phase"]
+
+
+def test_unknown_key_and_bad_values_name_themselves(tmp_path: Path) -> None:
+    with pytest.raises(C.CampaignError, match="bogus"):
+        C.load_campaign(_write(tmp_path, bogus=1))
+    with pytest.raises(C.CampaignError, match="rms_fraction_of_body"):
+        C.load_campaign(_write(tmp_path, success={"rms_fraction_of_body": 2.0}))
+    with pytest.raises(C.CampaignError, match="unknown controller"):
+        C.expand(
+            C.load_campaign(_write(tmp_path, axes={"scenarios": ["sine"], "controllers": ["x"]}))
+        )
+    with pytest.raises(C.CampaignError, match="exactly one"):
+        C.load_campaign(_write(tmp_path, axes={"controllers": ["pid"]}))
+
+
+def test_sample_and_limit(tmp_path: Path) -> None:
+    camp = C.load_campaign(_write(tmp_path, sample={"n": 5, "seed": 3}))
+    a, b = C.expand(camp), C.expand(camp)
+    assert len(a.specs) <= 5 and a.grid_size == 16
+    assert [s.key for s in a.specs] == [s.key for s in b.specs]
+    assert len(C.expand(camp, limit=2).specs) == 2
+    assert 5 <= len(C.expand(camp, sample=9).specs) <= 9
+
+
+def test_shipped_campaigns_load_and_expand() -> None:
+    assert {"paper", "robustness"} <= set(C.list_campaigns())
+    paper = C.expand(C.load_campaign("paper"))
+    n_scen = len({s.axes["scenario"] for s in paper.specs})
+    assert len(paper.specs) == n_scen * len(C.CONTROLLERS) * 20
+    rob = C.expand(C.load_campaign("robustness"), sample=6)
+    assert len(rob.specs) == 6 and all(s.axes["path"] for s in rob.specs)
+    assert rob.grid_size % (200 * 3) == 0
+
+
+def _fake_runner(scenario: Scenario, out: Path) -> dict[str, Any]:
+    """Fails on seed 1 (raises), NaN on pid seed 0, a good run otherwise; no bag."""
+    if scenario.seed == 1:
+        raise RuntimeError("boom on seed 1")
+    rms = math.nan if scenario.controller == "pid" else 0.004
+    return {"tracking_rms_m": rms, "observer": {"fx": {"rms_error": 0.1}}, "missing": []}
+
+
+def test_failures_are_rows_and_a_second_start_resumes(tmp_path: Path) -> None:
+    camp = C.load_campaign(_write(tmp_path))
+    out = tmp_path / "out"
+    res = C.run_campaign(camp, out, workers=0, runner=_fake_runner)
+    rows = {r["key"]: r for r in res.rows}
+    assert len(rows) == 12  # "none" x 2 strengths is one run (same key)
+    for r in rows.values():
+        if r["seed"] == 1:
+            assert (
+                not r["ok"] and "boom on seed 1" in r["error"] and "RuntimeError" in r["traceback"]
+            )
+        elif r["controller"] == "pid":
+            assert not r["ok"] and "NonFiniteMetric" in r["error"]
+        else:
+            assert r["ok"] and r["success"] and r["observer.fx.rms_error"] == 0.1
+            assert r["threshold_m"] == pytest.approx(0.03 * 0.45)
+    with (out / "results.csv").open() as f:
+        table = list(csv.DictReader(f))
+    assert sorted(t["key"] for t in table) == sorted(rows)
+    assert (out / "results.parquet").is_file() and (out / "summary.html").is_file()
+    # one run's record removed (as if killed before it finished): only that one runs again
+    victim = next(iter(rows))
+    (out / "runs" / f"{victim}.json").unlink()
+    calls: list[int] = []
+
+    def counting(scenario: Scenario, o: Path) -> dict[str, Any]:
+        calls.append(scenario.seed)
+        return _fake_runner(scenario, o)
+
+    again = C.run_campaign(camp, out, workers=0, runner=counting)
+    assert len(calls) == 1 and len(again.rows) == 12
+    assert json.loads((out / "runs" / f"{victim}.json").read_text())["key"] == victim
+
+
+def test_core_engine_run_gives_the_metrics_of_fish_run(tmp_path: Path) -> None:
+    camp = C.load_campaign(
+        _write(
+            tmp_path,
+            duration=2.0,
+            axes={"scenarios": ["sine"], "controllers": ["pid"], "seeds": [4]},
+            keep={"bags": "all", "worst": 0},
+        )
+    )
+    (spec,) = C.expand(camp).specs
+    row = C.execute(spec, str(tmp_path))
+    assert row["ok"], row["error"]
+    bag = tmp_path / row["bag"]
+    metrics = json.loads((bag / "metrics.json").read_text())
+    flat = C.flatten(metrics)
+    for k in ("tracking_final_m", "control_effort", "mean_freq_hz"):
+        assert row[k] == flat[k]
+
+
+def test_command_line_list_and_bad_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(["--list"]) == 0
+    listed = capsys.readouterr().out
+    assert "paper" in listed and "robustness" in listed
+    assert cli.main([str(_write(tmp_path, bogus=2))]) == 2
+    assert "bogus" in capsys.readouterr().err
+    assert cli.main(["no_such_campaign"]) == 2
+    assert cli.main([]) == 2

@@ -1,0 +1,162 @@
+"""fish-campaign on a real Dask cluster: a scheduler and workers as separate processes.
+
+The worker is killed (SIGKILL) mid-campaign and another one started: every run must be in
+the table exactly once. Every process started here is ended by its PID.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from fish_system import campaign as C
+
+pytestmark = [pytest.mark.unit, pytest.mark.slow]
+
+BIN = Path(sys.executable).parent
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
+def _worker(addr: str, log: Path) -> subprocess.Popen[bytes]:
+    return subprocess.Popen(
+        [str(BIN / "dask"), "worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+        stdout=log.open("ab"),
+        stderr=subprocess.STDOUT,
+    )
+
+
+def test_kill_a_worker_mid_campaign_every_run_once(tmp_path: Path) -> None:
+    camp_file = tmp_path / "small.yaml"
+    camp_file.write_text(
+        yaml.safe_dump(
+            {
+                "name": "small",
+                "duration": 4.0,
+                "axes": {"scenarios": ["sine"], "controllers": ["pid", "smc"], "seeds": 5},
+                "randomize": {"wave_phase": True},
+                "keep": {"bags": "none", "worst": 0},
+            }
+        )
+    )
+    expected = {s.key for s in C.expand(C.load_campaign(camp_file)).specs}
+    assert len(expected) == 10
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    env = {
+        **os.environ,
+        "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0",
+        "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0",
+    }
+    log = tmp_path / "dask.log"
+    procs: list[subprocess.Popen[bytes]] = []
+    out = tmp_path / "out"
+    try:
+        sched = subprocess.Popen(
+            [
+                str(BIN / "dask"),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--no-dashboard",
+            ],
+            env=env,
+            stdout=log.open("ab"),
+            stderr=subprocess.STDOUT,
+        )
+        procs.append(sched)
+        first = _worker(addr, log)
+        procs.append(first)
+        runner = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "launch_scripts.campaign",
+                str(camp_file),
+                "--scheduler",
+                addr,
+                "--out",
+                str(out),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+        )
+        procs.append(runner)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:  # wait until some runs are recorded, not all
+            n = len(list((out / "runs").glob("*.json"))) if (out / "runs").is_dir() else 0
+            if n >= 2:
+                break
+            assert runner.poll() is None, runner.stdout.read() if runner.stdout else ""
+            time.sleep(0.05)
+        assert n < len(expected), "the campaign finished before the worker could be killed"
+        first.send_signal(signal.SIGKILL)
+        first.wait(timeout=10)
+        procs.append(_worker(addr, log))
+        text, _ = runner.communicate(timeout=240)
+        assert runner.returncode == 0, text.decode()
+    finally:
+        for p in reversed(procs):
+            _stop(p)
+    with (out / "results.csv").open() as f:
+        table = list(csv.DictReader(f))
+    keys = [row["key"] for row in table]
+    assert sorted(keys) == sorted(expected)  # every run, each exactly once
+    assert len(list((out / "runs").glob("*.json"))) == len(expected)
+    # the killed worker's run was submitted again and ran to the end on the new worker
+    assert all(row["ok"] == "True" for row in table), [r["error"] for r in table]
+
+
+def _dies_on_seed_1(scenario: Any, out: Path) -> dict[str, Any]:
+    """A runner whose process dies on seed 1 (as a segfaulting extension would)."""
+    if scenario.seed == 1:
+        os._exit(3)
+    return {"tracking_rms_m": 0.005, "missing": []}
+
+
+def test_a_run_that_kills_its_worker_twice_is_an_error_row(tmp_path: Path) -> None:
+    camp_file = tmp_path / "c.yaml"
+    camp_file.write_text(
+        yaml.safe_dump(
+            {
+                "name": "deadly",
+                "duration": 2.0,
+                "axes": {"scenarios": ["sine"], "controllers": ["pid"], "seeds": 3},
+                "keep": {"bags": "none", "worst": 0},
+            }
+        )
+    )
+    camp = C.load_campaign(camp_file)
+    specs = C.expand(camp).specs
+    rows = C.run_specs(specs, C.Store(tmp_path / "out"), workers=1, runner=_dies_on_seed_1)
+    by_seed = {r["seed"]: r for r in rows}
+    assert sorted(by_seed) == [0, 1, 2]
+    assert by_seed[0]["ok"] and by_seed[2]["ok"]
+    assert not by_seed[1]["ok"] and "worker lost twice" in by_seed[1]["error"]
+    assert "KilledWorker" in by_seed[1]["error"] and by_seed[1]["traceback"]

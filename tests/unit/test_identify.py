@@ -1,0 +1,111 @@
+"""fish-identify (issue 11): the programme, the fit on the exact plant, bags and the file."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fish_msgs_py import topics as T
+from fish_plant.params import load_fish_params
+from fish_plant.variants import variant_path
+from fish_system.bag import BagRecorder
+from fish_system.identify import (
+    IDENTIFIED,
+    Record,
+    agent_steady,
+    command_at,
+    excitation_programme,
+    fit_agent_model,
+    format_fit,
+    programme_duration,
+    record_from_bag,
+    run_core_excitation,
+    servo_response,
+    weighed_base,
+    write_params_file,
+)
+
+pytestmark = pytest.mark.unit
+
+
+@pytest.fixture(scope="module")
+def nominal_record() -> Record:
+    return run_core_excitation(load_fish_params())
+
+
+def test_programme_is_under_three_minutes_and_has_every_kind_of_segment() -> None:
+    prog = excitation_programme(load_fish_params())
+    assert programme_duration(prog) < 180.0
+    assert len({s.freq for s in prog if s.bias == 0.0 and s.freq > 0}) >= 4  # straight runs
+    assert sum(1 for s in prog if s.freq == 0.0) >= 2  # releases
+    assert len({s.bias for s in prog if s.bias != 0.0}) >= 6  # turns both ways
+    assert command_at(prog, 0.0) == (prog[0].freq, 0.0)
+    assert command_at(prog, 1e6) == (prog[-1].freq, prog[-1].bias)
+
+
+def test_servo_response_is_the_command_through_the_slew_limits() -> None:
+    p = load_fish_params()
+    fin = np.tile([p.f_max, p.bias_max], (100, 1))
+    out = servo_response(fin, p, 0.01)
+    assert out[0].tolist() == [0.0, 0.0]  # at rest before the first command acts
+    assert out[1, 0] == pytest.approx(p.f_slew * 0.01)
+    assert out[1, 1] == pytest.approx(p.bias_slew * 0.01)
+    assert out[-1, 0] == pytest.approx(p.f_max)
+    assert out[-1, 1] == pytest.approx(p.bias_max)
+
+
+def test_fit_recovers_every_nominal_coefficient_within_ten_percent(
+    nominal_record: Record,
+) -> None:
+    truth = load_fish_params()
+    result = fit_agent_model([nominal_record], truth, truth)
+    assert {c.name for c in result.coefficients} == set(IDENTIFIED)
+    for c in result.coefficients:
+        assert c.error is not None and abs(c.error) < 0.10, (c.name, c.error)
+        assert math.isfinite(c.sigma) and c.sigma >= 0.0
+    assert all(r < 0.05 for r in result.residual.values())
+    assert "k_t" in format_fit(result)
+
+
+def test_fit_of_a_strong_variant_is_not_the_nominal_fish() -> None:
+    truth = load_fish_params(variant_path("stiff_x6"))
+    base = weighed_base(load_fish_params(), truth.mass, truth.izz)
+    result = fit_agent_model([run_core_excitation(truth)], base, truth)
+    for name in ("k_t", "x_uu", "y_v", "c_t"):
+        assert abs(result.coefficient(name).error or 1.0) < 0.10, name
+    # the steady speed of the identified agent model matches the variant's, not the nominal's
+    u_fit, _ = agent_steady(result.params, truth.f_max, 0.0)
+    u_true, _ = agent_steady(truth, truth.f_max, 0.0)
+    assert u_fit == pytest.approx(u_true, rel=0.02)
+
+
+def test_record_from_bag_round_trip(tmp_path: Path, nominal_record: Record) -> None:
+    rec = Record(nominal_record.t[:500], nominal_record.nu[:500], nominal_record.fin[:500])
+    out = tmp_path / "bag"
+    with BagRecorder(out) as bag:
+        for k in range(len(rec.t)):
+            t = float(rec.t[k])
+            bag.write_twist(T.TWIST, t, *(float(x) for x in rec.nu[k]))
+            bag.write_vector3(T.FIN, t, float(rec.fin[k, 0]), float(rec.fin[k, 1]), 0.785)
+    back = record_from_bag(out)
+    np.testing.assert_allclose(back.t, rec.t - rec.t[0], atol=1e-9)
+    np.testing.assert_allclose(back.nu, rec.nu, atol=1e-12)
+    np.testing.assert_allclose(back.fin, rec.fin, atol=1e-12)
+
+
+def test_written_file_loads_as_fishparams_with_confidences(
+    tmp_path: Path, nominal_record: Record
+) -> None:
+    truth = load_fish_params()
+    result = fit_agent_model([nominal_record], truth, truth)
+    path = write_params_file(tmp_path / "fish.yaml", result)
+    loaded = load_fish_params(path)
+    assert loaded.thrust_efficiency == pytest.approx(result.params.thrust_efficiency)
+    text = path.read_text()
+    assert text.count("# fit: +-") == len(IDENTIFIED)
+    side = json.loads(Path(str(path) + ".fit.json").read_text())
+    assert set(side["coefficients"]) == set(IDENTIFIED)

@@ -1,0 +1,104 @@
+"""The model watch (issue 11): fires on a model-sized estimate, not on a wave."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fish_controller.model_watch import (
+    ModelWatch,
+    ModelWatchConfig,
+    ModelWatchState,
+    run_model_watch,
+)
+from fish_msgs_py.errors import FishConfigError
+from fish_plant.params import load_fish_params
+from fish_plant.variants import variant_path
+from fish_system.core_runner import run_core
+from fish_system.scenario import load_scenario
+from fish_system.variant_bench import bias_swings_per_minute
+
+pytestmark = pytest.mark.unit
+RATE = 100.0
+
+
+def _run(
+    d_hat: np.ndarray, fin: np.ndarray, tracking: np.ndarray | None = None
+) -> ModelWatchState:
+    t = np.arange(len(d_hat)) / RATE
+    return run_model_watch(load_fish_params(), t, d_hat, fin, tracking=tracking)
+
+
+def test_a_wave_of_the_shipped_size_does_not_fire() -> None:
+    p = load_fish_params()
+    t = np.arange(int(60 * RATE)) / RATE
+    amp = np.array([0.22 * p.max_thrust, 0.02, 0.21 * p.c_t * p.max_thrust])
+    d_hat = np.outer(np.sin(t), amp)
+    fin = np.tile([2.5, 0.1], (len(t), 1))
+    state = _run(d_hat, fin)
+    assert state.fired_at is None
+    assert max(state.peak) < 0.4
+
+
+def test_a_model_sized_estimate_fires_after_start_and_hold() -> None:
+    p = load_fish_params()
+    n = int(30 * RATE)
+    d_hat = np.tile([-0.6 * p.max_thrust, 0.0, 0.0], (n, 1))
+    state = _run(d_hat, np.tile([2.5, 0.0], (n, 1)))
+    cfg = ModelWatchConfig()
+    assert state.fired_at is not None
+    # the low-pass reaches the bound after -window ln(1 - bound / 0.6), then the hold
+    reach = -cfg.window * math.log(1.0 - cfg.bound / 0.6)
+    assert state.fired_at == pytest.approx(max(cfg.start, reach) + cfg.hold, abs=0.05)
+    assert "surge estimate" in state.message and "fish-identify" in state.message
+
+
+def test_saturation_counts_only_while_tracking() -> None:
+    p = load_fish_params()
+    n = int(40 * RATE)
+    fin = np.tile([p.f_max, 0.0], (n, 1))
+    d_hat = np.zeros((n, 3))
+    assert _run(d_hat, fin, tracking=np.zeros(n, dtype=bool)).fired_at is None
+    fired = _run(d_hat, fin, tracking=np.ones(n, dtype=bool))
+    assert fired.fired_at is not None and "saturation" in fired.message
+
+
+def test_once_fired_it_stays_fired() -> None:
+    p = load_fish_params()
+    watch = ModelWatch(p, RATE)
+    s = ModelWatchState()
+    for k in range(int(20 * RATE)):
+        s = watch.step(s, k / RATE, np.array([p.max_thrust, 0.0, 0.0]), (2.0, 0.0))
+    at = s.fired_at
+    assert at is not None
+    for k in range(int(20 * RATE), int(40 * RATE)):
+        s = watch.step(s, k / RATE, np.zeros(3), (2.0, 0.0))
+    assert s.fired_at == at
+
+
+def test_config_is_validated() -> None:
+    with pytest.raises(FishConfigError, match="window"):
+        ModelWatchConfig(window=0.0)
+    with pytest.raises(FishConfigError, match="bound"):
+        ModelWatchConfig(bound=float("nan"))
+
+
+def test_bias_swings_count_full_swings_only() -> None:
+    t = np.arange(6000) / RATE  # 60 s
+    bang = 0.8 * np.sign(np.sin(2 * np.pi * 0.1 * t))  # +-0.8 rad, 0.1 Hz: 12 swings / min
+    assert bias_swings_per_minute(t, bang, np.pi / 4, 0.0) == pytest.approx(12.0, abs=1.5)
+    assert bias_swings_per_minute(t, 0.5 * bang, np.pi / 4, 0.0) == 0.0  # never near a limit
+
+
+@pytest.mark.slow
+def test_core_engine_reports_the_watch_in_its_metrics(tmp_path: Path) -> None:
+    sine = load_scenario("sine")
+    slow = sine.with_overrides(duration=12.0, plant_params_file=variant_path("damping_x6"))
+    fired = run_core(slow, tmp_path / "slow", progress=False)["model_watch"]
+    assert fired["fired_at_s"] is not None and fired["fired_at_s"] <= 12.0
+    assert "fish-identify" in fired["message"]
+    quiet = run_core(sine.with_overrides(duration=12.0), tmp_path / "nominal", progress=False)
+    assert quiet["model_watch"]["fired_at_s"] is None

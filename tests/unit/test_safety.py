@@ -1,0 +1,185 @@
+"""The safety rules without ROS: state validation, time base, the two latched watchdogs."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fish_plant.params import load_fish_params
+from fish_system import safety as sf
+
+pytestmark = pytest.mark.unit
+
+PARAMS = load_fish_params()
+MS = 1_000_000  # ns
+
+
+def _validator() -> sf.StateValidator:
+    return sf.StateValidator(PARAMS)
+
+
+def test_limits_are_derived_from_fish_params() -> None:
+    assert sf.LIMITS.max_speed(PARAMS) == pytest.approx(10 * PARAMS.length)
+    assert sf.LIMITS.max_yaw_rate(PARAMS) == pytest.approx(2 * math.pi * PARAMS.f_max)
+    assert sf.LIMITS.state_timeout == 0.1 and sf.LIMITS.cmd_timeout == 0.5
+    with pytest.raises(ValueError, match="state_timeout"):
+        sf.SafetyLimits(state_timeout=0.0)
+
+
+def test_validator_accepts_a_swimming_fish_and_counts_nothing() -> None:
+    v = _validator()
+    for k in range(1000):
+        t = k * 10 * MS
+        x = 0.1 * k * 0.01
+        assert v.check_pose(t, x, 0.0, 0.1) is None
+        assert v.check_twist(t, 0.1, 0.01, 0.5) is None
+    assert v.rejected == 0 and v.accepted == 2000
+
+
+@pytest.mark.parametrize(
+    ("pose", "twist", "reason"),
+    [
+        ((math.nan, 0.0, 0.0), None, sf.NON_FINITE),
+        ((0.0, math.inf, 0.0), None, sf.NON_FINITE),
+        ((1e12, 0.0, 0.0), None, sf.IMPLAUSIBLE),
+        (None, (math.nan, 0.0, 0.0), sf.NON_FINITE),
+        (None, (1e12, 0.0, 0.0), sf.IMPLAUSIBLE),
+        (None, (0.0, 0.0, 100.0), sf.IMPLAUSIBLE),
+        ((1.0, 0.0, 0.0), None, sf.POSITION_JUMP),
+    ],
+)
+def test_validator_refuses_and_counts(
+    pose: tuple[float, float, float] | None,
+    twist: tuple[float, float, float] | None,
+    reason: str,
+) -> None:
+    v = _validator()
+    assert v.check_pose(0, 0.0, 0.0, 0.0) is None
+    assert v.check_twist(0, 0.0, 0.0, 0.0) is None
+    got = v.check_pose(10 * MS, *pose) if pose else v.check_twist(10 * MS, *twist)  # type: ignore[misc]
+    assert got == reason
+    assert v.counts[reason] == 1 and v.rejected == 1
+
+
+def test_time_base_any_convention_and_bad_stamps_refused() -> None:
+    epoch = 1_765_800_000 * 1_000_000_000  # a ROS-clock stamp of 2025
+    for base in (0, 5 * MS, epoch):
+        tr = sf.StampTracker(int(sf.LIMITS.max_stamp_jump * 1e9))
+        assert tr.check(base) is None
+        assert tr.check(base + 10 * MS) is None
+        assert tr.check(base + 10 * MS) == sf.STAMP_REPEATED
+        assert tr.check(base + 5 * MS) == sf.STAMP_BACKWARDS
+        assert tr.check(base + 10 * MS + 2_000 * MS) == sf.STAMP_JUMP
+        assert tr.check(base + 20 * MS) is None  # the stream goes on from the last good stamp
+        tr.reset()
+        assert tr.check(base) is None  # re-armed: a new time base
+
+
+def test_state_watchdog_trips_latches_and_rearms() -> None:
+    w = sf.StateWatchdog()
+    assert w.check(100.0) is None  # disarmed before the first state
+    w.fresh(0.0)
+    assert w.armed and not w.neutral
+    assert w.check(0.1) is None  # exactly the timeout: still fine
+    reason = w.check(0.1001)
+    assert reason is not None and "state_timeout 0.1 s" in reason
+    assert w.neutral and w.trips == 1
+    w.fresh(0.2)  # fresh states do not clear a latched fault
+    assert w.neutral and w.check(10.0) is None  # a latched fault is reported once
+    assert "cleared" in w.arm(0.3)
+    assert not w.neutral
+    assert w.check(0.35) is None
+    assert w.check(0.41) is not None and w.trips == 2
+
+
+def test_state_watchdog_external_trip() -> None:
+    w = sf.StateWatchdog()
+    w.fresh(0.0)
+    assert w.trip(0.01, "stop from fish-run") == "stop from fish-run"
+    assert w.trip(0.02, "again") is None
+    assert w.neutral
+
+
+def test_command_watchdog_timeout_stamp_age_latch_arm() -> None:
+    c = sf.CommandWatchdog()
+    assert c.output(0.0) == (0.0, 0.0)  # neutral before the first command
+    c.command(0.0, (3.0, 0.4))
+    assert c.output(0.5) == (3.0, 0.4)
+    assert c.output(0.5001) == (0.0, 0.0)
+    assert c.fault is not None and "cmd_timeout 0.5 s" in c.fault
+    c.command(0.6, (3.0, 0.4))  # latched: a new command does not restart the fin
+    assert c.output(0.6) == (0.0, 0.0)
+    c.arm()
+    assert c.output(0.7) == (0.0, 0.0)  # neutral until the next command
+    c.command(0.7, (2.0, -0.1), stamp_age=0.01)
+    assert c.output(0.71) == (2.0, -0.1)
+    c.command(0.72, (2.0, -0.1), stamp_age=0.6)  # too old by its stamp
+    assert c.output(0.72) == (0.0, 0.0) and c.trips == 2
+
+
+_VALUES = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([math.nan, math.inf, -math.inf, 1e12, -1e12, 0.0, 0.1]),
+    st.floats(min_value=-1.0, max_value=1.0),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(min_value=-5, max_value=300),  # stamp step in ms: repeats, reorders
+            _VALUES,
+            _VALUES,
+            _VALUES,
+        ),
+        min_size=1,
+        max_size=50,
+    )
+)
+def test_fuzz_validator_passes_only_plausible_states(
+    samples: list[tuple[int, float, float, float]],
+) -> None:
+    v = _validator()
+    ns = 0
+    for step, a, b, c in samples:
+        ns += step * MS
+        pose_ok = v.check_pose(ns, a, b, c) is None
+        twist_ok = v.check_twist(ns, a, b, c) is None
+        if pose_ok:
+            assert all(math.isfinite(x) for x in (a, b, c))
+            assert abs(a) <= sf.LIMITS.max_position and abs(b) <= sf.LIMITS.max_position
+        if twist_ok:
+            assert abs(a) <= v.max_speed and abs(b) <= v.max_speed and abs(c) <= v.max_yaw_rate
+    assert v.accepted + v.rejected == 2 * len(samples)
+
+
+def test_contract_of_the_safety_topics() -> None:
+    from fish_msgs_py import graph
+    from fish_msgs_py import topics as tp
+
+    for spec in (tp.DIAGNOSTICS, tp.SAFETY_STOP, tp.ARM):
+        assert spec not in tp.ALL_TOPICS  # not recorded: bag completeness unchanged
+        assert tp.topic_by_name(spec.name) is spec
+    assert tp.LATCHED_TOPICS == (tp.ARM,)
+    assert graph.expected_writers(tp.FIN) == ("controller", "recorder")
+    assert graph.expected_writers(tp.POSE) == ("plant",)
+
+
+def test_restamp_keeps_every_byte_but_the_stamp() -> None:
+    from fish_msgs_py import topics as tp
+    from fish_msgs_py.cdr import PlanarCodec, stamp_ns
+    from fish_system.bag import restamp_cdr
+
+    codec = PlanarCodec(tp.TWIST)
+    epoch = 1_765_800_000_123_456_789
+    raw = codec.pack(epoch, 0.1, -0.2, 0.3)
+    out = restamp_cdr(raw, 2_500_000_000)
+    assert stamp_ns(out) == 2_500_000_000
+    assert out[12:] == raw[12:] and out[:4] == raw[:4]
+    assert codec.unpack(out)[1:] == (0.1, -0.2, 0.3)
+    with pytest.raises(ValueError, match=">= 0"):
+        restamp_cdr(raw, -1)
