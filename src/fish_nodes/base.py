@@ -511,11 +511,24 @@ class FishNode(Node):
         )
         msg = MSG_TYPES[DIAGNOSTICS.msg_type]()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status]
+        msg.status = [status, *self.extra_statuses()]
         try:
             pub.publish(msg)
         except Exception:  # noqa: BLE001 - the context may be shutting down
             pass
+
+    def extra_statuses(self) -> list[DiagnosticStatus]:
+        """Statuses a node adds to its diagnostics (a watch that fired); default none."""
+        return []
+
+    def watch_status(self, level: bytes, watch: str, message: str) -> DiagnosticStatus:
+        """A status named ``<node>/<watch>`` with ``message`` (for :meth:`extra_statuses`)."""
+        return DiagnosticStatus(
+            level=level,
+            name=f"{self.get_fully_qualified_name()}/{watch}",
+            message=message,
+            hardware_id="fish",
+        )
 
 
 # --- processes -----------------------------------------------------------------------------------
@@ -570,8 +583,16 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
-def run_node_main(factory: Callable[[], Node], prog: str, args: list[str] | None = None) -> int:
+def run_node_main(
+    factory: Callable[[], Node],
+    prog: str,
+    args: list[str] | None = None,
+    on_stop: Callable[[Any], None] | None = None,
+) -> int:
     """Body of a node's ``main()``: init, spin until SIGINT/SIGTERM, shut down.
+
+    ``on_stop(node)`` runs first when the node stops, before the publishers are flushed (the
+    serial bridge stops the fish there); a second signal during it or the flush ends at once.
 
     Returns the exit code: 0 after a signal, 2 if a parameter or the scenario is invalid (the
     message names value and limit), 1 on any other error (with its traceback).
@@ -598,9 +619,15 @@ def run_node_main(factory: Callable[[], Node], prog: str, args: list[str] | None
         code = 1
     finally:
         if node is not None:
-            if stop.signum == signal.SIGINT:  # an orderly stop (fish-run's); SIGTERM, also
-                flush_publishers(node)  # the parent-death signal, ends at once
-            node.destroy_node()
+            try:
+                if on_stop is not None:
+                    on_stop(node)
+                if stop.signum == signal.SIGINT:  # an orderly stop (fish-run's); SIGTERM,
+                    flush_publishers(node)  # also the parent-death signal, ends at once
+            except KeyboardInterrupt:  # a second signal: stop now
+                pass
+            finally:
+                node.destroy_node()
         rclpy.try_shutdown()
     return code
 

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 
 from fish_controller.blocks import ControlInputs
 from fish_controller.model_watch import ModelWatch, ModelWatchState  # issue 11 hook
@@ -121,27 +121,12 @@ class ControllerNode(BlockNode):
             (float(tau[0]), float(tau[1]), float(tau[2])),
         )
 
-    def publish_diagnostics(self) -> None:
-        """The base's status, plus a WARN status of the model watch once it fired (issue 11)."""
-        super().publish_diagnostics()
-        pub = getattr(self, "_diag_pub", None)
+    def extra_statuses(self) -> list[DiagnosticStatus]:
+        """A WARN status of the model watch once it fired (issue 11)."""
         state = getattr(self, "model_watch_state", None)
-        if pub is None or state is None or state.fired_at is None:
-            return
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [
-            DiagnosticStatus(
-                level=DiagnosticStatus.WARN,
-                name=f"{self.get_fully_qualified_name()}/model_watch",
-                message=state.message,
-                hardware_id="fish",
-            )
-        ]
-        try:
-            pub.publish(msg)
-        except Exception:  # noqa: BLE001 - the context may be shutting down
-            pass
+        if state is None or state.fired_at is None:
+            return []
+        return [self.watch_status(DiagnosticStatus.WARN, "model_watch", state.message)]
 
 
 def main(args: list[str] | None = None) -> None:

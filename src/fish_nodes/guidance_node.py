@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # issue 9 hook
+from diagnostic_msgs.msg import DiagnosticStatus  # issue 9 hook
 
 from fish_controller.guidance import GuidanceGains
 from fish_msgs_py import graph
@@ -93,27 +93,12 @@ class GuidanceNode(BlockNode):
             gd.phase_vector,  # issue 9 hook: /fish/reference/phase
         )
 
-    def publish_diagnostics(self) -> None:
-        """The base's status, plus an ERROR status once the guidance ended the run (issue 9)."""
-        super().publish_diagnostics()
-        pub = getattr(self, "_diag_pub", None)
+    def extra_statuses(self) -> list[DiagnosticStatus]:
+        """An ERROR status once the guidance ended the run (issue 9: watch or acquisition)."""
         why = getattr(self, "guidance_stop", "")
-        if pub is None or not why:
-            return
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [
-            DiagnosticStatus(
-                level=DiagnosticStatus.ERROR,
-                name=f"{self.get_fully_qualified_name()}/divergence_watch",
-                message=why,
-                hardware_id="fish",
-            )
-        ]
-        try:
-            pub.publish(msg)
-        except Exception:  # noqa: BLE001 - the context may be shutting down
-            pass
+        if not why:
+            return []
+        return [self.watch_status(DiagnosticStatus.ERROR, "divergence_watch", why)]
 
 
 def main(args: list[str] | None = None) -> None:

@@ -30,22 +30,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import threading
 import time
-import traceback
 from collections import OrderedDict, deque
 from pathlib import Path
 from typing import Any
 
-import rclpy
 import serial
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock as RclClock
 from rclpy.clock import ClockType
-from rclpy.executors import ExternalShutdownException
-from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from fish_msgs_py import graph
@@ -54,15 +49,7 @@ from fish_msgs_py.errors import FishConfigError
 from fish_msgs_py.topics import ARM, DIAGNOSTICS, END_OF_RUN, FIN, POSE, SAFETY_STOP, TWIST
 from fish_msgs_py.wire import codec
 from fish_msgs_py.wire.link import LinkEndpoint, host_endpoint, read_key
-from fish_nodes.base import (
-    FishNode,
-    ParamSpec,
-    ShutdownRequest,
-    flush_publishers,
-    freeze_heap,
-    make_executor,
-    spin_until,
-)
+from fish_nodes.base import FishNode, ParamSpec, run_node_main
 from fish_nodes.msgs import MSG_TYPES, qos_profile
 from fish_nodes.plant_node import PlantNode
 from fish_system.safety import LIMITS, STAMP_REASONS, StateValidator
@@ -594,38 +581,9 @@ def run_bridge(args: list[str]) -> int:
     The neutral command and the disarm go out at once, before the publishers are flushed (a
     second signal during the flush must not leave the fin beating). Exit codes as there.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = ShutdownRequest()
-    stop.install()
-    node: SerialBridgeNode | None = None
-    code = 0
-    try:
-        try:
-            node = SerialBridgeNode()
-        except ValueError as exc:  # FishConfigError: a parameter, the key, the port name
-            print(f"fish-serial-bridge: error: {exc}", file=sys.stderr, flush=True)
-            return 2
-        executor = make_executor()
-        executor.add_node(node)
-        freeze_heap()
-        spin_until(executor, rclpy.get_default_context(), lambda: stop.requested)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001 - report, exit non-zero
-        traceback.print_exc()
-        code = 1
-    finally:
-        if node is not None:
-            try:
-                node.stop_fish()
-                if stop.signum == signal.SIGINT:
-                    flush_publishers(node)
-            except KeyboardInterrupt:  # a second signal: stop now (the fish is stopped)
-                pass
-            finally:
-                node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node_main(
+        SerialBridgeNode, "fish-serial-bridge", args, on_stop=lambda node: node.stop_fish()
+    )
 
 
 if __name__ == "__main__":
