@@ -46,7 +46,7 @@ from fish_msgs_py.topics import ALL_TOPICS, ARM, CLOCK, END_OF_RUN, FIN, SAFETY_
 from fish_system.bag import read_bag
 from fish_system.metrics import compute_metrics
 from fish_system.ros_params import BAG_PARAMS_FILE, node_values, run_parameters, write_params_file
-from fish_system.safety import LIMITS
+from fish_system.safety import LIMITS, stalled_node
 from fish_system.scenario import Scenario
 
 EXIT_NODE_FAILED = 1
@@ -394,8 +394,8 @@ class _Run:
         self._neutral_sent = True
         try:
             self._stop_pub.publish(self._stop_msg(data=reason))
-            if fin:
-                ns = self.recorder.last_state_ns or 0
+            if fin:  # stamped with the last state, in the plant's time base
+                ns = (self.recorder.last_state_ns or 0) + (self.time_origin_ns or 0)
                 self._fin_pub.publish(
                     self._fin_codec.pack(ns, LIMITS.neutral_freq, LIMITS.neutral_bias, 0.0)
                 )
@@ -562,13 +562,7 @@ class _Run:
             and self._realtime_end is None
             and now - self._last_fin[1] > self.opt.realtime_command_timeout
         ):
-            ctl = next((c for c in self.children if c.name == graph.CONTROLLER.name), None)
-            who = f"the controller (pid {ctl.pid})" if ctl else "the controller node"
-            raise GraphRunError(
-                f"{who} published no fin command for {now - self._last_fin[1]:.2f} s at sim "
-                f"t = {rec.sim_time:.2f} s: it is alive but not answering (stopped, hung or "
-                f"starved)"
-            )
+            raise self._silent_controller(now)
         seen_ns, seen_at = self._last_state_seen
         if rec.last_state_ns != seen_ns:
             self._last_state_seen = (rec.last_state_ns, now)
@@ -607,6 +601,37 @@ class _Run:
                 self.t_done = self._realtime_end
                 return True
         return False
+
+    def _silent_controller(self, now: float) -> GraphRunError:
+        """The fin command is silent: name the node that stalled (the controller or upstream).
+
+        A controller starved by a silent input (the guidance or the observer stopped) is not
+        the culprit: ``fish_system.safety.stalled_node`` walks up the silent inputs.
+        """
+        rec = self.recorder
+        silence = now - self._last_fin[1]
+        seen = {spec.name: t for spec, t in zip(ALL_TOPICS, rec.last_seen, strict=True)}
+        node, via = stalled_node(
+            graph.CONTROLLER,
+            seen,
+            now,
+            self.opt.realtime_command_timeout / 2.0,
+            self._members(),
+            pose_controller=REGISTRY[self.scenario.controller].needs_pose,
+        )
+        child = next((c for c in self.children if c.name == node.name), None)
+        who = f"the {node.name} (pid {child.pid})" if child else f"the {node.name} node"
+        if via is None:
+            return GraphRunError(
+                f"{who} published no fin command for {silence:.2f} s at sim "
+                f"t = {rec.sim_time:.2f} s: it is alive but not answering (stopped, hung or "
+                f"starved)"
+            )
+        return GraphRunError(
+            f"{who} published nothing on {via.name} for {now - seen[via.name]:.2f} s at sim "
+            f"t = {rec.sim_time:.2f} s: it is alive but not answering (stopped, hung or "
+            f"starved); the controller waits for it (no fin command for {silence:.2f} s)"
+        )
 
     def _progress(self, sim_t: float) -> None:
         if not self.opt.progress:

@@ -60,7 +60,7 @@ from fish_msgs_py.topics import (
 from fish_nodes.msgs import MSG_TYPES, qos_profile, topic_qos_profile
 from fish_plant.params import FishParams
 from fish_system.ros_params import fish_params_of
-from fish_system.safety import REASONS
+from fish_system.safety import REASONS, SAFETY_PARAMS, SafetyLimits, limits_of
 
 # --- parameters ----------------------------------------------------------------------------------
 ParamValue = bool | int | float | str | tuple[float, ...] | tuple[bool, ...]
@@ -179,6 +179,18 @@ def _override(node: Node, name: str) -> Any:
     return None if param is None else param.value
 
 
+def safety_specs(node: str) -> tuple[ParamSpec, ...]:
+    """The ``safety.*`` parameters of ``node`` (``"*"``: every node's), with unit and range.
+
+    Values, ranges and their reasons: ``fish_system.safety.SAFETY_PARAMS`` (docs/safety.md).
+    """
+    return tuple(
+        ParamSpec(p.name, p.default, p.why, p.unit, p.lo, p.hi)
+        for p in SAFETY_PARAMS
+        if p.nodes == node
+    )
+
+
 #: Parameters every fish node declares (the ``/**`` section of the run's parameters file,
 #: fish_system.ros_params). Ranges: the scenario schema's (fish_system.scenario).
 COMMON_PARAMS: tuple[ParamSpec, ...] = (
@@ -205,6 +217,7 @@ COMMON_PARAMS: tuple[ParamSpec, ...] = (
         "dob_asmc",
         f"control law of the graph (decides who reads the pose): one of {', '.join(REGISTRY)}",
     ),
+    *safety_specs("*"),  # the state validation's bounds (rule V, T)
 )
 
 
@@ -293,6 +306,23 @@ class FishNode(Node):
     def extra_params(self, controller: str) -> tuple[ParamSpec, ...]:
         """Parameters that depend on the control law (the gains of the controller node)."""
         return ()
+
+    @property
+    def safety_limits(self) -> SafetyLimits:
+        """The safety numbers of this node: the defaults with its ``safety.*`` parameters.
+
+        Raises:
+            FishConfigError: a timeout shorter than 2 control periods (real time).
+        """
+        if self._safety_limits is None:
+            rate = None if self.lockstep else self.rate
+            try:
+                self._safety_limits = limits_of(self.param_values, rate)
+            except ValueError as exc:
+                raise FishConfigError(f"{self.get_fully_qualified_name()}: {exc}") from None
+        return self._safety_limits
+
+    _safety_limits: SafetyLimits | None = None
 
     @property
     def fish_params(self) -> FishParams:

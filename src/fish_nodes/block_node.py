@@ -48,7 +48,6 @@ from fish_msgs_py.topics import ARM, END_OF_RUN, POSE, SAFETY_STOP, TWIST, Topic
 from fish_nodes.base import FishNode, Output
 from fish_nodes.msgs import MSG_TYPES, qos_profile
 from fish_system.safety import (
-    LIMITS,
     MALFORMED,
     NON_FINITE,
     STAMP_REASONS,
@@ -130,14 +129,16 @@ class BlockNode(FishNode):
             else:
                 self._latest[i] = inlet.initial
         self._unwrap = {i: YawUnwrap() for i, inlet in enumerate(inlets) if inlet.unwrap_yaw}
-        self.validator = StateValidator(self.fish_params)
+        self.validator = StateValidator(self.fish_params, self.safety_limits)
         self.refusals = self.validator.counts
         self._last_ns = 0
         self.watchdog: StateWatchdog | None = None
         if self.FAILSAFE and not self.lockstep:
-            self.watchdog = StateWatchdog(LIMITS)
+            # each joined input keeps its own age: a stale one is named by its topic
+            joined_names = tuple(inlets[i].topic.name for i in joined)
+            self.watchdog = StateWatchdog(self.safety_limits, inputs=joined_names)
             self.create_timer(
-                LIMITS.state_timeout / 5.0,
+                self.safety_limits.state_timeout / 5.0,
                 self._check_watchdog,
                 clock=RclClock(clock_type=ClockType.STEADY_TIME),
             )
@@ -234,11 +235,16 @@ class BlockNode(FishNode):
                 return
             if ns < self.origin_ns:  # before the run's time origin: not a step of this run
                 return
+            dog = self.watchdog if i in self._slot else None
+            dog_told = False
             if v is None and state is not None:
                 self.validator.counts[NON_FINITE] += 1
             elif v is not None and state is not None:
                 why = state(ns, *v)
                 if why is not None:
+                    if dog is not None:  # named if this input goes stale
+                        dog.refused(codec.spec.name, why)
+                        dog_told = True
                     stamp_fault = why in STAMP_REASONS
                     self.report(
                         f"{codec.spec.name} at stamp {ns / 1e9:.3f} s refused ({why}: "
@@ -249,6 +255,11 @@ class BlockNode(FishNode):
                         return
                     v = None
             value: tuple[float, ...] | None = None if v is None else v[: inlet.width]
+            if dog is not None:
+                if value is not None:
+                    dog.input_fresh(time.monotonic(), codec.spec.name)
+                elif not dog_told:
+                    dog.refused(codec.spec.name, NON_FINITE)
             if i in self._latest:  # real time, latest value
                 if value is not None:
                     self._latest[i] = value

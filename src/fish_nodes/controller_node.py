@@ -5,13 +5,15 @@ and joined on that stamp in both time modes (all three derive from state k), pub
 /fish/fin/command and /fish/control/wrench stamped t_k (step 5 of ``ClosedLoop.step``). A law
 that acts on position errors (a baseline: ``needs_pose`` in fish_controller.registry) also
 joins /fish/state/pose and /fish/reference/pose. Parameters: the common ones (``controller``
-names the law), ``trajectory`` and the law's ``gains.*`` (fish_system.ros_params).
+names the law), ``trajectory``, ``safety.state_timeout`` and the law's ``gains.*``
+(fish_system.ros_params).
 
 The fin command never carries a NaN: a refused input or a failing or non-finite control step
 is logged and answered with the last valid command (with the new stamp, so a lockstep run goes
 on). In real time the node runs the latched failsafe of the node base (``FAILSAFE``,
-docs/safety.md): no fresh valid step for ``state_timeout`` or the orchestrator's stop -> the
-neutral command (f = 0, bias 0) until ``/fish/controller/arm`` (std_srvs/Trigger).
+docs/safety.md): no fresh valid step for ``safety.state_timeout`` (the stale input is named by
+its topic) or the orchestrator's stop -> the neutral command (f = 0, bias 0) until
+``/fish/controller/arm`` (std_srvs/Trigger).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from fish_msgs_py.topics import (
     TWIST,
     WRENCH,
 )
-from fish_nodes.base import ParamSpec, gain_params, run_node_main
+from fish_nodes.base import ParamSpec, gain_params, run_node_main, safety_specs
 from fish_nodes.block_node import BlockNode, Inlet, Triple
 from fish_system.ros_params import build_controller
 from fish_system.safety import LIMITS
@@ -50,6 +52,7 @@ class ControllerNode(BlockNode):
     OUTPUTS = (FIN, WRENCH)  # the plant waits for the first
     EXTRA_PARAMS = (
         ParamSpec("trajectory", "", "JSON trajectory spec (laws that plan on it: the MPC)"),
+        *safety_specs("controller"),  # safety.state_timeout (rule C)
     )
     HOLD_ACTION = "holding the last valid fin command"
     FAILSAFE = True

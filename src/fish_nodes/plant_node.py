@@ -7,10 +7,10 @@ Publishes /fish/state/pose, /fish/state/twist and /clock; subscribes /fish/fin/c
 decodes, hands over and publishes. A fin command that is not finite is refused (logged, the last
 valid command is held): the plant never integrates a NaN. Parameters: the common ones and
 ``initial_pose``, ``initial_twist`` (fish_system.ros_params), ``publish_clock``,
-``stall_warning``.
+``stall_warning``, ``safety.cmd_timeout``.
 
 Real time: the plant side's rule of docs/safety.md (``fish_system.safety.CommandWatchdog``,
-what every bridge implements too): no valid fin command for ``cmd_timeout`` (0.5 s) or one
+what every bridge implements too): no valid fin command for ``safety.cmd_timeout`` (0.5 s) or one
 older than that by its stamp, or the orchestrator's ``/fish/safety/stop`` -> the neutral
 command (f = 0, bias 0), latched until ``/fish/plant/arm`` (std_srvs/Trigger); /diagnostics
 error at once.
@@ -40,12 +40,12 @@ from fish_msgs_py.topics import (
     SAFETY_STOP,
     TWIST,
 )
-from fish_nodes.base import FishNode, ParamSpec, run_node_main
+from fish_nodes.base import FishNode, ParamSpec, run_node_main, safety_specs
 from fish_nodes.msgs import MSG_TYPES, qos_profile
 from fish_system.plant_driver import CURRENT, DISTURBANCE, INPUT_NAMES, PlantDriver
 from fish_system.plant_driver import FIN as FIN_INPUT
 from fish_system.ros_params import build_plant
-from fish_system.safety import LIMITS, CommandWatchdog
+from fish_system.safety import CommandWatchdog
 
 
 class PlantNode(FishNode):
@@ -64,6 +64,7 @@ class PlantNode(FishNode):
             0.1,
             3600.0,
         ),
+        *safety_specs("plant"),  # safety.cmd_timeout (rule P)
     )
     HOLD_ACTION = "holding the last valid value"
 
@@ -97,7 +98,7 @@ class PlantNode(FishNode):
         )
         self.cmd_watchdog: CommandWatchdog | None = None
         if not self.lockstep:
-            self.cmd_watchdog = CommandWatchdog(LIMITS)
+            self.cmd_watchdog = CommandWatchdog(self.safety_limits)
             self.create_subscription(
                 MSG_TYPES[SAFETY_STOP.msg_type],
                 SAFETY_STOP.name,

@@ -85,6 +85,9 @@ class RecorderNode(FishNode):
         self.bag = BagRecorder(self.out)
         _warm_up_typestore()
         self.counts = [0] * len(ALL_TOPICS)
+        #: per topic: time.monotonic() [s] of its last message (0: none yet); the orchestrator
+        #: names the node that stalled from it (fish_system.safety.stalled_node)
+        self.last_seen = [0.0] * len(ALL_TOPICS)
         self.rejected = 0
         self.complete = self.n_steps == 0  # lockstep: every topic has n_steps messages
         self._remaining = len(ALL_TOPICS)
@@ -162,6 +165,7 @@ class RecorderNode(FishNode):
                 self.get_logger().error(f"{name}: not recorded: {exc}", throttle_duration_sec=1.0)
                 return
             c = counts[i] = counts[i] + 1
+            self.last_seen[i] = time.monotonic()
             if c >= self._next_progress and min(counts) >= self._next_progress:
                 self._publish_progress()
             if recv - self._last_flush_ns >= self._flush_ns:  # also when timers starve

@@ -120,7 +120,7 @@ class SerialBridgeNode(FishNode):
         self._twist = self.add_output(TWIST)
         self._fin_codec = PlanarCodec(FIN)
         self.add_input(FIN, self._on_fin)
-        self.validator = StateValidator(self.fish_params)
+        self.validator = StateValidator(self.fish_params, self.safety_limits)
         self.create_subscription(
             MSG_TYPES[SAFETY_STOP.msg_type],
             SAFETY_STOP.name,

@@ -4,14 +4,15 @@
 
     /**:                      # every node
       ros__parameters: {fish_params_file, control_rate, duration, lockstep, expect_recorder,
-                        controller}
-    /fish/plant:       {ros__parameters: {initial_pose, initial_twist}}
+                        controller, safety: {max_stamp_jump, speed_factor, yaw_rate_beats,
+                        max_position, position_noise}}
+    /fish/plant:       {ros__parameters: {initial_pose, initial_twist, safety: {cmd_timeout}}}
     /fish/disturbance: {ros__parameters: {seed, disturbances}}
     /fish/observer:    {ros__parameters: {observer_gain, switch_times, switch_on,
                         observer_kind, observer_frequencies, observer_bandwidth,
                         observer_estimate_frequency, observer_fin_map}}
     /fish/guidance:    {ros__parameters: {trajectory, gains: {...}}}
-    /fish/controller:  {ros__parameters: {trajectory, gains: {...}}}
+    /fish/controller:  {ros__parameters: {trajectory, gains: {...}, safety: {state_timeout}}}
 
 Every node is started with ``--ros-args --params-file FILE`` and builds only its own block from
 its own section (:func:`build_plant` ... :func:`build_controller`) and the shared
@@ -52,6 +53,7 @@ from fish_plant.blocks import InjectorBlock, PlantBlock
 from fish_plant.disturbances import DisturbanceInjector
 from fish_plant.envelope import fish_envelope
 from fish_plant.params import FishParams, load_fish_params
+from fish_system.safety import safety_parameters
 from fish_system.scenario import Scenario
 
 #: Section of the parameters every node reads.
@@ -154,11 +156,13 @@ def run_parameters(
             "lockstep": bool(lockstep),
             "expect_recorder": bool(expect_recorder),
             "controller": kind,
+            "safety": safety_parameters("*"),  # rule V/T bounds (fish_system.safety)
         },
         section("plant"): {
             **plant_section,  # issue 11 hook
             "initial_pose": [float(x) for x in eta0],
             "initial_twist": [float(x) for x in nu0],
+            "safety": safety_parameters("plant"),  # cmd_timeout (rule P)
         },
         section("disturbance"): {
             "seed": int(scenario.seed),
@@ -177,6 +181,7 @@ def run_parameters(
         section("controller"): {
             "trajectory": traj_json,
             "gains": _typed(type(c_gains), dataclasses.asdict(c_gains)),
+            "safety": safety_parameters("controller"),  # state_timeout (rule C)
         },
     }
 

@@ -23,10 +23,14 @@ slow machine.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+from fish_msgs_py.graph import NodeSpec, reads
+from fish_msgs_py.topics import TopicSpec
 from fish_plant.params import FishParams
 
 # --- the numbers -------------------------------------------------------------------------------
@@ -103,8 +107,149 @@ class SafetyLimits:
         return self.yaw_rate_beats * 2.0 * math.pi * params.f_max
 
 
-#: The limits every node, the orchestrator and the bridges use.
+#: The limits every node, the orchestrator and the bridges use (the defaults: a run's
+#: parameters file may set the tunable ones, :data:`SAFETY_PARAMS`).
 LIMITS = SafetyLimits()
+
+
+@dataclass(frozen=True)
+class SafetyParam:
+    """One tunable field of :class:`SafetyLimits` as a ROS parameter ``safety.<field>``.
+
+    Attributes:
+        field: the SafetyLimits field.
+        nodes: which nodes declare it: ``"*"`` every node (the ``/**`` section of the run's
+            parameters file), else the node's name (its own section).
+        lo: smallest accepted value (its reason in ``why``).
+        hi: largest accepted value.
+        unit: the unit.
+        why: what the value means, and the reason of the range.
+    """
+
+    field: str
+    nodes: str
+    lo: float
+    hi: float
+    unit: str
+    why: str
+
+    @property
+    def name(self) -> str:
+        """The parameter's name (``safety.<field>``)."""
+        return f"safety.{self.field}"
+
+    @property
+    def default(self) -> float:
+        """The default: the field of :data:`LIMITS`."""
+        return float(getattr(LIMITS, self.field))
+
+
+#: The thresholds a user tunes on a real fish, as typed, ranged ROS parameters
+#: (docs/parameters.md, docs/safety.md). The others (neutral command, the orchestrator's
+#: reaction and silence times) are the contract or fish-run's options, not the fish's.
+SAFETY_PARAMS: tuple[SafetyParam, ...] = (
+    SafetyParam(
+        "state_timeout",
+        "controller",
+        0.01,
+        1.0,
+        "s",
+        "rule C: no fresh valid input for this long -> neutral, latched; at least 2 control "
+        "periods (one late sample is no fault), at most the orchestrator's 1 s plant-silence "
+        "rule (beyond it the controller would be the last to notice)",
+    ),
+    SafetyParam(
+        "cmd_timeout",
+        "plant",
+        0.02,
+        5.0,
+        "s",
+        "rule P: no valid fin command for this long, or one this old by its stamp -> neutral, "
+        "latched; at least 2 control periods, at most 5 s (a fin beating blind for longer is "
+        "no failsafe)",
+    ),
+    SafetyParam(
+        "max_stamp_jump",
+        "*",
+        0.05,
+        10.0,
+        "s",
+        "rule T: a stamp this far ahead of the last one is a jump and refused; at least 5 "
+        "periods at 100 Hz, at most 10 s (a clock reset)",
+    ),
+    SafetyParam(
+        "speed_factor",
+        "*",
+        1.0,
+        30.0,
+        "body lengths/s",
+        "rule V: plausible |u|, |v| <= this x FishParams.length; 1 L/s is below cruise of most "
+        "fish, 30 L/s three times the burst speed of rule V's default (Videler 1993)",
+    ),
+    SafetyParam(
+        "yaw_rate_beats",
+        "*",
+        0.1,
+        10.0,
+        "turns/beat",
+        "rule V: plausible |r| <= this x 2 pi f_max; 0.1 .. 10 full turns per tail beat",
+    ),
+    SafetyParam(
+        "max_position",
+        "*",
+        1.0,
+        1.0e6,
+        "m",
+        "rule V: plausible |x|, |y|; from a 1 m tank to 1000 km of sea",
+    ),
+    SafetyParam(
+        "position_noise",
+        "*",
+        1.0e-4,
+        10.0,
+        "m",
+        "rule V: a pose may move this much beyond the speed bound between two stamps "
+        "(tracking noise); 0.1 mm .. 10 m (a GNSS fix at sea)",
+    ),
+)
+
+
+def limits_of(values: Mapping[str, object], control_rate: float | None = None) -> SafetyLimits:
+    """:data:`LIMITS` with the ``safety.*`` parameters found in ``values`` (a node's).
+
+    ``control_rate`` [Hz] given (real time): the two timeouts must span 2 control periods.
+
+    Raises:
+        ValueError: a value is outside its range (names the parameter, value and limit).
+    """
+    changes: dict[str, float] = {}
+    for p in SAFETY_PARAMS:
+        if p.name not in values:
+            continue
+        raw = values[p.name]
+        if not isinstance(raw, (int, float)) or isinstance(raw, bool):
+            raise ValueError(f"parameter {p.name} = {raw!r} must be a number [{p.unit}]")
+        v = float(raw)
+        if not (math.isfinite(v) and p.lo <= v <= p.hi):
+            raise ValueError(
+                f"parameter {p.name} = {v!r} {p.unit} is outside its range: must be within "
+                f"[{p.lo:g}, {p.hi:g}] {p.unit} ({p.why})"
+            )
+        if control_rate and p.field in ("state_timeout", "cmd_timeout"):
+            least = 2.0 / control_rate
+            if v < least:
+                raise ValueError(
+                    f"parameter {p.name} = {v!r} s is shorter than 2 control periods: must be "
+                    f">= {least:g} s at control_rate {control_rate:g} Hz ({p.why})"
+                )
+        changes[p.field] = v
+    return dataclasses.replace(LIMITS, **changes) if changes else LIMITS
+
+
+def safety_parameters(node: str) -> dict[str, float]:
+    """Defaults of the ``safety.*`` parameters of ``node`` (``"*"``: the ``/**`` ones)."""
+    return {p.field: p.default for p in SAFETY_PARAMS if p.nodes == node}
+
 
 #: Refusal reasons, as counted in ``/diagnostics`` (the keys of the counters).
 MALFORMED = "malformed"  # does not decode (short, unknown encoding, no quaternion) or stamp < 0
@@ -248,28 +393,43 @@ class StateValidator:
 
 # --- watchdogs ---------------------------------------------------------------------------------
 class StateWatchdog:
-    """The controller's latched failsafe on its state stream (docs/safety.md, rule C).
+    """The controller's latched failsafe on its inputs (docs/safety.md, rule C).
 
-    Disarmed until :meth:`arm` (or the first fresh state after construction with
-    ``arm_on_first``). Armed, every :meth:`fresh` call (a valid state with an advancing
-    stamp) feeds it; :meth:`check` trips it when the last one is older than
-    ``state_timeout``. A fault (also :meth:`trip` for an external stop) latches: the node
-    answers with the neutral command until :meth:`arm` is called again.
+    Disarmed until :meth:`arm` (or the first fresh step after construction with
+    ``arm_on_first``). Armed, every :meth:`fresh` call (a step whose inputs were all valid)
+    feeds it, and every :meth:`input_fresh` call (a valid message with an advancing stamp on
+    one of the ``inputs`` the step joins) keeps that input's own age; :meth:`check` trips it
+    when the last fresh step is older than ``state_timeout`` and names the input(s) that are
+    that stale (a stopped upstream node is then named by its topic, not taken for a missing
+    state). A fault (also :meth:`trip` for an external stop) latches: the node answers with
+    the neutral command until :meth:`arm` is called again.
 
     Attributes:
+        inputs: the topics a step joins (in the node's order).
         fault: the reason of the latched fault, None while healthy.
         trips: how many faults so far.
     """
 
-    def __init__(self, limits: SafetyLimits = LIMITS, *, arm_on_first: bool = True) -> None:
-        """A disarmed watchdog; ``arm_on_first``: arm at the first fresh state."""
+    def __init__(
+        self,
+        limits: SafetyLimits = LIMITS,
+        *,
+        arm_on_first: bool = True,
+        inputs: tuple[str, ...] = (),
+    ) -> None:
+        """A disarmed watchdog; ``arm_on_first``: arm at the first fresh step."""
         self.limits = limits
         self.arm_on_first = arm_on_first
+        self.inputs = inputs
         self.armed = False
         self.fault: str | None = None
         self.fault_at: float | None = None
         self.trips = 0
         self.last_fresh: float | None = None
+        #: per input: wall time [s] of its last valid message (None: none since the arm)
+        self.input_at: dict[str, float | None] = dict.fromkeys(inputs)
+        #: per input: why its last refused message was refused (a REASONS key), if any
+        self.input_refused: dict[str, str] = {}
 
     @property
     def neutral(self) -> bool:
@@ -277,23 +437,56 @@ class StateWatchdog:
         return self.fault is not None
 
     def fresh(self, now: float) -> None:
-        """A valid state with an advancing stamp arrived at wall time ``now`` [s]."""
+        """A step with valid inputs was answered at wall time ``now`` [s]."""
         self.last_fresh = now
         if not self.armed and self.fault is None and self.arm_on_first:
             self.armed = True
 
+    def input_fresh(self, now: float, name: str) -> None:
+        """Input ``name`` delivered a valid message with an advancing stamp at ``now`` [s]."""
+        self.input_at[name] = now
+        self.input_refused.pop(name, None)
+
+    def refused(self, name: str, reason: str) -> None:
+        """Input ``name``'s latest message was refused for ``reason`` (named if it goes stale)."""
+        self.input_refused[name] = reason
+
+    def stale_inputs(self, now: float) -> list[tuple[str, float | None]]:
+        """(input, age [s] or None if nothing since the arm) older than ``state_timeout``."""
+        out = []
+        for name, at in self.input_at.items():
+            if at is None or now - at > self.limits.state_timeout:
+                out.append((name, None if at is None else now - at))
+        return out
+
     def check(self, now: float) -> str | None:
-        """Trip if armed and no fresh state for ``state_timeout``; returns a new fault only."""
+        """Trip if armed and no fresh step for ``state_timeout``; returns a new fault only.
+
+        The reason names the stale inputs (each with its age and, if its last message was
+        refused, why), or says that every input is fresh but their stamps do not join.
+        """
         if not self.armed or self.fault is not None or self.last_fresh is None:
             return None
         age = now - self.last_fresh
-        if age > self.limits.state_timeout:
-            return self.trip(
-                now,
-                f"no fresh valid state for {age:.3f} s (state_timeout "
-                f"{self.limits.state_timeout:g} s)",
+        limit = f"state_timeout {self.limits.state_timeout:g} s"
+        if age <= self.limits.state_timeout:
+            return None
+        stale = self.stale_inputs(now)
+        if not self.inputs:
+            what = f"no fresh valid state for {age:.3f} s ({limit})"
+        elif stale:
+            parts = []
+            for name, a in stale:
+                since = "nothing since the arm" if a is None else f"{a:.3f} s"
+                why = self.input_refused.get(name)
+                parts.append(f"{name} ({since}" + (f"; last refused: {why})" if why else ")"))
+            what = f"no fresh valid input on {', '.join(parts)} ({limit})"
+        else:
+            what = (
+                f"no complete step for {age:.3f} s although every input is fresh: their "
+                f"stamps do not join ({limit})"
             )
-        return None
+        return self.trip(now, what)
 
     def trip(self, now: float, reason: str) -> str | None:
         """Latch a fault (None if one is latched already)."""
@@ -306,7 +499,7 @@ class StateWatchdog:
         return reason
 
     def arm(self, now: float) -> str:
-        """Clear the latched fault and arm; the state must then be fresh within the timeout.
+        """Clear the latched fault and arm; the inputs must then be fresh within the timeout.
 
         Returns a one-line account for the arm service's reply.
         """
@@ -315,6 +508,8 @@ class StateWatchdog:
         self.fault_at = None
         self.armed = True
         self.last_fresh = now
+        self.input_at = dict.fromkeys(self.inputs, now)
+        self.input_refused.clear()
         return f"armed (cleared: {before})" if before else "armed"
 
 
@@ -323,9 +518,11 @@ class CommandWatchdog:
 
     :meth:`command` with every valid fin command (its stamp and the wall time); :meth:`output`
     gives what to apply now: the latest command while healthy, the neutral command once no
-    valid command arrived for ``cmd_timeout`` or the latest is older than that by its stamp
-    (``stamp_age`` given), and from then on (latched) until :meth:`arm`. Arms itself on the
-    first valid command: before it the plant holds the neutral command anyway.
+    valid swimming command arrived for ``cmd_timeout`` or the latest is older than that by its
+    stamp (``stamp_age`` given), and from then on (latched) until :meth:`arm`. Arms itself on
+    the first valid swimming command: before it the plant holds the neutral command anyway. A
+    neutral command (f = 0, bias 0) is applied at once but does not feed the timer: it is
+    what a failsafe upstream sends, not a sign of a live controller.
 
     Attributes:
         fault: the reason of the latched neutral, None while healthy.
@@ -351,6 +548,13 @@ class CommandWatchdog:
     ) -> None:
         """A valid command (f [Hz], bias [rad]) arrived at ``now``; ``stamp_age``: now - stamp."""
         if self.fault is not None:
+            return
+        if cmd == self.neutral_command:
+            # applied, but no sign of a live controller: the neutral command of a failsafe
+            # upstream (the controller's, or fish-run's with its stop) must not restart the
+            # timer, or the plant's own rule would latch up to cmd_timeout later than the last
+            # swimming command (a stop that came late then gave 0.4 + 0.5 s, not 0.5 s)
+            self.last_command = cmd
             return
         if stamp_age is not None and stamp_age > self.limits.cmd_timeout:
             self.trip(
@@ -400,3 +604,52 @@ class CommandWatchdog:
         self.last_at = None
         self.last_command = self.neutral_command
         return f"armed (cleared: {before})" if before else "armed"
+
+
+# --- the orchestrator: who stalled --------------------------------------------------------------
+def stalled_node(
+    start: NodeSpec,
+    last_seen: Mapping[str, float],
+    now: float,
+    silence: float,
+    members: Sequence[NodeSpec],
+    *,
+    pose_controller: bool = False,
+) -> tuple[NodeSpec, TopicSpec | None]:
+    """The node a silent ``start`` (the controller) is waiting for, and the topic that says so.
+
+    ``last_seen``: topic name -> wall time [s] its last message was seen (a topic never seen
+    is silent since 0). A topic is silent when it has carried nothing for more than
+    ``silence`` [s]. From ``start``, the walk goes upstream along a silent input to its
+    writer if that writer fell silent no later than the node it came from (a node starved
+    by its own silent input falls silent after it, never before), and stops at a node none
+    of whose inputs leads further: that node stalled. Returns (that node, the silent topic
+    through which it was reached; None if ``start`` itself stalled).
+
+    Example: the guidance SIGSTOPped: the controller's /fish/reference/twist is silent, its
+    writer (the guidance) fell silent first, and the guidance's own joined inputs (pose,
+    twist) still flow: the guidance is named, not the controller.
+    """
+
+    def since(node: NodeSpec) -> float:  # when its outputs last carried something
+        return max((last_seen.get(t.name, 0.0) for t in node.publishes), default=0.0)
+
+    def silent(topic: TopicSpec) -> bool:
+        return now - last_seen.get(topic.name, 0.0) > silence
+
+    writer = {t.name: n for n in members for t in n.publishes}
+    node, via = start, None
+    visited = {start.name}
+    while True:
+        options = []
+        for topic in (*node.subscribes, *node.pose_inputs):
+            if not reads(node, topic, pose_controller=pose_controller) or not silent(topic):
+                continue
+            up = writer.get(topic.name)
+            if up is None or up.name in visited or since(up) > since(node):
+                continue
+            options.append((since(up), up, topic))
+        if not options:
+            return node, via
+        _, node, via = min(options, key=lambda o: o[0])
+        visited.add(node.name)

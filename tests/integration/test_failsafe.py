@@ -134,7 +134,14 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _trial(tmp: Path, env: dict[str, str], domain_id: int, sig: int, rng: random.Random) -> dict:
+def _trial(
+    tmp: Path,
+    env: dict[str, str],
+    domain_id: int,
+    sig: int,
+    rng: random.Random,
+    target: str = "controller",
+) -> dict:
     out = tmp / f"bag_{sig}_{rng.random():.6f}"
     w = Watch(
         ["--realtime", "--duration", "10", "--out", str(out), "--domain-id", str(domain_id)],
@@ -146,15 +153,21 @@ def _trial(tmp: Path, env: dict[str, str], domain_id: int, sig: int, rng: random
         pids = w.pids()
         w.spin_until(lambda: False, rng.uniform(1.0, 2.5))  # a random moment of the run
         t_kill = time.monotonic()
-        os.kill(pids["controller"], sig)
+        os.kill(pids[target], sig)
         got = w.spin_until(lambda: w.plant_error is not None, 10.0)
         assert got, "\n".join(line for _, line in w.lines) + f"\n{w.diag_seen[-8:]}"
         code = w.proc.wait(timeout=30)
         w._reader.join(timeout=5)
-        key = "node 'controller'" if sig == signal.SIGKILL else "the controller (pid"
+        key = f"node '{target}'" if sig == signal.SIGKILL else f"the {target} (pid"
         t_report = w.line_time(key)
         orphans = [name for name, pid in pids.items() if _alive(pid)]
+        faults = {
+            name: dict(values).get("fault", "")
+            for name, level, values in w.diag_seen
+            if level == DiagnosticStatus.ERROR
+        }
         return {
+            "faults": faults,
             "neutral_s": (w.plant_error or 0.0) - t_kill,
             "report_s": None if t_report is None else t_report - t_kill,
             "code": code,
@@ -187,6 +200,31 @@ def test_controller_killed_or_stopped_plant_neutral_reported_no_orphans(
         if r["signal"] == "SIGKILL":
             assert r["report_s"] <= 0.2, r
         assert "Traceback" not in r["stderr"]
+
+
+def test_guidance_stopped_is_named_not_the_controller(
+    tmp_path: Path, fish_env: dict[str, str], domain_id: int
+) -> None:
+    """SIGSTOP of the guidance: the controller names the silent reference, fish-run the guidance.
+
+    Before the fix the controller said "no fresh valid state" and fish-run blamed the
+    controller ("alive but not answering") although only the guidance had stopped.
+    """
+    r = _trial(tmp_path, fish_env, domain_id, signal.SIGSTOP, random.Random(3), "guidance")
+    print(
+        f"guidance SIGSTOP: plant neutral after {r['neutral_s'] * 1e3:.0f} ms, guidance named "
+        f"after {r['report_s'] and r['report_s'] * 1e3:.0f} ms, exit {r['code']}; controller: "
+        f"{r['faults'].get('/fish/controller')}"
+    )
+    assert r["code"] == 1, r["stderr"]
+    assert not r["orphans"], r
+    assert r["report_s"] is not None, r["stderr"]  # "the guidance (pid N) published nothing"
+    assert "/fish/reference/twist" in r["stderr"], r["stderr"]
+    assert "the controller (pid" not in r["stderr"], r["stderr"]
+    ctl = r["faults"].get("/fish/controller", "")
+    assert "/fish/reference/twist" in ctl and "/fish/state/twist" not in ctl, r["faults"]
+    assert r["neutral_s"] <= 0.5, r
+    assert "Traceback" not in r["stderr"]
 
 
 CRASH_TRIALS = int(os.environ.get("FISH_CRASH_TRIALS", "3"))  # the issue asks 10: set it

@@ -95,6 +95,83 @@ def test_state_watchdog_trips_latches_and_rearms() -> None:
     assert w.check(0.41) is not None and w.trips == 2
 
 
+def test_state_watchdog_names_the_stale_input_not_the_state() -> None:
+    """A stopped guidance: the state keeps flowing, the reference does not (issue 12 defect)."""
+    ref, d_hat, twist = "/fish/reference/twist", "/fish/observer/disturbance", "/fish/state/twist"
+    w = sf.StateWatchdog(inputs=(ref, d_hat, twist))
+    t = 0.0
+    for _ in range(10):  # a healthy stream at 100 Hz
+        for name in (ref, d_hat, twist):
+            w.input_fresh(t, name)
+        w.fresh(t)
+        t += 0.01
+    last_ref = t - 0.01
+    for _ in range(15):  # the guidance stops: state and estimate go on, no step completes
+        w.input_fresh(t, d_hat)
+        w.input_fresh(t, twist)
+        reason = w.check(t)
+        t += 0.01
+        if reason is not None:
+            break
+    assert reason is not None and w.neutral
+    assert ref in reason and twist not in reason and d_hat not in reason
+    assert "no fresh valid state" not in reason
+    assert f"{w.fault_at - last_ref:.3f} s" in reason  # the reference's own age
+    # a frozen stamp: the twist arrives but is refused; the refusal is named
+    w.arm(1.0)
+    w.input_fresh(1.0, ref)
+    w.input_fresh(1.0, d_hat)
+    w.refused(twist, sf.STAMP_REPEATED)
+    reason = w.check(1.11)
+    assert reason is not None and twist in reason and sf.STAMP_REPEATED in reason
+    # every input fresh, but the stamps never join
+    w.arm(2.0)
+    for name in (ref, d_hat, twist):
+        w.input_fresh(2.1, name)
+    reason = w.check(2.11)
+    assert reason is not None and "do not join" in reason
+
+
+def test_stalled_node_names_the_upstream_node_that_stopped() -> None:
+    """fish-run's attribution: who the silent controller waits for (issue 12 defect)."""
+    from fish_msgs_py import graph
+    from fish_msgs_py import topics as tp
+
+    members = graph.members(recorder=False, disturbance=True)
+
+    def seen(silent_since: dict[str, float], now: float) -> dict[str, float]:
+        # every topic carried something until ``now``, except those silent since a time
+        out = {t.name: now for n in members for t in n.publishes}
+        for node in members:
+            if node.name in silent_since:
+                for t in node.publishes:
+                    out[t.name] = silent_since[node.name]
+        return out
+
+    now = 10.0
+    # guidance stopped at 9.5; the controller (starved) sent its last fin just after
+    node, via = sf.stalled_node(
+        graph.CONTROLLER, seen({"guidance": 9.5, "controller": 9.5005}, now), now, 0.2, members
+    )
+    assert node is graph.GUIDANCE and via is tp.REF_TWIST
+    # the controller itself stopped: the guidance and observer go on (they use the latest fin)
+    node, via = sf.stalled_node(
+        graph.CONTROLLER, seen({"controller": 9.5}, now), now, 0.2, members
+    )
+    assert node is graph.CONTROLLER and via is None
+    # the observer stopped
+    node, via = sf.stalled_node(
+        graph.CONTROLLER, seen({"observer": 9.5, "controller": 9.5004}, now), now, 0.2, members
+    )
+    assert node is graph.OBSERVER and via is tp.DIST_HAT
+    # the plant stopped: everything downstream fell silent after it; the plant is named
+    stopped = {"plant": 9.5, "disturbance": 9.5002, "observer": 9.5003, "guidance": 9.5003}
+    node, via = sf.stalled_node(
+        graph.CONTROLLER, seen({**stopped, "controller": 9.5006}, now), now, 0.2, members
+    )
+    assert node is graph.PLANT and via is tp.TWIST
+
+
 def test_state_watchdog_external_trip() -> None:
     w = sf.StateWatchdog()
     w.fresh(0.0)
@@ -118,6 +195,41 @@ def test_command_watchdog_timeout_stamp_age_latch_arm() -> None:
     assert c.output(0.71) == (2.0, -0.1)
     c.command(0.72, (2.0, -0.1), stamp_age=0.6)  # too old by its stamp
     assert c.output(0.72) == (0.0, 0.0) and c.trips == 2
+
+
+def test_command_watchdog_is_not_fed_by_neutral_commands() -> None:
+    """The flaky trial's cause (issue 12): a neutral command restarted the plant's timer.
+
+    The controller stops at t = 0 (its last swimming command); fish-run's neutral command
+    (its stop lost or late) or the controller's own failsafe arrive at 0.4 s. The plant must
+    still latch within cmd_timeout of the last swimming command, not 0.5 s after the neutral
+    one (0.9 s; with fish-run's detection under load 1.0 s, the 1.01 s trial).
+    """
+    dt = 0.01
+    c = sf.CommandWatchdog()
+    c.output(-1.0)
+    t = -0.5
+    while t < 0.0:  # swimming at 100 Hz
+        c.command(t, (3.0, 0.4), stamp_age=0.0)
+        assert c.output(t, horizon=dt) == (3.0, 0.4)
+        t += dt
+    c.command(0.0, (3.0, 0.4), stamp_age=0.0)  # the last one
+    tripped_at = None
+    t = 0.0
+    while t < 1.5 and tripped_at is None:  # the plant's ticks
+        if 0.4 <= t < 0.4 + dt / 2 or 0.1 <= t < 0.1 + dt / 2:  # neutral from upstream
+            c.command(t, (0.0, 0.0), stamp_age=0.0)
+            assert c.output(t, horizon=dt) == (0.0, 0.0)  # applied at once
+        c.output(t, horizon=dt)
+        if c.fault is not None:
+            tripped_at = t
+        t += dt
+    assert tripped_at is not None and tripped_at <= sf.LIMITS.cmd_timeout, tripped_at
+    assert c.fault is not None and "no valid command" in c.fault
+    # a neutral command before the first swimming one does not arm: neutral, no fault
+    d = sf.CommandWatchdog()
+    d.command(0.0, (0.0, 0.0))
+    assert d.output(5.0) == (0.0, 0.0) and d.fault is None and not d.armed
 
 
 _VALUES = st.one_of(
