@@ -45,7 +45,7 @@ from fish_nodes.msgs import MSG_TYPES, qos_profile
 from fish_system.plant_driver import CURRENT, DISTURBANCE, INPUT_NAMES, PlantDriver
 from fish_system.plant_driver import FIN as FIN_INPUT
 from fish_system.ros_params import build_plant
-from fish_system.safety import CommandWatchdog
+from fish_system.safety import CommandWatchdog, tick_horizon
 
 
 class PlantNode(FishNode):
@@ -231,7 +231,7 @@ class PlantNode(FishNode):
     def _tick(self) -> None:
         dog = self.cmd_watchdog
         if dog is not None:  # what the fin does over the coming interval
-            self.driver.fin = dog.output(time.monotonic(), horizon=self.dt)
+            self.driver.fin = dog.output(time.monotonic(), horizon=tick_horizon(self.dt))
             self._note_fault()
         self._publish(self.driver.tick())
         self.driver.ticked()

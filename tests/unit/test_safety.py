@@ -232,6 +232,28 @@ def test_command_watchdog_is_not_fed_by_neutral_commands() -> None:
     assert d.output(5.0) == (0.0, 0.0) and d.fault is None and not d.armed
 
 
+@pytest.mark.parametrize("phase", [0.0, 0.0003, 0.0051, 0.0099])
+@pytest.mark.parametrize("late", [0.0, 0.0003, 0.004])
+def test_command_watchdog_latches_in_time_with_late_ticks(phase: float, late: float) -> None:
+    """Ticks every 10 ms; those near the timeout run ``late`` (executor jitter): in time.
+
+    With a one-period horizon a tick due at 499.9 ms that ran 0.3 ms late latched at 500.2 ms
+    (the plant test measured 500.3 ms under load); the half-period allowance covers it.
+    """
+    dt = 0.01
+    c = sf.CommandWatchdog()
+    c.command(0.0, (3.0, 0.4))
+    n, fault_at = 0, None
+    while fault_at is None:
+        nominal = phase + n * dt
+        now = nominal + (late if nominal >= sf.LIMITS.cmd_timeout - dt else 0.0)
+        c.output(now, horizon=sf.tick_horizon(dt))
+        if c.fault is not None:
+            fault_at = now
+        n += 1
+    assert sf.LIMITS.cmd_timeout - 2 * dt <= fault_at <= sf.LIMITS.cmd_timeout, fault_at
+
+
 _VALUES = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([math.nan, math.inf, -math.inf, 1e12, -1e12, 0.0, 0.1]),
