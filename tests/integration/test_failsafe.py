@@ -161,13 +161,18 @@ def _trial(
         key = f"node '{target}'" if sig == signal.SIGKILL else f"the {target} (pid"
         t_report = w.line_time(key)
         orphans = [name for name, pid in pids.items() if _alive(pid)]
-        faults = {
-            name: dict(values).get("fault", "")
-            for name, level, values in w.diag_seen
-            if level == DiagnosticStatus.ERROR
-        }
+        faults, early = {}, {}
+        for name, level, values in w.diag_seen:
+            if level != DiagnosticStatus.ERROR:
+                continue
+            kv = dict(values)
+            faults.setdefault(name, kv.get("fault", ""))
+            at = kv.get("fault_at_monotonic", "")
+            if at and float(at) < t_kill:  # latched before the kill: the run had failed
+                early.setdefault(name, f"{kv.get('fault', '')} ({float(at) - t_kill:+.3f} s)")
         return {
             "faults": faults,
+            "early": early,
             "neutral_s": (w.plant_error or 0.0) - t_kill,
             "report_s": None if t_report is None else t_report - t_kill,
             "code": code,
@@ -191,8 +196,13 @@ def test_controller_killed_or_stopped_plant_neutral_reported_no_orphans(
         print(
             f"trial {i}: {r['signal']}: plant neutral after {r['neutral_s'] * 1e3:.0f} ms, "
             f"reported after {r['report_s'] and r['report_s'] * 1e3:.0f} ms, exit {r['code']}"
+            + (f"; FAILED BEFORE THE KILL: {r['early']}" if r["early"] else "")
         )
+    ok = [r for r in results if not r["early"] and 0.0 <= r["neutral_s"] <= 0.5]
+    print(f"{len(ok)} of {len(results)} trials: plant neutral within 0.5 s of the kill")
     for r in results:
+        # a fault latched before the kill (a starved machine's gap) is no measurement of it
+        assert not r["early"], r["early"]
         assert r["code"] == 1, r["stderr"]
         assert not r["orphans"], r
         assert r["neutral_s"] <= 0.5, r
