@@ -201,8 +201,6 @@ def test_controller_killed_or_stopped_plant_neutral_reported_no_orphans(
     ok = [r for r in results if not r["early"] and 0.0 <= r["neutral_s"] <= 0.5]
     print(f"{len(ok)} of {len(results)} trials: plant neutral within 0.5 s of the kill")
     for r in results:
-        # a fault latched before the kill (a starved machine's gap) is no measurement of it
-        assert not r["early"], r["early"]
         assert r["code"] == 1, r["stderr"]
         assert not r["orphans"], r
         assert r["neutral_s"] <= 0.5, r
@@ -210,6 +208,9 @@ def test_controller_killed_or_stopped_plant_neutral_reported_no_orphans(
         if r["signal"] == "SIGKILL":
             assert r["report_s"] <= 0.2, r
         assert "Traceback" not in r["stderr"]
+    # a fault latched before the kill (a starved machine's scheduling gap) measured nothing
+    early = [r["early"] for r in results if r["early"]]
+    assert not early, f"{len(early)} of {len(results)} runs had failed before the kill: {early}"
 
 
 def test_guidance_stopped_is_named_not_the_controller(
