@@ -13,7 +13,13 @@
   ``state_timeout`` (a dead, frozen or garbage-emitting upstream) -> a latched fault, answered
   with the neutral command until :meth:`StateWatchdog.arm`.
 - :class:`CommandWatchdog`: the plant side (the simulator and every bridge): no valid command
-  for ``cmd_timeout``, or one older than that by its stamp -> neutral, latched until armed.
+  for ``cmd_timeout``, or one older than that by its stamp -> neutral, latched until armed;
+  a neutral command is applied but does not feed the timer (:func:`tick_horizon`: how far a
+  ticking plant looks ahead).
+- :data:`SAFETY_PARAMS`, :func:`limits_of`: the tunable numbers as ROS parameters
+  ``safety.*`` with ranges and their reasons (docs/parameters.md).
+- :func:`stalled_node`: the orchestrator's attribution of a silent controller to the node it
+  waits for (a stopped guidance is named, not the controller).
 
 Times are seconds of a monotonic wall clock (``time.monotonic()``) passed in by the caller, so
 every rule is tested without sleeping. None of this runs in lockstep (simulated time): there
