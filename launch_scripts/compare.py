@@ -72,8 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--start",
         choices=("scenario", "acquire", "paper"),
-        default="scenario",
-        help="start mode of every run (default: each scenario's own)",
+        default="acquire",
+        help="start mode of every run (default acquire: issue 10's fair start, scored over a "
+        "fixed window of the reference clock; scenario: each scenario's own)",
     )
     p.add_argument(
         "--ablation-scenario",

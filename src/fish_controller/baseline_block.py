@@ -11,8 +11,15 @@ What every baseline acts on:
 - the pose eta as measured (its beat ripple is below 1 mm and 5 mrad) and the velocity nu
   averaged over one tail beat (the same ``TailBeatFilter`` as the DOB-ASMC, NOTES.md: the raw
   yaw rate ripples by as much as steering needs);
-- NOT the velocity correction u_r, r_r of Eq 22 and NOT the adaptive current estimate of
-  Eq 35 (both are the paper's contribution); ``ControlInputs.u_r``, ``.r_r`` are not read.
+- NOT the velocity correction u_r, r_r of Eq 22 (the paper's contribution);
+  ``ControlInputs.u_r``, ``.r_r`` are not read;
+- with the observer (the dob_* variants) the guidance's current estimate v_f_hat
+  (``ControlInputs.v_f_hat``, the one every controller with an observer shares, issue 10): the
+  heading that holds the path in a current is crabbed into it by
+  beta_c = psi_d - atan2(p_d' - v_f_hat) (the direction of the reference velocity through the
+  water, Eq 25 with Eq 17), the MPC predicts with it (:mod:`fish_controller.mpc`). Without the
+  observer v_f_hat = 0: a force observer cannot see a current (a velocity), so the
+  comparison gives the current estimate to exactly the laws that get the force estimate.
 
 Errors are taken in the path frame, Eq 16 with psi replaced by psi_d (the frame the MPC
 linearises in, and the cross-track error of line-of-sight guidance):
@@ -25,9 +32,10 @@ and, from Eq 1 and the rotating path frame (the analogue of Eq 19),
 The fish is underactuated (one fin, sway tied to yaw: Fy = -tau_psi / c_t), so the lateral
 error is steered through the heading, by the classic line-of-sight law (Fossen 2011, Sec.
 10.3.2; not in the paper, which gives no baseline structure):
-  psi_los = psi_d - beta_ss - atan((y_e + k_iy Y) / Delta),   Y' = y_e   (ILOS if k_iy > 0)
+  psi_los = psi_d - beta_c - beta_ss - atan((y_e + k_iy Y) / Delta),   Y' = y_e  (ILOS, k_iy > 0)
 where beta_ss is the model's steady-turn crab angle at (u_d, r_d) if ``crab_feedforward``
-(the fish slides outwards in a turn by up to 17 degrees, ``guidance.steady_turn_sway``).
+(the fish slides outwards in a turn by up to 17 degrees, ``guidance.steady_turn_sway``) and
+beta_c the current's crab above (0 without the observer).
 """
 
 from __future__ import annotations
@@ -190,6 +198,22 @@ class BaselineBlock(ABC):
         self._last = self.initial_command
         self._last_fin: FinInverseResult | None = None
         self.nu_raw = np.zeros(3)
+        #: (2,) m/s, world: the shared current estimate of this step (zeros without observer)
+        self.v_f_hat = np.zeros(2)
+
+    def current_crab(self, ref: RefSample) -> float:
+        """beta_c [rad]: psi_d minus the direction of the reference velocity through the water.
+
+        With w = p_d' - v_f_hat (Eq 25) the heading that holds the path is atan2(w) (Eq 17),
+        the path's own direction minus beta_c; 0 when v_f_hat = 0 or w ~ 0.
+        """
+        if not np.any(self.v_f_hat):
+            return 0.0
+        w = np.asarray(ref.dp, dtype=float) - self.v_f_hat
+        if float(np.hypot(w[0], w[1])) < 1e-6:
+            return 0.0
+        psi_path = math.atan2(float(ref.dp[1]), float(ref.dp[0]))
+        return math.remainder(psi_path - math.atan2(float(w[1]), float(w[0])), 2.0 * math.pi)
 
     @abstractmethod
     def law(
@@ -216,7 +240,16 @@ class BaselineBlock(ABC):
                 f"controller input not finite: eta={eta.tolist()}, nu={nu.tolist()}, "
                 f"d_hat={d_hat.tolist()}"
             )
-        self.nu_raw = nu  # the un-averaged velocity of this sample (the MPC's drift estimate)
+        self.nu_raw = nu  # the un-averaged velocity of this sample
+        # issue 10: the shared current estimate, read by the laws with an observer only
+        v_f = inputs.v_f_hat
+        if self.use_observer and v_f is not None:
+            v_f = np.asarray(v_f, dtype=float)
+            if not np.all(np.isfinite(v_f)):
+                raise NonFiniteError(f"controller input not finite: v_f_hat={v_f.tolist()}")
+            self.v_f_hat = v_f[:2].copy()
+        else:
+            self.v_f_hat = np.zeros(2)
         nu_avg = self.filter.step(nu, self._last.freq)
         # issue 9 hook: the reference time of the guidance (acquisition), lead-in before 0
         t_ref = inputs.t if inputs.t_ref is None else float(inputs.t_ref)

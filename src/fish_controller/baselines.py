@@ -140,7 +140,10 @@ class PidBlock(BaselineBlock):
         g, p, dt = self.gains, self.params, self.dt
         e = path_errors(ref, eta, nu)
         beta, v_ss = crab_angle(p, e.u_d, e.r_d) if g.crab_feedforward else (0.0, 0.0)
-        los = los_heading(e, float(eta[2]), float(nu[2]), g.lookahead, beta, self.i_y, g.k_iy)
+        beta_c = self.current_crab(ref)  # issue 10: the shared current estimate (dob_pid)
+        los = los_heading(
+            e, float(eta[2]), float(nu[2]), g.lookahead, beta + beta_c, self.i_y, g.k_iy
+        )
         ff = self.model.b_times_v(np.array([e.u_d, v_ss, e.r_d]))
         ff_x = float(ff[0])
         ff_psi = float(ff[2]) if g.model_feedforward else 0.0
@@ -181,7 +184,8 @@ class PidBlock(BaselineBlock):
 class SmcBlock(BaselineBlock):
     """Conventional SMC (and DOB-SMC) on the position and heading errors directly.
 
-    Surfaces (no velocity correction of Eq 22, no current estimate of Eq 35):
+    Surfaces (no velocity correction of Eq 22; DOB-SMC crabs into the shared current
+    estimate, :mod:`fish_controller.baseline_block`):
       s_x = x_e' + lambda_x x_e,      s_psi = e' + lambda_psi e,   e = psi - psi_los.
     Setting s' = -h s - k sat(s / phi) and solving for the actuated accelerations (u' in
     x_e'' through cos psi_e; r' in e''), with the agent model of Eq 3 for u', r':
@@ -212,6 +216,7 @@ class SmcBlock(BaselineBlock):
         g, p = self.gains, self.params
         e = path_errors(ref, eta, nu)
         beta = crab_angle(p, e.u_d, e.r_d)[0] if g.crab_feedforward else 0.0
+        beta += self.current_crab(ref)  # issue 10: the shared current estimate (dob_smc)
         u, v, r = float(nu[0]), float(nu[1]), float(nu[2])
         los = los_heading(e, float(eta[2]), r, g.lookahead, beta)
         s_x = e.x_e_dot + g.lambda_x * e.x_e

@@ -258,6 +258,9 @@ class ControlInputs:
         t_ref: the reference time of the step [s] (/fish/reference/phase, vector.z: the
             guidance's path time, which lags t by the acquisition), or None for t. A law that
             samples the trajectory itself (a baseline) samples it there.
+        v_f_hat: (2,) the guidance's current estimate [m/s], world frame
+            (/fish/observer/current): the one current estimate every controller with an
+            observer shares (issue 10), or None where the law does not read it.
     """
 
     t: float
@@ -268,6 +271,7 @@ class ControlInputs:
     eta: np.ndarray | None = None
     ref_pose: np.ndarray | None = None
     t_ref: float | None = None
+    v_f_hat: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

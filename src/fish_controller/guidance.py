@@ -66,6 +66,9 @@ class GuidanceGains:
     disturbance_feedforward: bool = True  # issue 10 hook: the observer's lateral estimate
     # Y + N / c_t enters the crab angle (fish_plant.agent_model.disturbance_crab_angle)
     crab_tau: float = 10.0  # s, its low-pass: 1 / 0.1 1/s, below the lateral bandwidth 0.2 1/s
+    current_cutoff: float = 0.2  # rad/s, issue 10: corner of the wave filter of the kinematic
+    # current estimate (a second-order Butterworth low-pass after the 1/gamma stage; 0: off;
+    # docs/design.md "wave filter of the current estimate")
 
     def __post_init__(self) -> None:
         """current_law one of the two laws, every number finite and >= 0 (FishConfigError)."""
@@ -92,6 +95,7 @@ class GuidanceGains:
             "acq_timeout",
             "watch_bound",
             "watch_time",
+            "current_cutoff",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
@@ -110,6 +114,32 @@ class GuidanceState:
     last_z1: np.ndarray | None = None  # (2,) m, z1 of the previous sample (Eq 35's z1')
     last_p: np.ndarray | None = None  # (2,) m, position of the previous sample
     last_water: np.ndarray | None = None  # (2,) J(psi) v at the previous sample
+    v_f_kin: np.ndarray | None = None  # (2,) m/s, the kinematic stage before the wave filter
+    v_f_rate: np.ndarray | None = None  # (2,) m/s^2, the wave filter's derivative state
+
+
+def wave_filter_step(
+    y: np.ndarray, y_dot: np.ndarray, x: np.ndarray, dt: float, cutoff: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """One step of the second-order Butterworth low-pass y'' = wc^2 (x - y) - sqrt(2) wc y'.
+
+    Semi-implicit Euler (the rate first, then the value with the new rate), stable for
+    wc dt < 1; at wc = 0.2 rad/s and dt = 0.01 s the step is 500x inside that.
+
+    Args:
+        y: (2,) filter output [m/s].
+        y_dot: (2,) its rate [m/s^2].
+        x: (2,) input, the kinematic current estimate [m/s].
+        dt: step [s].
+        cutoff: corner frequency wc [rad/s].
+
+    Returns:
+        The new (y, y_dot).
+    """
+    wc = float(cutoff)
+    rate: np.ndarray = y_dot + dt * (wc * wc * (x - y) - math.sqrt(2.0) * wc * y_dot)
+    out: np.ndarray = y + dt * rate
+    return out, rate
 
 
 @dataclass(frozen=True)
@@ -282,12 +312,20 @@ class Guidance:
         nr = nu if nu_raw is None else np.asarray(nu_raw, dtype=float)
         water_now = water_velocity_world(float(er[2]), nr)
         v_new = v_f_hat
+        v_kin = v_f_hat if state.v_f_kin is None else state.v_f_kin
+        v_rate = np.zeros(2) if state.v_f_rate is None else state.v_f_rate
         if g.adapt_current and state.last_p is not None:
             if g.current_law == "kinematic":
                 # the measurable current error (kinematic_current_step, docs/design.md)
-                v_new = kinematic_current_step(
-                    v_f_hat, p_now, state.last_p, water_now, state.last_water, dt, g.gamma
+                v_kin = clip_norm(
+                    kinematic_current_step(
+                        v_kin, p_now, state.last_p, water_now, state.last_water, dt, g.gamma
+                    ),
+                    g.v_f_max,
                 )
+                v_new = v_kin
+                if g.current_cutoff > 0.0:  # issue 10: the waves' orbital velocity out
+                    v_new, v_rate = wave_filter_step(v_f_hat, v_rate, v_kin, dt, g.current_cutoff)
             else:  # "paper": Eq 35 with z2 = z1' + c1 z1 measured from the pose
                 assert state.last_z1 is not None
                 z2 = (z1 - state.last_z1) / dt + g.c1 * z1
@@ -305,4 +343,14 @@ class Guidance:
             z1=z1,
             v_f_hat=v_new,
         )
-        return GuidanceState(v_f_hat=v_new, last_z1=z1, last_p=p_now, last_water=water_now), out
+        return (
+            GuidanceState(
+                v_f_hat=v_new,
+                last_z1=z1,
+                last_p=p_now,
+                last_water=water_now,
+                v_f_kin=v_kin,
+                v_f_rate=v_rate,
+            ),
+            out,
+        )

@@ -19,9 +19,12 @@ drift v_c (world frame, rotated into the path frame as (v_cx, v_cy)):
   psi_e' = r - r_d,   M nu' = G w + d_hat - B(nu) nu.
 The drift is offset-free MPC's disturbance model (Pannocchia & Rawlings 2003, the standard
 remedy for a constant disturbance the model lacks): a position drift estimated from what the
-kinematics fail to predict, i.e. ground velocity minus velocity through the water
-(guidance.kinematic_current_step, bandwidth ``current_gamma``). Without it the MPC, which has
-no integral action, drifts with the current at up to 20 mm/s (docs/baselines.md).
+kinematics fail to predict, i.e. ground velocity minus velocity through the water. Issue 10:
+that is exactly the guidance's current estimate, so the MPC takes the shared one
+(``ControlInputs.v_f_hat``, /fish/observer/current) instead of keeping its own: every
+controller with an observer uses the same observer output and the same current estimate.
+Without it the MPC, which has no integral action, drifts with the current at up to 20 mm/s
+(docs/baselines.md).
 It is linearised along the reference at each prediction step k (t_k = t + k h): at zero
 position error and the agent model's steady motion that keeps the fish on the path through
 the drift, velocity through the water w_k = p_d'(t_k) - v_c, nu_k = |w_k| (cos b, sin b, .)
@@ -58,12 +61,7 @@ import osqp
 import scipy.sparse as sp
 
 from fish_controller.baseline_block import BaselineBlock, path_errors
-from fish_controller.guidance import (
-    clip_norm,
-    kinematic_current_step,
-    steady_turn_sway,
-    water_velocity_world,
-)
+from fish_controller.guidance import steady_turn_sway
 from fish_controller.trajectories import RefSample, Trajectory
 from fish_msgs_py.errors import FishConfigError
 from fish_plant.agent_model import AgentModel
@@ -118,12 +116,9 @@ class MpcGains:
     crab_feedforward: bool = True  # linearise about the model's steady-turn crab (sweep)
     q_int: float = 0.003  # 1/(m s)^2, weight on the integral of x_e, y_e (not in the paper)
     int_limit: float = 1.0  # m s, clamp of that integral (anti-windup; 50 mm held for 20 s)
-    #: 1/s, bandwidth of the offset-free drift estimate (0: off). Offset-free MPC (Pannocchia &
-    #: Rawlings 2003) augments the model with a constant disturbance estimated from what the
-    #: model fails to predict; here the position kinematics, i.e. the kinematic current
-    #: estimate (guidance.kinematic_current_step). Start: the paper's gamma 0.85 (Eq 35).
-    current_gamma: float = 3.4  # (sweep)
-    v_c_max: float = 0.1  # m/s, bound of that estimate (Assumption 1; GuidanceGains.v_f_max)
+    #: Use the shared current estimate as the offset-free drift (module docstring; False: no
+    #: drift model, the ablation of the offset-free term).
+    drift_model: bool = True
 
     def __post_init__(self) -> None:
         """Bools bool, integers >= 1, numbers finite >= 0, n_c <= n_p (FishConfigError)."""
@@ -587,9 +582,6 @@ class MpcBlock(BaselineBlock):
         self._plan_t = 0.0
         self._w_prev = np.zeros(NU)
         self._zeta = np.zeros(NZ)  # m s, integral of (x_e, y_e) (used if q_int > 0)
-        self.v_c_hat = np.zeros(2)  # m/s, offset-free drift estimate (world frame)
-        self._p_last: np.ndarray | None = None
-        self._water_last: np.ndarray | None = None
         self._k = 0
         self.solves = 0  # QPs solved; their times go out as ControlStep.solve_time
         self.failures = 0  # of those, failed (the rest of the last plan was applied)
@@ -601,12 +593,12 @@ class MpcBlock(BaselineBlock):
         g = self.gains
         solve_time: float | None = None
         e = path_errors(ref, eta, nu)
-        self._update_drift(eta)
         if self._plan is None or self._k % g.solve_every == 0:
             t0 = time.perf_counter()
             xi0 = np.array([e.x_e, e.y_e, e.psi_e, nu[0], nu[1], nu[2]])
             d = d_hat if self.use_observer else np.zeros(3)
-            lin = self.mpc.linearise(self.trajectory, t, d, self.v_c_hat)
+            v_c = self.v_f_hat if g.drift_model else np.zeros(2)  # the shared estimate
+            lin = self.mpc.linearise(self.trajectory, t, d, v_c)
             sol = self.mpc.solve(lin, xi0, self._w_prev, self._zeta)
             if sol.ok:
                 self._plan = sol.w.copy()
@@ -627,21 +619,3 @@ class MpcBlock(BaselineBlock):
         w = self._plan[j]
         self._w_prev = w.copy()
         return self.mpc.f_max * float(w[0]), self.mpc.t_max * float(w[1]), solve_time
-
-    def _update_drift(self, eta: np.ndarray) -> None:
-        """Offset-free drift estimate from the pose and the un-averaged velocity (MpcGains)."""
-        g = self.gains
-        p_now = np.asarray(eta[:2], dtype=float)
-        water_now = water_velocity_world(float(eta[2]), self.nu_raw)
-        if g.current_gamma > 0.0 and self._p_last is not None:
-            v = kinematic_current_step(
-                self.v_c_hat,
-                p_now,
-                self._p_last,
-                water_now,
-                self._water_last,
-                self.dt,
-                g.current_gamma,
-            )
-            self.v_c_hat = clip_norm(v, g.v_c_max)
-        self._p_last, self._water_last = p_now, water_now

@@ -9,11 +9,20 @@ The flags say which inputs of :class:`~fish_controller.blocks.ControlInputs` the
 - ``needs_pose``: the pose eta (the baselines act on position errors; their reference point
   comes from the trajectory itself, the point the reference pose of Eq 17 carries); the
   controller node joins /fish/state/pose and /fish/reference/pose only for these;
-- ``uses_observer``: d_hat of the NDO (Eq 9); the observer runs only for these;
+- ``uses_observer``: d_hat of the NDO (Eq 9); the observer runs only for these. A baseline
+  with the observer (``dob_pid``, ``dob_smc``, ``dob_mpc``) also reads the guidance's current
+  estimate v_f_hat (``ControlInputs.v_f_hat``, /fish/observer/current): every controller with
+  an observer uses the same observer output and the same current estimate (issue 10);
 - ``uses_current_estimate``: the velocity correction u_r, r_r (Eq 22), computed by the
-  guidance with its adaptive current estimate (Eq 35 or the kinematic law). Only for these
-  the guidance adapts and takes its gains (``GuidanceGains``) from the scenario's gains;
-  otherwise it runs with ``adapt_current`` off and only publishes the reference.
+  guidance with its current estimate (Eq 35 or the kinematic law). Only for these the
+  guidance takes all its gains (``GuidanceGains``) from the scenario's gains; for the others
+  it takes only the shared ones (:data:`SHARED_GUIDANCE_GAINS`: the current estimate, the
+  acquisition and the divergence watch) and its defaults for the rest.
+
+The guidance runs the current estimate for every controller (issue 10): the acquisition's
+trim test needs it (in a cross current the heading that holds the path is crabbed into the
+current, so a course error taken against the path's own direction can never close), and the
+observer-using baselines read it. A law without an observer (``pid``, ``smc``) ignores it.
 """
 
 from __future__ import annotations
@@ -218,22 +227,32 @@ def _fields_of_type(cls: type[Any], kind: type) -> set[str]:
     return {f.name for f in dataclasses.fields(cls) if f.type in (kind.__name__, kind)}
 
 
+#: GuidanceGains every controller's guidance takes from the scenario (issue 10): the current
+#: estimate, the acquisition's trim test and the divergence watch, which are the same for
+#: every controller of a comparison. None collides with a baseline's own gain name.
+SHARED_GUIDANCE_GAINS: frozenset[str] = frozenset(
+    {"gamma", "current_law", "v_f_max", "adapt_current", "current_cutoff"}
+    | {f.name for f in dataclasses.fields(GuidanceGains) if f.name.startswith(("acq_", "watch_"))}
+)
+
+
 def controller_gains(name: str, gains: Mapping[str, Any]) -> tuple[GuidanceGains, Any]:
     """Split a scenario's flat gains mapping into the guidance's and the controller's gains.
 
     For a controller with ``uses_current_estimate`` (the paper's law) the mapping holds both
     the ``GuidanceGains`` and the law's own gains; every value must be a finite number >= 0
     except the switches (bool fields) and ``current_law``. For the others (the baselines)
-    every gain is the law's own, validated by its dataclass, and the guidance runs without
-    the adaptive current estimate of Eq 35, which is part of the paper's law: it only
-    publishes the reference.
+    the names of :data:`SHARED_GUIDANCE_GAINS` go to the guidance (defaults for the rest of
+    ``GuidanceGains``) and every other gain is the law's own, validated by its dataclass.
 
     Raises:
         FishConfigError: an unknown controller or gain name, or a bad value (names it).
     """
     info = controller_info(name)
     if not info.uses_current_estimate:
-        return GuidanceGains(adapt_current=False), info.gains(gains)
+        shared = {k: v for k, v in gains.items() if k in SHARED_GUIDANCE_GAINS}
+        own = {k: v for k, v in gains.items() if k not in SHARED_GUIDANCE_GAINS}
+        return GuidanceGains(**shared), info.gains(own)
     g_names = {f.name for f in dataclasses.fields(GuidanceGains)}
     c_names = {f.name for f in dataclasses.fields(info.gains_class)}
     unknown = sorted(set(gains) - g_names - c_names)

@@ -93,7 +93,8 @@ CONTROLLER = NodeSpec(
     "fish_nodes.controller_node",
     publishes=(WRENCH, FIN),
     subscribes=(TWIST, REF_TWIST, DIST_HAT),
-    pose_inputs=(POSE, REF_POSE, REF_PHASE),  # REF_PHASE: issue 9 (the reference time)
+    pose_inputs=(POSE, REF_POSE, REF_PHASE, CURRENT_HAT),  # REF_PHASE: issue 9 (the reference
+    # time); CURRENT_HAT: issue 10 (the one current estimate the dob_* baselines share)
 )
 RECORDER = NodeSpec(
     "recorder",

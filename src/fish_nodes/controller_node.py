@@ -4,7 +4,9 @@ From /fish/state/twist, /fish/reference/twist and /fish/observer/disturbance, al
 and joined on that stamp in both time modes (all three derive from state k), publishes
 /fish/fin/command and /fish/control/wrench stamped t_k (step 5 of ``ClosedLoop.step``). A law
 that acts on position errors (a baseline: ``needs_pose`` in fish_controller.registry) also
-joins /fish/state/pose and /fish/reference/pose. Parameters: the common ones (``controller``
+joins /fish/state/pose, /fish/reference/pose, /fish/reference/phase and
+/fish/observer/current (the guidance's current estimate, shared by every law with an
+observer, issue 10). Parameters: the common ones (``controller``
 names the law), ``trajectory`` and the law's ``gains.*`` (fish_system.ros_params).
 
 The fin command never carries a NaN: a refused input or a failing or non-finite control step
@@ -28,6 +30,7 @@ from fish_controller.model_watch import ModelWatch, ModelWatchState  # issue 11 
 from fish_controller.registry import REGISTRY
 from fish_msgs_py import graph
 from fish_msgs_py.topics import (
+    CURRENT_HAT,  # issue 10: the shared current estimate
     DIST_HAT,
     FIN,
     POSE,
@@ -73,7 +76,13 @@ class ControllerNode(BlockNode):
         """Reference twist, disturbance estimate, twist (and pose, reference pose)."""
         base = (Inlet(REF_TWIST), Inlet(DIST_HAT), Inlet(TWIST))
         if self.pose_controller:  # (REF_PHASE: issue 9 hook, the reference time)
-            return (*base, Inlet(POSE, unwrap_yaw=True), Inlet(REF_POSE), Inlet(REF_PHASE))
+            return (
+                *base,
+                Inlet(POSE, unwrap_yaw=True),
+                Inlet(REF_POSE),
+                Inlet(REF_PHASE),
+                Inlet(CURRENT_HAT),
+            )
         return base
 
     def initial_outputs(self) -> tuple[Triple, ...]:
@@ -100,6 +109,7 @@ class ControllerNode(BlockNode):
                 eta=np.array(inputs[3]) if pose else None,
                 ref_pose=np.array(inputs[4]) if pose else None,
                 t_ref=float(inputs[5][2]) if pose else None,  # issue 9 hook
+                v_f_hat=np.array(inputs[6][:2]) if pose else None,  # issue 10: shared current
             )
         )
         cmd, tau = ctl.command, ctl.tau

@@ -216,7 +216,9 @@ class ClosedLoop:
         gd = s.guidance.step(t, eta_rx, nu, self.fin_prev, d_hat)  # 4. (d_hat: issue 10 hook)
         ref_rx = self._received(self._ref_pose_codec, gd.ref_pose)
         t_ctl = time.perf_counter()
-        inputs = ControlInputs(t, nu, gd.out.u_r, gd.out.r_r, d_hat, eta_rx, ref_rx, gd.t_ref)
+        inputs = ControlInputs(
+            t, nu, gd.out.u_r, gd.out.r_r, d_hat, eta_rx, ref_rx, gd.t_ref, gd.out.v_f_hat
+        )
         ctl = s.control.step(inputs)  # 5.
         compute_time = time.perf_counter() - t_ctl
         cmd = ctl.command

@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from fish_controller.registry import CONTROLLERS
+from fish_controller.registry import CONTROLLERS, SHARED_GUIDANCE_GAINS
 from fish_msgs_py import topics as T
 from fish_msgs_py.errors import FishConfigError
 from fish_system.analysis import plot_trajectories
@@ -57,10 +57,10 @@ from fish_system.bag import BagData, read_bag
 from fish_system.core_runner import run_core
 from fish_system.metrics import (
     LATE_FROM,
+    SCORED_WINDOW,
     STEADY_FROM,
     after_switch_from,
     reduction_pct,
-    switch_window_rms,
     tracking_error,
 )
 from fish_system.scenario import Scenario, load_scenario, scenario_from_dict
@@ -112,6 +112,12 @@ OBSERVER_KINDS = ("dob_asmc", "dob_mpc", "dob_smc", "dob_pid")
 COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("scenario", "scenario", "s"),
     ("controller", "controller", "s"),
+    ("acq_s", "acquisition [s]", ".2f"),
+    (
+        "win_rms_mm",
+        f"RMS clock {STEADY_FROM:g}-{STEADY_FROM + SCORED_WINDOW:g} s [mm]",
+        ".2f",
+    ),
     ("rms_mm", "RMS error [mm]", ".2f"),
     ("max_mm", "max error [mm]", ".2f"),
     ("late_rms_mm", f"RMS t >= {LATE_FROM:g} s [mm]", ".2f"),
@@ -130,6 +136,7 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("solve_ms", "QP solve mean [ms]", ".3f"),
     ("solve_max_ms", "QP solve max [ms]", ".2f"),
     ("wall_s", "run wall [s]", ".1f"),
+    ("ended", "ended early", "s"),
     ("error", "error", "s"),
 )
 
@@ -201,14 +208,32 @@ def with_observer(scenario: Scenario, kind: str | None) -> Scenario:
     return scenario_from_dict(d, scenario.path)
 
 
+def acquisition_timeout(duration: float) -> float:
+    """The acquisition's time limit in a run of ``duration`` [s] (issue 10's fixed window).
+
+    The run must still hold the whole scoring window after the clock starts:
+    ``duration - STEADY_FROM - SCORED_WINDOW`` (30 s of a 60 s run). A controller that has
+    not acquired by then is reported as never acquiring (its run ends with the reason).
+    """
+    return max(duration - STEADY_FROM - SCORED_WINDOW, 0.0)
+
+
 def _with(
     scenario: Scenario, controller: str, duration: float | None, seed: int | None, edit: Any = None
 ) -> Scenario:
     s = scenario.with_overrides(duration=duration, seed=seed, controller=controller)
-    if edit is None:
-        return s
     d = s.to_dict()
-    edit(d)
+    # the scenario's shared guidance gains (current estimate, acquisition: the same for every
+    # controller, fish_controller.registry) survive the change of law; the law's own do not
+    shared = {k: v for k, v in scenario.gains.items() if k in SHARED_GUIDANCE_GAINS}
+    d["controller"]["gains"] = {**shared, **d["controller"]["gains"]}
+    if d.get("start", "acquire") == "acquire":  # the fixed window must fit (issue 10)
+        d["controller"]["gains"] = {
+            **d["controller"]["gains"],
+            "acq_timeout": acquisition_timeout(float(d["duration"])),
+        }
+    if edit is not None:
+        edit(d)
     return scenario_from_dict(d, s.path)
 
 
@@ -244,16 +269,6 @@ def build_jobs(
 
         return edit
 
-    def disturbance_on(d: dict[str, Any]) -> None:
-        d["events"] = [e for e in d["events"] if e["action"] not in ("disturbance_on",)]
-        d["events"].append(
-            {
-                "t": switch_time,
-                "action": "disturbance_on",
-                "note": "Fig. 5: disturbance switched on mid-run",
-            }
-        )
-
     b = base.name
     jobs += [
         Job(
@@ -278,18 +293,12 @@ def build_jobs(
                 "fig4_on",
             )
         )
-    jobs += [
-        Job(
-            f"fig5_{b}__dob_smc",
-            _with(base, "dob_smc", duration, seed, disturbance_on),
-            "fig5_smc",
-        ),
-        Job(
-            f"fig5_{b}__dob_asmc",
-            _with(base, "dob_asmc", duration, seed, disturbance_on),
-            "fig5_asmc",
-        ),
-    ]
+    for kind, role in (("dob_smc", "fig5_smc"), ("dob_asmc", "fig5_asmc")):
+        if not any(
+            j.role == "table" and j.scenario.name == b and j.scenario.controller == kind
+            for j in jobs
+        ):  # Fig. 5: the same disturbances throughout; the table's run when it has one
+            jobs.append(Job(f"fig5_{b}__{kind}", _with(base, kind, duration, seed), role))
     return jobs
 
 
@@ -392,9 +401,13 @@ def table_row(m: Mapping[str, Any]) -> dict[str, Any]:
     def pct(v: Any) -> float | None:
         return None if v is None else 100.0 * float(v)
 
+    stopped = m.get("stopped") or {}
     return {
         "scenario": m.get("scenario"),
         "controller": m.get("controller"),
+        "acq_s": m.get("acquisition_time_s"),
+        "win_rms_mm": _mm(m.get("tracking_rms_window_m")),
+        "ended": stopped.get("message"),
         "rms_mm": _mm(m.get("tracking_rms_m")),
         "max_mm": _mm(m.get("tracking_max_m")),
         "late_rms_mm": _mm(m.get("tracking_rms_late_m")),
@@ -435,8 +448,12 @@ def write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
 
 
 def markdown_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The lines of the Markdown table (the error column only if some run failed)."""
-    cols = [c for c in COLUMNS if c[0] != "error" or any(r.get("error") for r in rows)]
+    """The lines of the Markdown table.
+
+    The error and early-end columns only where some run has one; an acquisition that never
+    finished shows ``never``.
+    """
+    cols = [c for c in COLUMNS if c[0] not in ("error", "ended") or any(r.get(c[0]) for r in rows)]
     lines = [
         "| " + " | ".join(c[1] for c in cols) + " |",
         "|" + "|".join("---" if c[2] == "s" else "---:" for c in cols) + "|",
@@ -445,19 +462,18 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
         cells = []
         for k, _, fmt in cols:
             v = r.get(k)
-            cells.append(
-                "never"
-                if (k == "settling_s" and v is None and r.get("rms_mm") is not None)
-                else _cell(v, fmt)
+            never = (k == "settling_s" and v is None and r.get("rms_mm") is not None) or (
+                k == "acq_s" and v is None and not r.get("error")
             )
+            cells.append("never" if never else _cell(v, fmt))
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
-def ranking(rows: Sequence[Mapping[str, Any]], key: str = "rms_mm") -> dict[str, list[str]]:
-    """Controllers per scenario, best (lowest ``key``: steady RMS error) first.
+def ranking(rows: Sequence[Mapping[str, Any]], key: str = "win_rms_mm") -> dict[str, list[str]]:
+    """Controllers per scenario, best (lowest ``key``: RMS error over the fixed window) first.
 
-    Failed runs (no ``key``) come last.
+    Failed runs and runs that never acquired (no ``key``) come last.
     """
     out: dict[str, list[str]] = {}
     for scen in dict.fromkeys(r["scenario"] for r in rows):
@@ -497,57 +513,60 @@ def error_series(data: BagData) -> tuple[np.ndarray, np.ndarray]:
 def ablations(
     results: Sequence[Mapping[str, Any]], runs_dir: Path, switch_time: float
 ) -> dict[str, Any]:
-    """Steady-state RMS errors (t >= switch + 5 s) and the reductions of Figs. 4 and 5.
+    """The reductions of Figs. 4 and 5 over the fixed scoring window (issue 10).
+
+    Every run starts by acquisition, so the scores are RMS errors over the same span of each
+    run's own reference clock (``tracking_rms_window_m``), not over a span of absolute time.
+    Fig. 4: DOB-ASMC with the observer on from 0 against off throughout (the run with the
+    observer switched on at ``switch_time`` is drawn, not scored: with the acquisition start
+    its switch falls at a different clock time for each run). Fig. 5: DOB-ASMC against
+    DOB-SMC on the same disturbances (the table's runs of the ablation scenario when there).
 
     Args:
         results: every job's metrics (:func:`run_jobs`).
-        runs_dir: where the jobs' bags are.
-        switch_time: the ablations' switch time [s].
+        runs_dir: where the jobs' bags are (unused; kept for the runner's signature).
+        switch_time: the drawn switch time [s].
 
     Returns:
-        ``switch_time_s``, ``window_from_s`` and, per figure, the RMS errors after and before
-        the switch [mm] (:func:`fish_system.metrics.switch_window_rms`), the reductions [%]
-        and the jobs.
+        ``switch_time_s``, ``window_s`` and per figure the window RMS [mm], the acquisition
+        times [s], the reductions [%] and the jobs.
     """
+    del runs_dir
     by_role = {m["role"]: m for m in results if m.get("error") is None}
-    t0 = after_switch_from(switch_time)
-    out: dict[str, Any] = {"switch_time_s": switch_time, "window_from_s": t0}
-    on0 = by_role.get("fig4_on")
-    if on0 is None:
-        sw = by_role.get("fig4_switch")
-        on0 = next(
+    sw = by_role.get("fig4_switch") or by_role.get("fig4_off")
+    base = sw["scenario"] if sw is not None else None
+
+    def table(controller: str) -> Mapping[str, Any] | None:
+        return next(
             (
                 m
                 for m in results
                 if m["role"] == "table"
                 and m.get("error") is None
-                and sw is not None
-                and m["scenario"] == sw["scenario"]
-                and m["controller"] == "dob_asmc"
+                and m["scenario"] == base
+                and m["controller"] == controller
             ),
             None,
         )
+
     runs = {
         "switch": by_role.get("fig4_switch"),
         "off": by_role.get("fig4_off"),
-        "on": on0,
-        "smc": by_role.get("fig5_smc"),
-        "asmc": by_role.get("fig5_asmc"),
+        "on": by_role.get("fig4_on") or table("dob_asmc"),
+        "smc": by_role.get("fig5_smc") or table("dob_smc"),
+        "asmc": by_role.get("fig5_asmc") or table("dob_asmc"),
     }
-    rms: dict[str, float | None] = {}
-    pre: dict[str, float | None] = {}
-    for key, m in runs.items():
-        if m is None:
-            rms[key] = pre[key] = None
-            continue
-        rms[key], pre[key] = switch_window_rms(
-            *error_series(read_bag(runs_dir / m["job"])), switch_time
-        )
+    rms = {k: (None if m is None else m.get("tracking_rms_window_m")) for k, m in runs.items()}
+    acq = {k: (None if m is None else m.get("acquisition_time_s")) for k, m in runs.items()}
+    out: dict[str, Any] = {
+        "switch_time_s": switch_time,
+        "window_s": [STEADY_FROM, STEADY_FROM + SCORED_WINDOW],
+        "scenario": base,
+    }
     out["fig4"] = {
         "rms_mm": {k: _mm(rms[k]) for k in ("switch", "off", "on")},
-        "rms_before_switch_mm": {k: _mm(pre[k]) for k in ("switch", "off", "on")},
-        "reduction_pct": reduction_pct(rms["switch"], rms["off"]),
-        "reduction_on_from_0_pct": reduction_pct(rms["on"], rms["off"]),
+        "acquisition_s": {k: acq[k] for k in ("switch", "off", "on")},
+        "reduction_pct": reduction_pct(rms["on"], rms["off"]),
         "paper_pct": PAPER_REDUCTION["fig4"],
         "runs": {
             k: (m["job"] if m else None) for k, m in runs.items() if k in ("switch", "off", "on")
@@ -555,7 +574,7 @@ def ablations(
     }
     out["fig5"] = {
         "rms_mm": {k: _mm(rms[k]) for k in ("smc", "asmc")},
-        "rms_before_switch_mm": {k: _mm(pre[k]) for k in ("smc", "asmc")},
+        "acquisition_s": {k: acq[k] for k in ("smc", "asmc")},
         "reduction_pct": reduction_pct(rms["asmc"], rms["smc"]),
         "paper_pct": PAPER_REDUCTION["fig5"],
         "runs": {k: (m["job"] if m else None) for k, m in runs.items() if k in ("smc", "asmc")},
@@ -646,14 +665,14 @@ def draw_figures(
             ),
             (
                 "fig05_smc_vs_asmc.png",
-                f"Fig. 5: disturbance switched on at {sw:g} s",
+                "Fig. 5: DOB-SMC against DOB-ASMC, same disturbances throughout",
                 (("DOB-SMC", f5["smc"]), ("DOB-ASMC", f5["asmc"])),
             ),
         )
         for name, title, labelled in ablation_figures:
             bags = {label: runs_dir / job for label, job in labelled if job}
             if bags:
-                draw_comparison(out / name, title, bags, sw)
+                draw_comparison(out / name, title, bags, sw if name.startswith("fig04") else None)
                 files.append(name)
     return files
 
@@ -689,7 +708,13 @@ def report_markdown(
         "",
         *markdown_table(rows),
         "",
-        "## Ranking (steady-state RMS tracking error, best first)",
+        f"Every run starts by acquisition (its time is the acquisition column; `never`: not "
+        f"within {acquisition_timeout(DEFAULT_DURATION):g} s of a {DEFAULT_DURATION:g} s run) "
+        f"and is scored over the same fixed window of its reference clock, "
+        f"{STEADY_FROM:g}-{STEADY_FROM + SCORED_WINDOW:g} s (the RMS clock column). RMS "
+        "error: from clock time 5 s to the end of the run.",
+        "",
+        "## Ranking (RMS tracking error over the fixed window, best first)",
         "",
         "Paper's claim (Figs. 12-14): DOB-ASMC < DOB-MPC < DOB-PID < (PID, SMC).",
         "",
@@ -714,28 +739,31 @@ def report_markdown(
         ]
     if abl:
         f4, f5 = abl["fig4"], abl["fig5"]
-        w = f"t >= {abl['window_from_s']:g} s"
+        w0, w1 = abl["window_s"]
 
         def mm(v: float | None) -> str:
             return "n/a" if v is None else f"{v:.2f} mm"
 
+        def acq(v: float | None) -> str:
+            return "never acquired" if v is None else f"acquired at {v:.1f} s"
+
         lines += [
             "",
-            "## Ablations",
+            f"## Ablations ({abl.get('scenario')})",
             "",
-            f"Steady-state RMS tracking error over {w} (the switch at "
-            f"{abl['switch_time_s']:g} s plus the {STEADY_FROM:g} s settling window).",
+            f"RMS tracking error over the fixed window, reference-clock time {w0:g}-{w1:g} s "
+            "of each run (every run starts by acquisition).",
             "",
-            f"- Fig. 4 (observer switched on at {abl['switch_time_s']:g} s): "
-            f"{mm(f4['rms_mm']['switch'])} against {mm(f4['rms_mm']['off'])} with the "
-            f"observer off throughout: reduction **{_pct(f4['reduction_pct'])}** (paper "
-            f"{f4['paper_pct']} %). Observer on from 0 s: {mm(f4['rms_mm']['on'])}, reduction "
-            f"{_pct(f4['reduction_on_from_0_pct'])}.",
-            f"- Fig. 5 (disturbance switched on at {abl['switch_time_s']:g} s): DOB-ASMC "
-            f"{mm(f5['rms_mm']['asmc'])} against DOB-SMC {mm(f5['rms_mm']['smc'])}: "
-            f"reduction **{_pct(f5['reduction_pct'])}** (paper {f5['paper_pct']} %). Before "
-            f"the switch: DOB-ASMC {mm(f5['rms_before_switch_mm']['asmc'])}, DOB-SMC "
-            f"{mm(f5['rms_before_switch_mm']['smc'])}.",
+            f"- Fig. 4 (observer on from 0 s against off throughout): "
+            f"{mm(f4['rms_mm']['on'])} ({acq(f4['acquisition_s']['on'])}) against "
+            f"{mm(f4['rms_mm']['off'])} ({acq(f4['acquisition_s']['off'])}): reduction "
+            f"**{_pct(f4['reduction_pct'])}** (paper {f4['paper_pct']} %). The run with the "
+            f"observer switched on at {abl['switch_time_s']:g} s is drawn: "
+            f"{mm(f4['rms_mm']['switch'])} ({acq(f4['acquisition_s']['switch'])}).",
+            f"- Fig. 5 (the same disturbances throughout): DOB-ASMC "
+            f"{mm(f5['rms_mm']['asmc'])} ({acq(f5['acquisition_s']['asmc'])}) against DOB-SMC "
+            f"{mm(f5['rms_mm']['smc'])} ({acq(f5['acquisition_s']['smc'])}): reduction "
+            f"**{_pct(f5['reduction_pct'])}** (paper {f5['paper_pct']} %).",
         ]
     if info.get("figures"):
         lines += ["", "## Figures", ""] + [f"- ![{f}]({f})" for f in info["figures"]]
@@ -764,7 +792,7 @@ def compare(
     stream: Any = None,
     runner: Runner | None = None,
     observer: str | None = DEFAULT_OBSERVER,
-    start: str | None = None,
+    start: str | None = "acquire",
 ) -> dict[str, Any]:
     """Run the comparison and write the report; returns summary.json's content.
 

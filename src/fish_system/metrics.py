@@ -51,6 +51,7 @@ __all__ = [
     "OBSERVER_FROM",
     "OBSERVER_TOL",
     "SETTLED_ERROR",
+    "SCORED_WINDOW",
     "STEADY_FROM",
     "TRACKING_FROM",
     "TrackingError",
@@ -111,6 +112,11 @@ OBSERVER_LATE_FROM = 10.0
 #: Start of the late window [s]: after the catch-up from the paper's v0 = 0.05 m/s behind a
 #: 0.08 m/s reference (docs/design.md), so its RMS shows the tracking, not the catch-up.
 LATE_FROM = 20.0
+#: Length of the fixed scoring window [s] (issue 10): every run of a comparison is scored over
+#: reference-clock time [STEADY_FROM, STEADY_FROM + SCORED_WINDOW], the same span whatever the
+#: acquisition took. 25 s: a 60 s run leaves 60 - 5 - 25 = 30 s for the acquisition (the
+#: paper's law needs 22-25 s on the sine, about five surge time constants of 4.5 s).
+SCORED_WINDOW = 25.0
 #: A tracking error below this counts as settled [m] (the paper's 2.2 % of 0.45 m).
 SETTLED_ERROR = 0.0099
 #: Start of Fig. 8's window [s]: the paper's tracking claim holds "after 2 s" (Fig. 8).
@@ -367,8 +373,10 @@ def tracking_scores(e: TrackingError, t_clock: float | None = 0.0) -> dict[str, 
         over the steady window ``t >= t_clock + STEADY_FROM``; ``tracking_rms_late_m`` over
         ``t >= t_clock + LATE_FROM``; ``tracking_final_m`` (last sample);
         ``settling_time_s`` (:func:`settling_time` after the clock started, measured from
-        it) and ``tracking_rms_after_settling_m``; ``scored_window_s``. A window without
-        samples (or a clock that never started) gives None.
+        it) and ``tracking_rms_after_settling_m``; ``scored_window_s``;
+        ``tracking_rms_window_m`` over the fixed window (issue 10) ``t_clock + STEADY_FROM <= t
+        <= t_clock + STEADY_FROM + SCORED_WINDOW``, None unless the run covers it whole. A
+        window without samples (or a clock that never started) gives None.
     """
     t, err = e.t, e.norm
     out: dict[str, Any] = {
@@ -382,6 +390,7 @@ def tracking_scores(e: TrackingError, t_clock: float | None = 0.0) -> dict[str, 
                 "tracking_rms_m": None,
                 "tracking_max_m": None,
                 "tracking_rms_late_m": None,
+                "tracking_rms_window_m": None,
                 "settling_time_s": None,
                 "tracking_rms_after_settling_m": None,
                 "scored_window_s": 0.0,
@@ -391,8 +400,11 @@ def tracking_scores(e: TrackingError, t_clock: float | None = 0.0) -> dict[str, 
     steady = t >= t_clock + STEADY_FROM
     run = t >= t_clock
     settled = settling_time(t[run], err[run])
+    w0, w1 = t_clock + STEADY_FROM, t_clock + STEADY_FROM + SCORED_WINDOW
+    covered = len(t) > 1 and float(t[-1]) >= w1 - 1.5 * float(np.median(np.diff(t)))
     out.update(
         {
+            "tracking_rms_window_m": window_rms(t, err, w0, w1) if covered else None,
             "tracking_rms_m": rms(err[steady]),
             "tracking_max_m": peak(err[steady]),
             "tracking_rms_late_m": window_rms(t, err, t_clock + LATE_FROM),

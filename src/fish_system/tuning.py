@@ -19,8 +19,8 @@ the printed table is the one in docs/baselines.md.
 3. ``pass N``: coordinate descent, one gain at a time over a grid around its current value
    (x 1/8, 1/4, 1/2, 2, 4, 8, and x 0 for the gains that may vanish; the MPC's weights
    x 0, 0.1, 0.3, 3, 10 (0 only for the integral weight q_int); the MPC's step h in
-   {0.05, 0.1, 0.2, 0.3, 0.5} s; its drift-estimate bandwidth current_gamma on the common
-   grid, 0 included; both values of a switch),
+   {0.05, 0.1, 0.2, 0.3, 0.5} s; both values of a switch, the MPC's drift model (the shared
+   current estimate, issue 10) included),
    keeping the best candidate if it lowers the cost; up to ``--passes`` passes (6), stopping
    early after a pass without improvement.
 
@@ -59,7 +59,7 @@ MPC_INPUT_SCALES = (1.0, 0.1, 0.01, 1e-3, 1e-4, 1e-5)
 
 #: Gains that may be switched off (0 is on their grid). The SMC's switching gains are not among
 #: them: without the switching term it would no longer be a sliding-mode controller.
-OPTIONAL = {"ki_x", "ki_psi", "kd_x", "k_iy", "q_int", "current_gamma"}
+OPTIONAL = {"ki_x", "ki_psi", "kd_x", "k_iy", "q_int"}
 #: Grid factors of the MPC's weights (they act through ratios, so a coarser, wider grid).
 MPC_FACTORS = (0.1, 0.3, 3.0, 10.0)
 #: Gains swept per family, in order (the others keep their defaults).
@@ -86,7 +86,7 @@ SWEPT = {
         "lookahead",
         "crab_feedforward",
     ),
-    "mpc": ("dt_pred", "current_gamma", "r_x", "r_psi", "q_psi", "q_int", "crab_feedforward"),
+    "mpc": ("dt_pred", "drift_model", "r_x", "r_psi", "q_psi", "q_int", "crab_feedforward"),
 }
 #: Absolute grid for a gain whose current value is 0.
 ZERO_START = {
@@ -146,8 +146,8 @@ def paper_start(kind: str) -> dict[str, Any]:
         "dt_pred": 0.1,
         "crab_feedforward": False,
         "q_int": 0.0,
-        "current_gamma": 0.85,
-    }  # offset-free drift estimate at the paper's gamma (Eq 35)
+        "drift_model": True,
+    }  # offset-free drift: the shared current estimate (the guidance's, issue 10)
 
 
 def time_scaled(kind: str, start: Mapping[str, Any], lam: float) -> dict[str, Any]:

@@ -67,11 +67,12 @@ def test_closes_the_loop_within_fin_limits(
         assert np.all(r.d_hat == 0.0)  # observer off for the laws that ignore it
 
 
-def test_baselines_have_no_current_estimate(tuning: Scenario) -> None:
-    for kind in BASELINES:
-        s = build_system(tuning, kind)
-        assert s.guidance.guidance.gains.adapt_current is False
-    assert build_system(tuning, "dob_asmc").guidance.guidance.gains.adapt_current is True
+def test_every_guidance_shares_the_current_estimate_gains(tuning: Scenario) -> None:
+    """Issue 10: one current estimate for all; the shared gains reach every law's guidance."""
+    for kind in (*BASELINES, "dob_asmc"):
+        s = build_system(tuning.with_overrides(controller=kind, gains={"gamma": 0.5}), kind)
+        g = s.guidance.guidance.gains
+        assert g.adapt_current is True and g.gamma == 0.5, kind
 
 
 def test_unknown_gain_names_are_refused(tuning: Scenario) -> None:
@@ -210,19 +211,23 @@ def test_linearisation_point_is_the_steady_motion_through_the_drift(params: Fish
     assert abs(lin.psi_target[0]) > 0.1  # rad: the 0.02 m/s cross current asks a real crab
 
 
-def test_mpc_drift_estimate_converges_to_the_current(tuning: Scenario) -> None:
-    """The offset-free estimate (kinematic_current_step) finds the tuning scenario's current."""
-    loop = ClosedLoop(tuning.with_overrides(duration=12.0, controller="dob_mpc"))
+def test_mpc_drift_is_the_shared_current_estimate(tuning: Scenario) -> None:
+    """DOB-MPC predicts with the guidance's current estimate (issue 10), which finds the
+    tuning scenario's current; without the observer a baseline reads no current."""
+    # without the wave filter (the tuning scenario has no waves): the 1/gamma stage alone
+    loop = ClosedLoop(
+        tuning.with_overrides(duration=12.0, controller="dob_mpc", gains={"current_cutoff": 0.0})
+    )
     for _ in range(loop.n_steps):
         r = loop.step()
-    est = loop.system.control.v_c_hat
+    est = loop.system.control.v_f_hat
+    assert_allclose(est, r.v_f_hat, atol=1e-12)  # the guidance's estimate of this step
     assert_allclose(est, r.v_f_true, atol=0.05 * float(np.hypot(*r.v_f_true)))
-    off = ClosedLoop(
-        tuning.with_overrides(duration=1.0, controller="dob_mpc", gains={"current_gamma": 0.0})
-    )
-    for _ in range(off.n_steps):
-        off.step()
-    assert np.all(off.system.control.v_c_hat == 0.0)
+    plain = ClosedLoop(tuning.with_overrides(duration=2.0, controller="smc"))
+    for _ in range(plain.n_steps):
+        r = plain.step()
+    assert np.any(r.v_f_hat != 0.0)  # the guidance estimates the current for every law
+    assert np.all(plain.system.control.v_f_hat == 0.0)  # but smc has no observer: not read
 
 
 def test_qp_matches_slsqp_with_active_constraints(params: FishParams) -> None:

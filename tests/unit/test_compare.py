@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from fish_system import comparison as C
-from fish_system.metrics import reduction_pct
+from fish_system.metrics import SCORED_WINDOW, STEADY_FROM, reduction_pct
 from fish_system.scenario import load_scenario
 from launch_scripts import compare as compare_cli
 
@@ -50,8 +50,9 @@ def test_two_controllers_one_short_scenario(
     assert rows[0]["obs_fx_mN"] == ""  # pid has no observer
     assert float(rows[1]["obs_fx_mN"]) >= 0.0
     md = (out / "results.md").read_text()
-    for _, header, _ in C.COLUMNS[:-1]:
-        assert f" {header} |" in md
+    for key, header, _ in C.COLUMNS:
+        if key not in ("ended", "error"):  # those two only where some run has one
+            assert f" {header} |" in md
     assert "| tuning | pid |" in md and "| tuning | dob_asmc |" in md
     assert "## Ranking" in md and "**tuning**" in md
     summary = json.loads((out / "summary.json").read_text())
@@ -62,24 +63,27 @@ def test_two_controllers_one_short_scenario(
 
 
 def test_ablations_end_to_end(tmp_path: Path) -> None:
-    """Fig. 4 and Fig. 5 on a short run: the jobs, the reductions and the figures."""
+    """Fig. 4 and Fig. 5 over the fixed window: the jobs, the reductions and the figures."""
     out = tmp_path / "abl"
+    duration = STEADY_FROM + SCORED_WINDOW + 1.0  # the shortest run that holds the window
     summary = C.compare(
         controllers=["dob_asmc"],
         scenarios=["tuning"],
         out=out,
-        duration=7.0,
+        duration=duration,
         switch_time=1.5,
         ablation_scenario="tuning",
+        start="paper",  # the clock at 0, so the window fits the short run
     )
     abl = summary["ablations"]
-    assert abl["window_from_s"] == 6.5
+    assert abl["window_s"] == [STEADY_FROM, STEADY_FROM + SCORED_WINDOW]
     f4, f5 = abl["fig4"], abl["fig5"]
     assert f4["runs"]["on"] == "tuning__dob_asmc"  # the table's run is reused
+    assert f5["runs"]["asmc"] == "tuning__dob_asmc"
     for v in (*f4["rms_mm"].values(), *f5["rms_mm"].values()):
         assert v is not None and v > 0.0
     assert f4["reduction_pct"] == pytest.approx(
-        100.0 * (1.0 - f4["rms_mm"]["switch"] / f4["rms_mm"]["off"])
+        100.0 * (1.0 - f4["rms_mm"]["on"] / f4["rms_mm"]["off"])
     )
     assert f5["reduction_pct"] == pytest.approx(
         100.0 * (1.0 - f5["rms_mm"]["asmc"] / f5["rms_mm"]["smc"])
@@ -94,23 +98,23 @@ def test_ablation_jobs_switch_observer_and_disturbance() -> None:
     sine = load_scenario("sine")
     jobs = C.build_jobs(["dob_smc"], [sine], switch_time=15.0)
     roles = {j.role: j.scenario for j in jobs}
-    assert set(roles) == {"table", "fig4_switch", "fig4_off", "fig4_on", "fig5_smc", "fig5_asmc"}
+    # dob_smc's table run is Fig. 5's: no extra job for it
+    assert set(roles) == {"table", "fig4_switch", "fig4_off", "fig4_on", "fig5_asmc"}
     sw = roles["fig4_switch"]
     assert sw.controller == "dob_asmc" and sw.seed == sine.seed
     assert not sw.observer_active(14.99) and sw.observer_active(15.0)
     assert not roles["fig4_off"].observer_active(sine.duration)
     assert roles["fig4_on"].observer_active(0.0)
-    for role in ("fig5_smc", "fig5_asmc"):
-        s = roles[role]
-        assert all(spec["onset"] == 15.0 for spec in s.disturbance_specs())
-    assert roles["fig5_smc"].controller == "dob_smc"
+    five = roles["fig5_asmc"]  # the same disturbances throughout, from t = 0
+    assert five.controller == "dob_asmc" and five.disturbance_specs() == sine.disturbance_specs()
+    assert five.gains["acq_timeout"] == C.acquisition_timeout(sine.duration)
     with pytest.raises(C.CompareError, match="steady window"):
         C.build_jobs(["pid"], [sine], duration=18.0, switch_time=15.0)
 
 
 def test_ranking_and_paper_differences() -> None:
     rows = [
-        {"scenario": "s", "controller": c, "rms_mm": v}
+        {"scenario": "s", "controller": c, "win_rms_mm": v}
         for c, v in (
             ("pid", 5.0),
             ("dob_asmc", 3.0),

@@ -13,6 +13,7 @@ from fish_controller.guidance import (
     GuidanceGains,
     GuidanceState,
     steady_turn_sway,
+    wave_filter_step,
 )
 from fish_controller.trajectories import RefSample, make_trajectory
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
@@ -196,7 +197,7 @@ def _current_run(
 def test_current_estimate_converges_exponentially() -> None:
     """v_f_hat' = gamma (ground - J(psi) nu - v_f_hat): v_f_hat_k = v_f (1 - (1 - gamma dt)^k)
     (k updates; the first call only stores the pose), ~ v_f (1 - e^{-gamma t})."""
-    gains = GuidanceGains()
+    gains = GuidanceGains(current_cutoff=0.0)  # the 1/gamma stage alone (no wave filter)
     current = np.array([0.03, -0.04])
     hist = _current_run(gains, current, 6.0)
     assert_allclose(hist[0], 0.0, atol=0)
@@ -221,7 +222,7 @@ def test_current_estimate_on_a_turning_fish_uses_raw_velocity() -> None:
     estimate converges to the current to O((r dt)^2 u) ~ 1e-8 m/s (an end-point rule would be
     off by u r dt / 2 = 4e-5). The averaged nu passed beside it (here deliberately wrong) does
     not enter the estimate."""
-    gains = GuidanceGains(gamma=2.0)
+    gains = GuidanceGains(gamma=2.0, current_cutoff=0.0)
     g = Guidance(gains, P)
     st = g.initial_state()
     u, r, psi0 = 0.08, 0.1, 0.3
@@ -248,10 +249,34 @@ def test_current_estimate_on_a_turning_fish_uses_raw_velocity() -> None:
 
 def test_current_estimate_rate_follows_gamma() -> None:
     current = np.array([0.0, 0.05])
-    slow = _current_run(GuidanceGains(gamma=0.5), current, 1.0)[-1]
-    fast = _current_run(GuidanceGains(gamma=2.0), current, 1.0)[-1]
+    slow = _current_run(GuidanceGains(gamma=0.5, current_cutoff=0.0), current, 1.0)[-1]
+    fast = _current_run(GuidanceGains(gamma=2.0, current_cutoff=0.0), current, 1.0)[-1]
     assert_allclose(np.linalg.norm(slow - current) / 0.05, math.exp(-0.5), atol=5e-3)
     assert_allclose(np.linalg.norm(fast - current) / 0.05, math.exp(-2.0), atol=5e-3)
+
+
+def test_wave_filter_passes_a_current_and_stops_a_swell() -> None:
+    """The wave filter (issue 10) is the second-order Butterworth
+    |H(jw)| = 1 / sqrt(1 + (w / wc)^4): a sinusoid through wave_filter_step ends at that
+    amplitude (0.146 of a 10 s swell at wc = 0.2 rad/s), a constant at gain 1."""
+    wc, dt = 0.2, 0.01
+    for omega in (0.05, 0.628, 2.0):
+        y, yd = np.zeros(2), np.zeros(2)
+        t = np.arange(0.0, 400.0, dt)
+        out = np.empty(len(t))
+        for k, tk in enumerate(t):
+            y, yd = wave_filter_step(y, yd, np.array([math.sin(omega * tk), 0.0]), dt, wc)
+            out[k] = y[0]
+        w = t >= 200.0  # after the transient: least-squares amplitude of the sinusoid
+        basis = np.column_stack((np.sin(omega * t[w]), np.cos(omega * t[w])))
+        coef = np.linalg.lstsq(basis, out[w], rcond=None)[0]
+        amp = float(np.hypot(*coef))
+        assert amp == pytest.approx(1.0 / math.sqrt(1.0 + (omega / wc) ** 4), rel=0.01), omega
+    # through the guidance: a constant current is still found (gain 1 at w = 0)
+    current = np.array([0.0, -0.02])
+    hist = _current_run(GuidanceGains(current_cutoff=wc), current, 60.0)
+    assert_allclose(hist[-1], current, atol=1e-4)
+    assert np.linalg.norm(hist[int(round(3.0 / DT))] - current) > 0.5 * 0.02  # slower than 1/gamma
 
 
 def test_no_adaptation_when_disabled() -> None:
@@ -260,7 +285,7 @@ def test_no_adaptation_when_disabled() -> None:
 
 
 def test_projection_bounds_the_current_estimate() -> None:
-    gains = GuidanceGains(v_f_max=0.1, gamma=2.0)
+    gains = GuidanceGains(v_f_max=0.1, gamma=2.0, current_cutoff=0.0)
     current = np.array([0.3, -0.2])  # beyond Assumption 1's bound
     hist = _current_run(gains, current, 8.0)
     norms = np.linalg.norm(hist, axis=1)

@@ -21,7 +21,7 @@ from fish_system import comparison as C
 from fish_system import metrics as M
 from fish_system.analysis import analyze_bag
 from fish_system.bag import BagRecorder, read_bag
-from fish_system.scenario import load_scenario
+from fish_system.scenario import load_scenario, scenario_from_dict
 
 pytestmark = pytest.mark.unit
 
@@ -204,6 +204,9 @@ def test_core_run_one_value_everywhere(tmp_path: Path) -> None:
     """A real core run as fish-compare runs it: its metrics.json (fish-run's), the row, and
     fish-analyze of the same bag."""
     scenario = load_scenario("tuning").with_overrides(duration=6.0, controller="dob_asmc")
+    # the paper's start: fish-analyze's figures (Fig. 8's settling) count from t = 0, the
+    # run's scores from the reference clock; with the clock at 0 both must agree to the bit
+    scenario = scenario_from_dict({**scenario.to_dict(), "start": "paper"}, scenario.path)
     m = C.run_job(C.Job("tuning__dob_asmc", scenario, "table"), tmp_path / "runs")
     assert m["error"] is None
     bag = tmp_path / "runs" / "tuning__dob_asmc"

@@ -14,13 +14,16 @@ from typing import Any
 import numpy as np
 import pytest
 
+from fish_controller.baselines import PidGains, SmcGains
 from fish_controller.blocks import ControlInputs, ControlStep
 from fish_controller.fin_inverse import FinCommand
 from fish_controller.guidance import GuidanceGains
+from fish_controller.mpc import MpcGains
 from fish_controller.registry import (
     BASELINES,
     CONTROLLERS,
     REGISTRY,
+    SHARED_GUIDANCE_GAINS,
     ControllerInfo,
     controller_gains,
     controller_info,
@@ -179,7 +182,7 @@ def test_closed_loop_wires_the_flags(name: str, sine: Scenario) -> None:
     info = REGISTRY[name]
     s = build_system(sine, name)
     assert bool(s.observer.active(20.0)) == info.uses_observer
-    assert s.guidance.guidance.gains.adapt_current is info.uses_current_estimate
+    assert s.guidance.guidance.gains.adapt_current is True  # one current estimate for all
     assert isinstance(s.control, type(info.factory(s.params, {}, s.rate, s.trajectory)))
 
 
@@ -194,10 +197,16 @@ def test_controller_gains_split_for_the_paper_law() -> None:
         controller_gains("asmc", {"h_r": -1.0})
 
 
-def test_baseline_gains_are_all_their_own() -> None:
+def test_baseline_gains_are_their_own_but_the_shared_ones() -> None:
     g, c = controller_gains("smc", {"k_x": 0.01})  # the SMC's k_x, not the guidance's
-    assert g == GuidanceGains(adapt_current=False)
+    assert g == GuidanceGains()
     assert c == dataclasses.replace(REGISTRY["smc"].default_gains, k_x=0.01)
+    # the shared guidance gains (current estimate, acquisition) reach a baseline's guidance
+    g, c = controller_gains("dob_pid", {"gamma": 0.5, "acq_timeout": 30.0, "kp_x": 0.3})
+    assert g == GuidanceGains(gamma=0.5, acq_timeout=30.0)
+    assert c == dataclasses.replace(REGISTRY["dob_pid"].default_gains, kp_x=0.3)
+    own = {f.name for cls in (PidGains, SmcGains, MpcGains) for f in dataclasses.fields(cls)}
+    assert not own & SHARED_GUIDANCE_GAINS  # no name means two things
 
 
 @pytest.mark.parametrize("gone", ["use_sideslip", "lag_sideslip", "tau_beta", "sigma_y"])

@@ -34,7 +34,7 @@ def test_time_scaling_divides_by_lambda_to_the_unit_power() -> None:
 
 
 def test_grids() -> None:
-    assert 0.0 in tb.grid("current_gamma", 1.7) and 0.0 in tb.grid("q_int", 0.01)
+    assert 0.0 in tb.grid("k_iy", 0.1) and 0.0 in tb.grid("q_int", 0.01)
     assert 0.0 not in tb.grid("k_x", 0.033)  # the switching gain stays (sliding mode)
     assert tb.grid("crab_feedforward", True) == [False]
     assert 0.2 not in tb.grid("dt_pred", 0.2) and 0.5 in tb.grid("dt_pred", 0.2)

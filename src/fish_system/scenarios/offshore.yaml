@@ -10,9 +10,7 @@ description: >-
   Wave drift, tether, fin asymmetry, a turning current, a very low swell and a chop's orbital
   current together, on the default sine.
 seed: 16
-start: paper            # the clock runs from t = 0, scored over t >= 20 s (LATE_FROM): the
-                        # acquisition's 10 mm cross-track tolerance cannot hold while the waves
-                        # move the fish by their orbital excursion (docs/baselines.md)
+start: acquire          # issue 10: acquisition, then the fixed scoring window (fish-compare)
 duration: 60.0          # s, issue 10: 60 s runs (the surge and lateral time constants are ~4.5 s)
 control_rate: 100.0     # Hz
 trajectory:             # the default sine (sine.yaml): amplitude 2.0 m at 0.08 m/s
@@ -23,7 +21,15 @@ trajectory:             # the default sine (sine.yaml): amplitude 2.0 m at 0.08 
 initial_state:
   offset: [0.005, 0.001, 0.005]   # paper Section 4 eta0, relative to eta_d(0)
   nu: [0.05, 0.01, 0.01]          # paper Section 4 v0
-controller: {type: dob_asmc, gains: {}}
+controller:
+  type: dob_asmc
+  gains:
+    # the acquisition's cross-track tolerance: the default 10 mm cannot hold while the waves
+    # carry the fish by their orbital excursion, which no controller here can follow (the
+    # lateral loop's bandwidth is ~0.2 1/s, the swell's 0.63 rad/s): the swell's excursion
+    # 24 mm (H/2 e^(-k z) at 1 m) plus the chop's 10 mm (0.052 m/s / 5.2 rad/s) plus the
+    # default 10 mm is 44 mm (docs/baselines.md, "acquisition")
+    acq_tol_position: 0.044
 observer: {K: 0.78, enabled_from: 0.0, kind: internal_model, frequencies: [0.314]}  # the groups
 disturbances:
   - {type: wave_drift, height: 0.08, period: 1.2, depth: 0.5, reflection: 0.3, length: 0.45,
