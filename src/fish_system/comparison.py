@@ -37,7 +37,6 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import json
-import math
 import sys
 import time
 import traceback
@@ -471,15 +470,24 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def ranking(rows: Sequence[Mapping[str, Any]], key: str = "win_rms_mm") -> dict[str, list[str]]:
-    """Controllers per scenario, best (lowest ``key``: RMS error over the fixed window) first.
+    """Controllers per scenario with a score ``key``, best (lowest) first.
 
-    Failed runs and runs that never acquired (no ``key``) come last.
+    ``key`` is by default the RMS error over the fixed window. Runs without it (failed, or the
+    acquisition never finished) are not ranked: :func:`unranked` lists them.
     """
     out: dict[str, list[str]] = {}
     for scen in dict.fromkeys(r["scenario"] for r in rows):
-        rs = [r for r in rows if r["scenario"] == scen]
-        rs.sort(key=lambda r: math.inf if r.get(key) is None else r[key])
+        rs = [r for r in rows if r["scenario"] == scen and r.get(key) is not None]
+        rs.sort(key=lambda r: r[key])
         out[scen] = [r["controller"] for r in rs]
+    return out
+
+
+def unranked(rows: Sequence[Mapping[str, Any]], key: str = "win_rms_mm") -> dict[str, list[str]]:
+    """Controllers per scenario without a score ``key`` (failed or never acquired)."""
+    out: dict[str, list[str]] = {}
+    for scen in dict.fromkeys(r["scenario"] for r in rows):
+        out[scen] = [r["controller"] for r in rows if r["scenario"] == scen and r.get(key) is None]
     return out
 
 
@@ -719,22 +727,34 @@ def report_markdown(
         "Paper's claim (Figs. 12-14): DOB-ASMC < DOB-MPC < DOB-PID < (PID, SMC).",
         "",
     ]
+    missing = unranked(rows)
     for scen, order in ranks.items():
         diffs = paper_differences(order)
+        gone = missing.get(scen, [])
         lines.append(
             f"- **{scen}**: "
-            + " < ".join(LABELS.get(c, c) for c in order)
+            + (" < ".join(LABELS.get(c, c) for c in order) or "none scored")
             + (
                 f" — differs from the paper: {'; '.join(diffs)}"
                 if diffs
-                else " — consistent with the paper's order"
+                else " — no pair of these contradicts the paper's order"
+            )
+            + (
+                "; not ranked (never acquired or failed): "
+                + ", ".join(LABELS.get(c, c) for c in gone)
+                if gone
+                else ""
             )
         )
     late = ranking(rows, "late_rms_mm")
     if any(r.get("late_rms_mm") is not None for r in rows):
-        lines += ["", f"Late window only (t >= {LATE_FROM:g} s, after the catch-up):", ""]
         lines += [
-            f"- {scen}: " + " < ".join(LABELS.get(c, c) for c in order)
+            "",
+            f"Late window only (clock time >= {LATE_FROM:g} s to the end of the run):",
+            "",
+        ]
+        lines += [
+            f"- {scen}: " + (" < ".join(LABELS.get(c, c) for c in order) or "none scored")
             for scen, order in late.items()
         ]
     if abl:
@@ -850,6 +870,7 @@ def compare(
         "info": info,
         "rows": rows,
         "ranking": ranks,
+        "unranked": unranked(rows),
         "paper_differences": {s: paper_differences(o) for s, o in ranks.items()},
         "ablations": abl,
         "failed": [m["job"] for m in results if m.get("error")],

@@ -56,7 +56,10 @@ def test_two_controllers_one_short_scenario(
     assert "| tuning | pid |" in md and "| tuning | dob_asmc |" in md
     assert "## Ranking" in md and "**tuning**" in md
     summary = json.loads((out / "summary.json").read_text())
-    assert sorted(summary["ranking"]["tuning"]) == ["dob_asmc", "pid"]
+    # 6 s cannot hold the fixed 25 s window: nothing is ranked, both are listed as unranked
+    assert summary["ranking"]["tuning"] == []
+    assert sorted(summary["unranked"]["tuning"]) == ["dob_asmc", "pid"]
+    assert all(r["win_rms_mm"] == "" for r in rows)
     assert (out / "fig_tuning.png").stat().st_size > 10_000
     assert (out / "runs" / "tuning__pid" / "metrics.json").is_file()
     assert "tuning:" in capsys.readouterr().out
@@ -124,7 +127,8 @@ def test_ranking_and_paper_differences() -> None:
         )
     ]
     order = C.ranking(rows)["s"]
-    assert order == ["dob_asmc", "dob_mpc", "pid", "dob_pid", "smc"]
+    assert order == ["dob_asmc", "dob_mpc", "pid", "dob_pid"]  # smc has no score: not ranked
+    assert C.unranked(rows)["s"] == ["smc"]
     assert C.paper_differences(order) == ["PID beats DOB-PID"]
     assert C.paper_differences(["dob_asmc", "dob_mpc", "dob_pid", "smc", "pid"]) == []
     assert reduction_pct(1.0, 4.0) == pytest.approx(75.0)
