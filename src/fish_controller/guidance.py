@@ -66,9 +66,10 @@ class GuidanceGains:
     disturbance_feedforward: bool = True  # issue 10 hook: the observer's lateral estimate
     # Y + N / c_t enters the crab angle (fish_plant.agent_model.disturbance_crab_angle)
     crab_tau: float = 10.0  # s, its low-pass: 1 / 0.1 1/s, below the lateral bandwidth 0.2 1/s
-    current_cutoff: float = 0.2  # rad/s, issue 10: corner of the wave filter of the kinematic
-    # current estimate (a second-order Butterworth low-pass after the 1/gamma stage; 0: off;
-    # docs/design.md "wave filter of the current estimate")
+    current_cutoff: float = 0.0  # rad/s, issue 10: corner of the wave filter of the kinematic
+    # current estimate (a second-order Butterworth low-pass after the 1/gamma stage; 0: off).
+    # Set (0.2 rad/s) by the scenarios whose water has an orbital wave motion (swell,
+    # wave_drift, offshore); off elsewhere, where its lag only costs (docs/design.md 6.1)
 
     def __post_init__(self) -> None:
         """current_law one of the two laws, every number finite and >= 0 (FishConfigError)."""

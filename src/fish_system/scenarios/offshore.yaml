@@ -30,6 +30,10 @@ controller:
     # 24 mm (H/2 e^(-k z) at 1 m) plus the chop's 10 mm (0.052 m/s / 5.2 rad/s) plus the
     # default 10 mm is 44 mm (docs/baselines.md, "acquisition")
     acq_tol_position: 0.044
+    # issue 10: the wave filter of the current estimate, 0.2 rad/s: 2.6x below the lowest
+    # swell frequency (12 s, 0.52 rad/s), 12x above a turning current's 0.016 rad/s
+    # (docs/design.md 6.1); shared by every controller's guidance
+    current_cutoff: 0.2
 observer: {K: 0.78, enabled_from: 0.0, kind: internal_model, frequencies: [0.314]}  # the groups
 disturbances:
   - {type: wave_drift, height: 0.08, period: 1.2, depth: 0.5, reflection: 0.3, length: 0.45,

@@ -27,7 +27,13 @@ trajectory:             # the default sine (sine.yaml): amplitude 2.0 m at 0.08 
 initial_state:
   offset: [0.005, 0.001, 0.005]   # paper Section 4 eta0, relative to eta_d(0)
   nu: [0.05, 0.01, 0.01]          # paper Section 4 v0
-controller: {type: dob_asmc, gains: {}}
+controller:
+  type: dob_asmc
+  gains:
+    # issue 10: the wave filter of the current estimate, 0.2 rad/s: 2.6x below the lowest
+    # swell frequency (12 s, 0.52 rad/s), 12x above a turning current's 0.016 rad/s
+    # (docs/design.md 6.1); shared by every controller's guidance
+    current_cutoff: 0.2
 observer: {K: 0.78, enabled_from: 0.0, kind: internal_model, frequencies: [0.314]}  # 2 pi / 20 s
 disturbances:
   - type: wave_drift
