@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from fish_controller.registry import CONTROLLERS, SHARED_GUIDANCE_GAINS
+from fish_controller.registry import CONTROLLERS
 from fish_msgs_py import topics as T
 from fish_msgs_py.errors import FishConfigError
 from fish_system.analysis import plot_trajectories
@@ -221,11 +221,7 @@ def _with(
     scenario: Scenario, controller: str, duration: float | None, seed: int | None, edit: Any = None
 ) -> Scenario:
     s = scenario.with_overrides(duration=duration, seed=seed, controller=controller)
-    d = s.to_dict()
-    # the scenario's shared guidance gains (current estimate, acquisition: the same for every
-    # controller, fish_controller.registry) survive the change of law; the law's own do not
-    shared = {k: v for k, v in scenario.gains.items() if k in SHARED_GUIDANCE_GAINS}
-    d["controller"]["gains"] = {**shared, **d["controller"]["gains"]}
+    d = s.to_dict()  # (the scenario's shared guidance gains survive the change of law)
     if d.get("start", "acquire") == "acquire":  # the fixed window must fit (issue 10)
         d["controller"]["gains"] = {
             **d["controller"]["gains"],

@@ -59,7 +59,7 @@ from typing import Any, NoReturn
 import numpy as np
 import yaml
 
-from fish_controller.registry import CONTROLLERS
+from fish_controller.registry import CONTROLLERS, SHARED_GUIDANCE_GAINS
 from fish_controller.trajectories import make_trajectory
 from fish_msgs_py.errors import FishConfigError
 from fish_observer.options import OBSERVER_OPTION_KEYS, check_observer_options  # issue 10
@@ -397,8 +397,11 @@ class Scenario:
         """A new, re-validated Scenario with some values replaced (None keeps a value).
 
         A new ``controller`` type drops the old gains (they belong to the old law; the new law
-        uses its defaults) unless ``gains`` is given too. ``trajectory_csv`` replaces the
-        trajectory with ``{type: csv, path: <absolute path>}`` (relative to the working dir).
+        uses its defaults) unless ``gains`` is given too; the shared guidance gains
+        (``fish_controller.registry.SHARED_GUIDANCE_GAINS``: current estimate, acquisition,
+        divergence watch, the same for every law, issue 10) are kept. ``trajectory_csv``
+        replaces the trajectory with ``{type: csv, path: <absolute path>}`` (relative to the
+        working dir).
         ``params_file`` (the controller side's FishParams) and ``plant_params_file`` (the
         simulated plant's, issue 11) are made absolute relative to the working dir.
         """
@@ -409,7 +412,9 @@ class Scenario:
             d["seed"] = seed
         if controller is not None:
             if controller != self.controller:
-                d["controller"]["gains"] = {}
+                d["controller"]["gains"] = {
+                    k: v for k, v in d["controller"]["gains"].items() if k in SHARED_GUIDANCE_GAINS
+                }
             d["controller"]["type"] = controller
         if gains is not None:
             d["controller"]["gains"] = dict(gains)

@@ -256,6 +256,12 @@ def test_with_overrides(tmp_path: Path) -> None:
     assert same.gains == s.gains
     pid = s.with_overrides(controller="pid")
     assert pid.controller == "pid" and pid.gains == {}
+    # the shared guidance gains (issue 10) survive a change of law, the law's own do not
+    off = load_scenario("offshore")
+    assert off.with_overrides(controller="pid").gains == {
+        "acq_tol_position": 0.044,
+        "current_cutoff": 0.2,
+    }
     tuned = s.with_overrides(controller="pid", gains={"kp": 19.08, "ki": 1.02, "kd": 0.1})
     assert tuned.gains == {"kp": 19.08, "ki": 1.02, "kd": 0.1}
     csv = s.with_overrides(trajectory_csv="ref.csv")
