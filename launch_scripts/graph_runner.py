@@ -553,6 +553,26 @@ class _Run:
                     f"no publisher yet for: {what}"
                 )
             return False
+        # issue 11: a plant command that is a simulator with its own run length (fish-plant
+        # itself) publishes n_steps states from its own start, before the arm too, then stops:
+        # its stream has lasted the run and ended, which is the end of the run, not a fault
+        if (
+            self.opt.plant_cmd
+            and not self.lockstep
+            and self._realtime_end is None
+            and rec.first_seen_state_ns is not None
+            and rec.last_state_ns is not None
+            and rec.last_state_ns == self._last_state_seen[0]
+            and now - self._last_state_seen[1] >= self.opt.realtime_grace
+            and (rec.last_state_ns + (self.time_origin_ns or 0) - rec.first_seen_state_ns) / 1e9
+            >= (self.n_steps - 1.5) / self.rate
+        ):
+            self._realtime_end = now - self.opt.realtime_grace
+            self.send_neutral(END_OF_RUN, fin=False)
+            plant = next((c for c in self.children if c.name == graph.PLANT.name), None)
+            if plant is not None and plant.proc.poll() is None:
+                self._may_exit.add(plant.name)
+                plant.proc.send_signal(signal.SIGINT)
         fins = rec.counts[self._fin_index]
         if fins != self._last_fin[0]:
             self._last_fin = (fins, now)

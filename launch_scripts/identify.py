@@ -1,38 +1,51 @@
 """`fish-identify`: fly the excitation programme on a fish and fit its agent model (issue 11).
 
   fish-identify [--engine core] [--plant-params FILE|VARIANT] [--record BAG] --out FILE
+  fish-identify --engine processes|inprocess [--realtime] [--plant-cmd CMD]
+                [--plant-params FILE|VARIANT] [--record BAG] --out FILE
   fish-identify --bag DIR [DIR ...] --out FILE
   fish-identify --list-variants
 
-``--engine core`` flies the documented programme (fish_system.identify.excitation_programme,
+``--engine core`` flies the documented programme (fish_controller.excitation,
 docs/bringing_up_a_fish.md) open loop on the exact plant of ``--plant-params`` (default: the
-packaged fish; a shipped variant by name); ``--bag`` fits recorded runs instead (their
-/fish/state/twist and /fish/fin/command). The fit writes a FishParams file (each identified
-value with its 1-sigma confidence as a comment, ``FILE.fit.json`` beside it), prints the table
-and the steady maps against the plant when the plant is known, and plots measured against
-identified motion (``--plot``). Then ``fish-run --params FILE`` flies the identified fish, the
-paper's law with gains from the gain rule (fish_controller.gain_rule), which this command
-prints too.
+packaged fish; a shipped variant by name). ``--engine processes|inprocess`` flies the same
+programme through the node graph (the registry's open-loop law ``excitation``, the normal
+``fish-run`` orchestrator): against the graph's own ``fish-plant`` or, with ``--plant-cmd``,
+against any plant process (the bridge to the real fish), in lockstep or ``--realtime``; the
+run's bag is what the fit reads (kept with ``--record BAG``). ``--bag`` fits recorded runs
+instead (their /fish/state/twist and /fish/fin/command). ``--time-scale`` stretches every
+segment of the programme (1: the documented 152 s).
 
-Exit codes: 0 done; 2 bad option or data (the message names it).
+The fit writes a FishParams file (each identified value with its 1-sigma confidence as a
+comment, ``FILE.fit.json`` beside it), prints the table and the steady maps against the plant
+when the plant is known, and plots measured against identified motion (``--plot``). Then
+``fish-run --params FILE`` flies the identified fish, the paper's law with gains from the gain
+rule (fish_controller.gain_rule), which this command prints too.
+
+Exit codes: 0 done; 1 the graph run failed (a node died or stalled: the message names it);
+2 bad option or data (the message names it).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
+from fish_controller.excitation import TIME_SCALE_RANGE, excitation_programme, programme_duration
 from fish_controller.gain_rule import gain_rule_table
 from fish_msgs_py.errors import FishConfigError
 from fish_plant.params import FishParams, load_fish_params
 from fish_plant.variants import list_variants, variant_path
 from fish_system.identify import (
-    excitation_programme,
+    Record,
+    excitation_scenario,
     fit_agent_model,
     format_fit,
     plot_fit,
-    programme_duration,
     record_from_bag,
     run_core_excitation,
     steady_maps,
@@ -40,12 +53,35 @@ from fish_system.identify import (
     write_params_file,
     write_record_bag,
 )
+from fish_system.precheck import check_plant_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``fish-identify`` command line (synopsis in the module docstring)."""
     p = argparse.ArgumentParser(prog="fish-identify", description=__doc__.splitlines()[0])
-    p.add_argument("--engine", choices=("core",), default="core", help="core: the exact plant")
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="core",
+        help="core: the exact plant in this process (default); processes / inprocess: the "
+        "node graph of fish-run (a plant process, --plant-cmd, --realtime)",
+    )
+    p.add_argument(
+        "--realtime", action="store_true", help="graph engine: wall clock at the control rate"
+    )
+    p.add_argument(
+        "--plant-cmd",
+        default=None,
+        metavar="CMD",
+        help="graph engine: the plant process (e.g. the real fish's bridge) instead of fish-plant",
+    )
+    p.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        help=f"every segment's duration times this, within {TIME_SCALE_RANGE} (default 1)",
+    )
+    p.add_argument("--domain-id", type=int, default=None, help="graph engine: ROS_DOMAIN_ID")
     p.add_argument(
         "--plant-params",
         default=None,
@@ -71,11 +107,113 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _plant(spec: str | None) -> FishParams:
+ENGINES = ("core", "processes", "inprocess")
+
+
+class RunFailed(RuntimeError):
+    """The programme did not run to its end through the graph (exit code 1)."""
+
+
+def _plant_path(spec: str | None) -> Path | None:
     if spec is None:
-        return load_fish_params()
+        return None
     path = Path(spec)
-    return load_fish_params(path if path.is_file() else variant_path(spec))
+    return path if path.is_file() else variant_path(spec)
+
+
+def _plant(spec: str | None) -> FishParams:
+    return load_fish_params(_plant_path(spec))
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """Refuse contradictory options before anything runs (FishConfigError naming them)."""
+    graph_only = [
+        o for o, v in (("--realtime", args.realtime), ("--plant-cmd", args.plant_cmd)) if v
+    ]
+    if args.engine == "core" and graph_only:
+        raise FishConfigError(
+            f"{' and '.join(graph_only)} need a graph engine (--engine processes or inprocess), "
+            f"not core"
+        )
+    if args.plant_cmd and not args.realtime:
+        raise FishConfigError(
+            "--plant-cmd needs --realtime: a plant command is a real-time process (the bridge "
+            "to the fish); the lockstep graph runs its own fish-plant (--engine processes)"
+        )
+    if args.bag and (graph_only or args.engine != "core" or args.record is not None):
+        raise FishConfigError("--bag fits recorded runs: it takes no engine, plant or --record")
+    lo, hi = TIME_SCALE_RANGE
+    if not lo <= args.time_scale <= hi:
+        raise FishConfigError(f"--time-scale {args.time_scale:g} must be within [{lo:g}, {hi:g}]")
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        raise FishConfigError(f"--domain-id {args.domain_id} must be within 0..232")
+    if args.plant_cmd is not None:
+        check_plant_cmd(args.plant_cmd)
+    if args.record is not None and args.record.exists():
+        raise FishConfigError(f"--record {args.record} exists already; choose another directory")
+    if args.engine != "core" and importlib.util.find_spec("rclpy") is None:
+        raise FishConfigError(
+            f"--engine {args.engine} needs the ROS 2 wheels (rclpy is not installed): "
+            f"pip install -e '.[ros]', or use --engine core"
+        )
+
+
+def _graph_record(args: argparse.Namespace) -> Record:
+    """The programme flown through the node graph (fish-run's orchestrator); its bag's record.
+
+    Raises:
+        GraphRunError: a node failed or the graph stalled (exit code 1).
+    """
+    from launch_scripts.graph_runner import GraphOptions, run_graph  # optional ROS extra
+
+    scenario = excitation_scenario(args.base, _plant_path(args.plant_params), args.time_scale)
+    tmp = None
+    if args.record is not None:
+        bag = args.record
+        bag.parent.mkdir(parents=True, exist_ok=True)
+    else:
+        tmp = Path(tempfile.mkdtemp(prefix="fish-identify-"))
+        bag = tmp / "excitation"
+    mode = "real time" if args.realtime else "lockstep"
+    plant = f"plant command {args.plant_cmd!r}" if args.plant_cmd else "fish-plant"
+    print(
+        f"fish-identify: {scenario.duration:g} s programme through the node graph "
+        f"({args.engine} engine, {mode}, {plant})",
+        file=sys.stderr,
+    )
+    try:
+        options = GraphOptions(
+            engine=args.engine,
+            realtime=args.realtime,
+            plant_cmd=args.plant_cmd,
+            domain_id=args.domain_id,
+            progress=True,
+        )
+        metrics = run_graph(scenario, bag, options)
+        rt = metrics.get("realtime")
+        if rt:
+            print(
+                f"fish-identify: real time: state-to-command latency p50 "
+                f"{rt['latency_p50_ms']:.2f} ms, p99 {rt['latency_p99_ms']:.2f} ms, missed "
+                f"deadlines {rt['missed_deadlines']} of {rt['states']} states",
+                file=sys.stderr,
+            )
+        if metrics.get("interrupted"):
+            raise RunFailed(f"the run was stopped by {metrics['interrupted']}: no fit")
+        faults = metrics.get("faults") or {}
+        if faults:  # a latched failsafe holds the neutral command: the programme was cut
+            what = "; ".join(f"{node}: {text}" for node, text in faults.items())
+            raise RunFailed(
+                f"a failsafe latched during the programme ({what}); the fin was neutral from "
+                f"then on, so the record misses the rest of the programme: no fit. Re-run on an "
+                f"unloaded machine (or check the plant's link)"
+                + (f"; the bag is kept in {args.record}" if args.record else "")
+            )
+        record = record_from_bag(bag)
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return record
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,15 +226,22 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.out is None:
             raise FishConfigError("--out FILE is required (the identified FishParams file)")
+        _check_options(args)
         base = load_fish_params(args.base)
         truth: FishParams | None = None
         if args.bag:
             if args.plant_params:
                 truth = _plant(args.plant_params)  # to report errors on a simulated bag
             records = [record_from_bag(b) for b in args.bag]
+        elif args.engine != "core":
+            # a simulated plant is known: --plant-params, or fish-plant on the base file; a
+            # plant command is the real fish unless --plant-params says what it simulates
+            if args.plant_params or not args.plant_cmd:
+                truth = _plant(args.plant_params) if args.plant_params else base
+            records = [_graph_record(args)]
         else:
             truth = _plant(args.plant_params)
-            prog = excitation_programme(base)
+            prog = excitation_programme(base, args.time_scale)
             print(
                 f"fish-identify: {len(prog)} segments, {programme_duration(prog):g} s of "
                 f"swimming on the core exact plant",
@@ -117,6 +262,15 @@ def main(argv: list[str] | None = None) -> int:
     except (FishConfigError, OSError) as exc:
         print(f"fish-identify: error: {exc}", file=sys.stderr)
         return 2
+    except RunFailed as exc:
+        print(f"fish-identify: error: {exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # noqa: BLE001 - the graph's own failure (GraphRunError)
+        if type(exc).__name__ != "GraphRunError":
+            raise
+        if not getattr(exc, "reported", False):
+            print(f"fish-identify: error: {exc}", file=sys.stderr)
+        return int(getattr(exc, "exit_code", 1))
     print(format_fit(result, maps))
     print("gain rule (fish_controller.gain_rule) for the identified fish:")
     for name, old, new in gain_rule_table(result.params, load_fish_params()):

@@ -14,6 +14,13 @@ The flags say which inputs of :class:`~fish_controller.blocks.ControlInputs` the
   guidance with its adaptive current estimate (Eq 35 or the kinematic law). Only for these
   the guidance adapts and takes its gains (``GuidanceGains``) from the scenario's gains;
   otherwise it runs with ``adapt_current`` off and only publishes the reference.
+- ``open_loop`` (issue 11): a programme of commands in time, not a feedback law (the
+  identification excitation, ``fish_controller.excitation``). It reads nothing; the guidance
+  publishes a reference it does not follow, so the guidance starts its clock at once and its
+  divergence watch is off (there is no path to diverge from), and the model watch does not run
+  (the programme holds the fin at its limits on purpose). Open-loop laws are in
+  :data:`REGISTRY` but not in :data:`CONTROLLERS`, the closed-loop laws that the comparison,
+  the campaigns and the tuning cover.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ from fish_controller.baselines import (
     SmcGains,
 )
 from fish_controller.blocks import ControllerBlock, InverseSlidingModeBlock
+from fish_controller.excitation import ExcitationBlock, ExcitationGains
 from fish_controller.guidance import GuidanceGains
 from fish_controller.mpc import DEFAULT_MPC_GAINS, MpcBlock
 from fish_controller.trajectories import Trajectory
@@ -58,6 +66,7 @@ class ControllerInfo:
         needs_pose: reads the pose eta (refuses a step without it).
         uses_observer: reads (compensates) d_hat.
         uses_current_estimate: reads u_r, r_r of the adaptive guidance.
+        open_loop: a programme of commands in time, not a feedback law (module docstring).
     """
 
     name: str
@@ -68,6 +77,7 @@ class ControllerInfo:
     needs_pose: bool
     uses_observer: bool
     uses_current_estimate: bool
+    open_loop: bool = False
 
     def gains(self, values: Mapping[str, Any]) -> Any:
         """The default gains with ``values`` replacing some (validated by the dataclass).
@@ -123,6 +133,13 @@ def _mpc(
     params: FishParams, gains: Any, rate: float, trajectory: Trajectory, use_observer: bool
 ) -> ControllerBlock:
     return MpcBlock(params, gains, rate, trajectory, use_observer)
+
+
+def _excitation(
+    params: FishParams, gains: Any, rate: float, trajectory: Trajectory, use_observer: bool
+) -> ControllerBlock:
+    del trajectory, use_observer  # open loop: the programme is a function of time only
+    return ExcitationBlock(params, gains, rate)
 
 
 def _paper(name: str, description: str, observer: bool) -> ControllerInfo:
@@ -183,17 +200,29 @@ _ROWS = (
         _mpc,
         True,
     ),
+    ControllerInfo(  # issue 11: the identification programme, flown through the graph
+        name="excitation",
+        description="open-loop excitation programme of fish-identify (fin commands in time)",
+        gains_class=ExcitationGains,
+        default_gains=ExcitationGains(),
+        build=_excitation,
+        needs_pose=False,
+        uses_observer=False,
+        uses_current_estimate=False,
+        open_loop=True,
+    ),
 )
 
 #: name -> ControllerInfo, the one table of controllers (read-only).
 REGISTRY: Mapping[str, ControllerInfo] = MappingProxyType({row.name: row for row in _ROWS})
-#: The controller names, in the table's order.
-CONTROLLERS: tuple[str, ...] = tuple(REGISTRY)
+#: The closed-loop controller names, in the table's order (the comparison's and campaigns').
+CONTROLLERS: tuple[str, ...] = tuple(n for n, info in REGISTRY.items() if not info.open_loop)
 #: The baselines of the comparison (the controllers without the paper's adaptive guidance),
 #: the ones the tuning sweep (fish_system.tuning) tunes.
-BASELINES: tuple[str, ...] = tuple(
-    name for name, info in REGISTRY.items() if not info.uses_current_estimate
-)
+BASELINES: tuple[str, ...] = tuple(n for n in CONTROLLERS if not REGISTRY[n].uses_current_estimate)
+#: m, the guidance's divergence bound for an open-loop law: no path is followed, so no
+#: error bound applies (the safety watchdogs of docs/safety.md still do).
+OPEN_LOOP_WATCH_BOUND = 1.0e6
 
 
 def controller_info(name: str) -> ControllerInfo:
@@ -232,6 +261,9 @@ def controller_gains(name: str, gains: Mapping[str, Any]) -> tuple[GuidanceGains
         FishConfigError: an unknown controller or gain name, or a bad value (names it).
     """
     info = controller_info(name)
+    if info.open_loop:  # issue 11: the reference is published, not followed
+        g = GuidanceGains(adapt_current=False, acquire=False, watch_bound=OPEN_LOOP_WATCH_BOUND)
+        return g, info.gains(gains)
     if not info.uses_current_estimate:
         return GuidanceGains(adapt_current=False), info.gains(gains)
     g_names = {f.name for f in dataclasses.fields(GuidanceGains)}

@@ -59,9 +59,12 @@ class ControllerNode(BlockNode):
         super().__init__(**kwargs)
         self.block = build_controller(self.param_values, self.fish_params)
         # --- issue 11 hook: the model watch, reported on /diagnostics ---
-        self.model_watch = ModelWatch(self.fish_params, self.rate)
+        info = REGISTRY[str(self.param_values["controller"])]
+        # an open-loop programme (the identification excitation) holds the fin at its limits
+        # on purpose and has no model to compare with: no watch for it
+        self.model_watch = None if info.open_loop else ModelWatch(self.fish_params, self.rate)
         self.model_watch_state = ModelWatchState()
-        self._watch_saturation = not REGISTRY[str(self.param_values["controller"])].uses_observer
+        self._watch_saturation = not info.uses_observer
         # --- end of issue 11 hook ---
         self.wire()
 
@@ -105,13 +108,14 @@ class ControllerNode(BlockNode):
         cmd, tau = ctl.command, ctl.tau
         # --- issue 11 hook: the model watch (fish_controller.model_watch) ---
         was = self.model_watch_state.fired_at
-        self.model_watch_state = self.model_watch.step(
-            self.model_watch_state,
-            t,
-            np.array(d_hat),
-            (float(cmd.freq), float(cmd.bias)),
-            self._watch_saturation,
-        )
+        if self.model_watch is not None:
+            self.model_watch_state = self.model_watch.step(
+                self.model_watch_state,
+                t,
+                np.array(d_hat),
+                (float(cmd.freq), float(cmd.bias)),
+                self._watch_saturation,
+            )
         if was is None and self.model_watch_state.fired_at is not None:
             self.get_logger().warning(self.model_watch_state.message)
             self.publish_diagnostics()

@@ -107,6 +107,8 @@ class RecorderNode(FishNode):
         self.origin_ns: int | None = 0 if self.lockstep else None
         #: real time, before the arm: stamp of the latest state seen (the arm's origin)
         self.latest_state_ns: int | None = None
+        #: real time: the stamp of the first state seen at all, before the arm (issue 11)
+        self.first_seen_state_ns: int | None = None
         self._pre_arm: deque[tuple[Any, bytes]] = deque(maxlen=256)
         #: real time: the latched faults the nodes reported on /diagnostics (node -> text)
         self.faults: dict[str, str] = {}
@@ -147,6 +149,9 @@ class RecorderNode(FishNode):
                         self.latest_state_ns = stamp_ns(raw)
                     except ValueError:
                         pass
+                    else:  # issue 11: where the plant's own stream began (a plant command)
+                        if self.first_seen_state_ns is None:
+                            self.first_seen_state_ns = self.latest_state_ns
                 self._pre_arm.append((on_message, raw))
                 return
             try:

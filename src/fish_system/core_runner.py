@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from fish_controller.registry import REGISTRY  # issue 11 hook
 from fish_msgs_py import topics as T
 from fish_system.bag import BagRecorder, read_bag
 from fish_system.closed_loop import ClosedLoop, StepRecord
@@ -79,7 +80,11 @@ def run_core(
     wall = time.perf_counter() - t_wall
     bag_data = read_bag(out)
     metrics = compute_metrics(bag_data, loop.params)
-    metrics["model_watch"] = model_watch_metrics(bag_data, loop.params)  # issue 11 hook
+    metrics["model_watch"] = (  # issue 11 hook (an open-loop programme has no model watch)
+        {"fired_at_s": None, "message": "not run: open-loop programme", "peak": None}
+        if REGISTRY[loop.controller].open_loop
+        else model_watch_metrics(bag_data, loop.params)
+    )
     metrics["engine"] = "core"
     metrics["controller"] = loop.controller
     metrics["scenario"] = scenario.name

@@ -28,12 +28,13 @@ fit, inflated for the filter's correlation (a signal of bandwidth ``cutoff`` has
 2 ``cutoff`` independent samples per second, not ``rate``), and the relative residual of each
 equation.
 
-The excitation programme (:func:`excitation_programme`, documented in
-docs/bringing_up_a_fish.md): straight runs at four frequencies (steps up from rest: surge gain,
-damping and time constant), a release (the tail stops: the coast-down separates X_u, X_uu from
-m11), steady turns at six biases each side at f_max and two at a lower frequency (yaw authority
-c_t G, yaw and sway damping), bias reversals (yaw and sway transients: m33, m22) and a release
-from a turn. 170 s of swimming in all.
+The excitation programme (``fish_controller.excitation``, a law of the controller registry
+so that the node graph can fly it against any plant; documented in
+docs/bringing_up_a_fish.md): straight runs at four frequencies (steps up from rest: surge
+gain, damping and time constant), a release (the tail stops: the coast-down separates X_u,
+X_uu from m11), steady turns at three biases each side at f_max and two at a lower frequency
+(yaw authority c_t G, yaw and sway damping), bias reversals (yaw and sway transients: m33,
+m22) and a release from a turn. 152 s of swimming in all.
 """
 
 from __future__ import annotations
@@ -51,13 +52,20 @@ import scipy.optimize
 import scipy.signal
 from scipy.special import j1
 
+from fish_controller.excitation import (
+    Segment,
+    command_at,
+    excitation_programme,
+    programme_duration,
+)
 from fish_msgs_py import topics as T
 from fish_msgs_py.errors import FishConfigError
 from fish_plant.blocks import PlantBlock
 from fish_plant.envelope import fish_envelope
-from fish_plant.params import FishParams
+from fish_plant.params import FishParams, load_fish_params
 from fish_plant.plant import ExactPlant
 from fish_system.bag import BagRecorder, read_bag
+from fish_system.scenario import Scenario, scenario_from_dict
 
 #: Hz, cut-off of the zero-phase low-pass applied to every signal of the fit: below the
 #: lowest beat frequency of the programme (1.5 Hz, ripple attenuated (0.5/1.5)^8 ~ 1e-4 by
@@ -81,55 +89,6 @@ HUBER_K = 1.5
 THETA = ("G", "x_u", "x_uu", "m22", "y_v", "y_vv", "m33", "c_t_G", "n_r", "n_rr")
 #: FishParams fields the fit sets (the others come from the base parameters).
 IDENTIFIED = ("k_t", "x_u", "x_uu", "y_v", "y_vv", "n_r", "n_rr", "c_t", "y_vdot", "n_rdot")
-
-
-@dataclass(frozen=True)
-class Segment:
-    """One step of the excitation programme: a fin command held for ``duration`` seconds."""
-
-    duration: float  # s
-    freq: float  # Hz
-    bias: float  # rad
-    purpose: str
-
-
-def excitation_programme(params: FishParams) -> tuple[Segment, ...]:
-    """The documented excitation programme for a fish with these fin limits (170 s).
-
-    Frequencies are fractions of ``f_max`` (1.5 / 2.2 / 2.8 / 3.3 Hz on the nominal fish),
-    biases fractions of ``bias_max``.
-    """
-    fm, bm = params.f_max, params.bias_max
-    f = [round(fm * k, 3) for k in (0.45, 0.67, 0.85, 1.0)]
-    seg = [Segment(12.0, fi, 0.0, f"straight run at {fi:g} Hz") for fi in f]
-    seg.append(Segment(10.0, 0.0, 0.0, "release: the tail stops, coast-down"))
-    seg.append(Segment(8.0, fm, 0.0, "straight run at f_max (restart)"))
-    for k in (0.3, 0.6, 1.0):
-        for sign in (1.0, -1.0):
-            b = sign * k * bm
-            seg.append(Segment(8.0, fm, b, f"steady turn at bias {b:+.2f} rad"))
-    for k in (0.6, 1.0):
-        seg.append(Segment(8.0, f[1], k * bm, f"steady turn at {f[1]:g} Hz, bias {k * bm:+.2f}"))
-    for i in range(4):
-        b = (1.0 if i % 2 == 0 else -1.0) * bm
-        seg.append(Segment(3.0, fm, b, f"bias reversal to {b:+.2f} rad"))
-    seg.append(Segment(10.0, 0.0, 0.0, "release from a turn"))
-    return tuple(seg)
-
-
-def programme_duration(programme: Sequence[Segment]) -> float:
-    """Total length of a programme [s]."""
-    return float(sum(s.duration for s in programme))
-
-
-def command_at(programme: Sequence[Segment], t: float) -> tuple[float, float]:
-    """The programme's fin command (freq [Hz], bias [rad]) at time t [s] (last one after)."""
-    end = 0.0
-    for s in programme:
-        end += s.duration
-        if t < end:
-            return s.freq, s.bias
-    return programme[-1].freq, programme[-1].bias
 
 
 @dataclass(frozen=True)
@@ -177,6 +136,45 @@ def run_core_excitation(
         fin[k] = cmd
         block.step(cmd, zero3, zero2, dt)
     return Record(t, nu, fin, f"core exact plant ({n} steps at {rate:g} Hz)")
+
+
+#: The reference the guidance publishes while the programme flies (it is not followed): a
+#: gentle sine (curvature 0.05 1/m, 0.02 m/s) that any fish's feasibility check accepts.
+EXCITATION_REFERENCE: dict[str, Any] = {"type": "sine", "amplitude": 20.0, "speed": 0.02}
+
+
+def excitation_scenario(
+    base_file: Path | None = None,
+    plant_file: Path | None = None,
+    time_scale: float = 1.0,
+    control_rate: float = 100.0,
+) -> Scenario:
+    """The scenario that flies the programme through the node graph (controller ``excitation``).
+
+    The controller side's FishParams is ``base_file`` (the programme's fin limits come from
+    it), the simulated plant's ``plant_file`` (ignored by a ``--plant-cmd`` process that is
+    not a simulator). Calm water, from rest at the reference's start, the paper's start (the
+    guidance does not acquire: the law follows no path), duration = the programme's.
+    """
+    base = load_fish_params(base_file)
+    prog = excitation_programme(base, time_scale)
+    data: dict[str, Any] = {
+        "name": "excitation",
+        "description": "fish-identify's excitation programme, open loop (issue 11)",
+        "duration": programme_duration(prog),
+        "control_rate": float(control_rate),
+        "seed": 0,
+        "start": "paper",
+        "trajectory": dict(EXCITATION_REFERENCE),
+        "initial_state": {"offset": [0.0, 0.0, 0.0], "nu": [0.0, 0.0, 0.0]},
+        "controller": {"type": "excitation", "gains": {"time_scale": float(time_scale)}},
+        "disturbances": [],
+    }
+    if base_file is not None:
+        data["params_file"] = str(Path(base_file).resolve())
+    if plant_file is not None:
+        data["plant_params_file"] = str(Path(plant_file).resolve())
+    return scenario_from_dict(data)
 
 
 def record_from_bag(path: str | Path) -> Record:
@@ -747,21 +745,19 @@ def simulate_agent(params: FishParams, rec: Record) -> np.ndarray:
 
 __all__ = [
     "CUTOFF_HZ",
+    "EXCITATION_REFERENCE",
     "IDENTIFIED",
     "Coefficient",
     "FitResult",
     "Record",
-    "Segment",
     "SteadyMaps",
     "agent_steady",
-    "command_at",
     "exact_steady",
-    "excitation_programme",
+    "excitation_scenario",
     "fit_agent_model",
     "format_fit",
     "maps_from_model_only",
     "plot_fit",
-    "programme_duration",
     "record_from_bag",
     "run_core_excitation",
     "servo_response",

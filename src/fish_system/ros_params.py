@@ -140,7 +140,10 @@ def run_parameters(
     # --- end of issue 11 hook ---
     g_gains, c_gains = controller_gains(kind, {**rule, **dict(scenario.gains or {})})
     # issue 9: the scenario's start mode is the guidance's ``acquire`` switch
-    g_gains = dataclasses.replace(g_gains, acquire=scenario.start == "acquire")
+    # (an open-loop law, issue 11, follows no path: its guidance never acquires)
+    g_gains = dataclasses.replace(
+        g_gains, acquire=scenario.start == "acquire" and not info.open_loop
+    )
     params_path = scenario.params_path()
     traj_spec = trajectory_spec(scenario)
     eta0, nu0 = initial_pose(scenario, make_trajectory(dict(traj_spec)))

@@ -59,7 +59,7 @@ from typing import Any, NoReturn
 import numpy as np
 import yaml
 
-from fish_controller.registry import CONTROLLERS
+from fish_controller.registry import REGISTRY
 from fish_controller.trajectories import make_trajectory
 from fish_msgs_py.errors import FishConfigError
 from fish_observer.options import OBSERVER_OPTION_KEYS, check_observer_options  # issue 10
@@ -480,8 +480,8 @@ def _from_dict(data: Any, path: Path | None, label: str, events_in_run: bool = T
 
     ctrl = c.keys(top["controller"], "controller", CONTROLLER_KEYS, ("type",))
     controller = ctrl["type"]
-    if controller not in CONTROLLERS:
-        c.fail("controller.type", controller, f"is not one of {', '.join(CONTROLLERS)}")
+    if controller not in REGISTRY:  # the closed-loop laws and the open-loop programme
+        c.fail("controller.type", controller, f"is not one of {', '.join(REGISTRY)}")
     gains = _gains(c, ctrl.get("gains", {}))
 
     obs = c.keys(top.get("observer", {}), "observer", OBSERVER_KEYS)

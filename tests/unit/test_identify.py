@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fish_controller.excitation import command_at, excitation_programme, programme_duration
 from fish_msgs_py import topics as T
 from fish_plant.params import load_fish_params
 from fish_plant.variants import variant_path
@@ -17,11 +19,9 @@ from fish_system.identify import (
     IDENTIFIED,
     Record,
     agent_steady,
-    command_at,
-    excitation_programme,
+    excitation_scenario,
     fit_agent_model,
     format_fit,
-    programme_duration,
     record_from_bag,
     run_core_excitation,
     servo_response,
@@ -109,3 +109,65 @@ def test_written_file_loads_as_fishparams_with_confidences(
     assert text.count("# fit: +-") == len(IDENTIFIED)
     side = json.loads(Path(str(path) + ".fit.json").read_text())
     assert set(side["coefficients"]) == set(IDENTIFIED)
+
+
+# --- the programme as a law of the registry (the node graph flies it) -------------------------
+def test_excitation_block_is_the_programme_in_time_and_reads_nothing() -> None:
+    from fish_controller.blocks import ControlInputs
+    from fish_controller.excitation import ExcitationBlock, ExcitationGains
+
+    p = load_fish_params()
+    block = ExcitationBlock(p, ExcitationGains(time_scale=0.6), 100.0)
+    prog = excitation_programme(p, 0.6)
+    assert block.duration == pytest.approx(0.6 * programme_duration(excitation_programme(p)))
+    for t in (0.0, 5.9, 6.0, 40.0, 75.9, 200.0):
+        a = block.step(ControlInputs(t=t, nu=np.zeros(3), u_r=0.0, r_r=0.0, d_hat=np.zeros(3)))
+        b = block.step(ControlInputs(t=t, nu=np.ones(3), u_r=0.1, r_r=0.3, d_hat=np.full(3, 0.01)))
+        assert (
+            (a.command.freq, a.command.bias)
+            == command_at(prog, t)
+            == (b.command.freq, b.command.bias)
+        )
+        assert a.command.amplitude == p.delta_a
+
+
+def test_core_engine_run_of_the_excitation_law_is_the_direct_programme(tmp_path: Path) -> None:
+    """fish-run's core loop with controller ``excitation`` records what run_core_excitation
+    computes (same plant steps from rest, calm water): the bag path of the graph is the same
+    data, so its fit is the same fit."""
+    from fish_system.core_runner import run_core
+
+    scenario = excitation_scenario(time_scale=0.6)
+    assert scenario.controller == "excitation" and scenario.start == "paper"
+    run_core(scenario, tmp_path / "bag", progress=False)
+    rec = record_from_bag(tmp_path / "bag")
+    p = load_fish_params()
+    direct = run_core_excitation(p, excitation_programme(p, 0.6))
+    assert len(rec.t) == len(direct.t)
+    np.testing.assert_allclose(rec.fin, direct.fin, atol=1e-12)
+    np.testing.assert_allclose(rec.nu, direct.nu, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--realtime"], "--realtime need a graph engine"),
+        (["--plant-cmd", "true"], "--plant-cmd need a graph engine"),
+        (["--engine", "processes", "--plant-cmd", "true"], "--plant-cmd needs --realtime"),
+        (["--time-scale", "0.3"], r"--time-scale 0.3 must be within \[0.6, 4\]"),
+        (["--engine", "processes", "--realtime", "--plant-cmd", "no-such-plant-x"], "not found"),
+        (["--bag", "b", "--engine", "processes"], "--bag fits recorded runs"),
+    ],
+)
+def test_fish_identify_refuses_contradictory_options(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], message: str
+) -> None:
+    """Exit 2 with a message naming the option, before anything runs or is written."""
+    from launch_scripts import identify
+
+    out = tmp_path / "fish.yaml"
+    assert identify.main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "error:" in err and "Traceback" not in err
+    assert re.search(message, err), err
+    assert list(tmp_path.iterdir()) == []

@@ -37,6 +37,8 @@ pytestmark = pytest.mark.unit
 
 #: The table's order: the paper's law, its ablation, the baselines (issue 8).
 NAMES = ("dob_asmc", "asmc", "pid", "smc", "dob_pid", "dob_smc", "dob_mpc")
+#: Every row: the closed-loop laws, then the open-loop identification programme (issue 11).
+ALL = (*NAMES, "excitation")
 RATE = 100.0  # Hz, the shipped control rate
 T0 = 10.0  # s, a step well inside the sine reference
 
@@ -80,8 +82,9 @@ def _tau(info: ControllerInfo, params: FishParams, traj: Trajectory, **change: A
 
 # --- the table ---------------------------------------------------------------------------------
 def test_names_and_order() -> None:
-    assert tuple(REGISTRY) == NAMES
+    assert tuple(REGISTRY) == ALL
     assert CONTROLLERS == NAMES
+    assert {n for n, i in REGISTRY.items() if i.open_loop} == {"excitation"}
     assert BASELINES == ("pid", "smc", "dob_pid", "dob_smc", "dob_mpc")
     for name, info in REGISTRY.items():
         assert info.name == name
@@ -112,7 +115,7 @@ def test_unknown_name_is_a_clear_error() -> None:
 
 
 # --- every name builds a block with the one interface --------------------------------------
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_every_name_builds_and_steps(name: str, params: FishParams, traj: Trajectory) -> None:
     block = REGISTRY[name].factory(params, {}, RATE, traj)
     assert block.initial_command == FinCommand(freq=0.0, bias=0.0, amplitude=params.delta_a)
@@ -127,7 +130,7 @@ def test_every_name_builds_and_steps(name: str, params: FishParams, traj: Trajec
         assert out.solve_time is None
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_factory_validates_its_gains(name: str, params: FishParams, traj: Trajectory) -> None:
     info = REGISTRY[name]
     with pytest.raises(FishConfigError, match=rf"unknown gain\(s\) \['nope'\].*'{name}'"):
@@ -137,7 +140,7 @@ def test_factory_validates_its_gains(name: str, params: FishParams, traj: Trajec
 
 
 # --- the flags match what the block reads ---------------------------------------------------
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_needs_pose_matches_the_block(name: str, params: FishParams, traj: Trajectory) -> None:
     info = REGISTRY[name]
     ref = traj.sample(T0)
@@ -156,7 +159,7 @@ def test_needs_pose_matches_the_block(name: str, params: FishParams, traj: Traje
     )
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_uses_observer_matches_the_block(name: str, params: FishParams, traj: Trajectory) -> None:
     info = REGISTRY[name]
     d_hat = np.array([0.01, 0.0, 5e-4])  # N, N, N m: half the wave of the shipped scenarios
@@ -164,7 +167,7 @@ def test_uses_observer_matches_the_block(name: str, params: FishParams, traj: Tr
     assert same == (not info.uses_observer)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_uses_current_estimate_matches_the_block(
     name: str, params: FishParams, traj: Trajectory
 ) -> None:
@@ -174,7 +177,7 @@ def test_uses_current_estimate_matches_the_block(
     assert same == (not info.uses_current_estimate)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_closed_loop_wires_the_flags(name: str, sine: Scenario) -> None:
     info = REGISTRY[name]
     s = build_system(sine, name)
@@ -194,6 +197,18 @@ def test_controller_gains_split_for_the_paper_law() -> None:
         controller_gains("asmc", {"h_r": -1.0})
 
 
+def test_open_loop_guidance_publishes_without_acquiring_or_watching(sine: Scenario) -> None:
+    """The excitation programme follows no path: its guidance starts the clock and never fires."""
+    g, c = controller_gains("excitation", {"time_scale": 0.75})
+    assert g.adapt_current is False and g.acquire is False
+    assert g.watch_bound >= 1e3  # m: no path, no divergence bound (the safety limits remain)
+    assert c.time_scale == 0.75
+    s = build_system(sine, "excitation")  # the scenario's acquire start is overridden too
+    assert s.guidance.gains.acquire is False
+    with pytest.raises(FishConfigError, match=r"time_scale=0.1 must be within \[0.6, 4.0\]"):
+        controller_gains("excitation", {"time_scale": 0.1})
+
+
 def test_baseline_gains_are_all_their_own() -> None:
     g, c = controller_gains("smc", {"k_x": 0.01})  # the SMC's k_x, not the guidance's
     assert g == GuidanceGains(adapt_current=False)
@@ -209,7 +224,7 @@ def test_removed_experiments_are_unknown_gains(gone: str) -> None:
 
 # --- the other readers accept exactly the registry's names -----------------------------------
 def test_scenario_loader_accepts_exactly_the_registry(sine: Scenario) -> None:
-    for name in NAMES:
+    for name in ALL:
         assert sine.with_overrides(controller=name).controller == name
     d = sine.to_dict()
     d["controller"]["type"] = "lqr"
