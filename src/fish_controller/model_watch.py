@@ -13,8 +13,21 @@ therefore compares the low-passed estimate with the fin's authority on the model
 
 (LP: first-order low-pass of time constant ``window``, which takes the mean out of a wave), and
 the saturation of the fin, the fraction of time the command sits at f_max or +-bias_max (also
-low-passed), for the laws without observer. It fires when one of them stays above its bound
-for ``hold`` seconds, after ``start`` seconds (the observer's own transient). Once fired it
+low-passed), for the laws without observer.
+
+A yaw loop whose fish responds more weakly damped than its model (a fish with half the yaw
+damping: the loop gain is sized against the model's yaw time constant) does not need a large
+estimate to fail: it limit-cycles, the bias swinging from one limit to the other every few
+seconds (on damping_x0.5 every 2.7-3.7 s) while the estimate stays inside its bound. The watch
+therefore also counts the bias's **full swings**: the command going from beyond
+-``swing_level`` bias_max to beyond +``swing_level`` bias_max or back. A shipped path asks for
+at most one sign change of the turn in a minute (the sine's bends alternate every ~95 s at
+0.08 m/s, the spiral and the cloverleaf turn one way), and acquisition at most two (onto the
+path, then the counter-turn that aligns; the nominal fish: 1), so ``swing_count`` swings within
+``swing_window`` seconds are the loop's own oscillation, not the path's demand.
+
+It fires when one of the low-passed signals stays above its bound for ``hold`` seconds, or on
+``swing_count`` swings, after ``start`` seconds (the observer's own transient). Once fired it
 stays fired and names the signal, its value and the bound, with the advice to identify the
 fish (``fish-identify``, docs/bringing_up_a_fish.md).
 
@@ -23,7 +36,9 @@ Defaults (docs/bringing_up_a_fish.md has the measured margins): ``bound`` 0.4, t
 tracking: acquisition from rest drives the fin to f_max on any fish; the nominal fish flying
 the sine has its bias at a limit up to about 70 % of a 5 s window in the bends); ``window``
 5 s (five wave periods of the paper's 1 rad/s wave: its mean is attenuated to about 1/5);
-``hold`` 2 s; ``start`` 5 s.
+``hold`` 2 s; ``start`` 5 s; swings: 3 within 20 s beyond +-80 % of bias_max (the issue's 20 s
+for the diagnostic; the largest count of the non-oscillating runs in 20 s is 2, measured in
+docs/bringing_up_a_fish.md).
 """
 
 from __future__ import annotations
@@ -48,10 +63,21 @@ class ModelWatchConfig:
     window: float = 5.0  # s, low-pass time constant
     hold: float = 2.0  # s, a signal must stay above its bound this long
     start: float = 5.0  # s, no verdict before this time
+    swing_level: float = 0.8  # -, a full swing goes beyond +-this fraction of bias_max
+    swing_count: int = 3  # full swings of the bias ...
+    swing_window: float = 20.0  # s, ... within this long: a limit cycle
 
     def __post_init__(self) -> None:
         """Every value finite and > 0 (``start`` >= 0), FishConfigError naming it."""
-        for name in ("bound", "saturation_bound", "window", "hold", "start"):
+        if not (0.0 < self.swing_level <= 1.0):
+            raise FishConfigError(
+                f"model watch swing_level={self.swing_level!r} must be in (0, 1]"
+            )
+        if isinstance(self.swing_count, bool) or not (
+            isinstance(self.swing_count, int) and self.swing_count >= 2
+        ):
+            raise FishConfigError(f"model watch swing_count={self.swing_count!r} must be >= 2")
+        for name in ("bound", "saturation_bound", "window", "hold", "start", "swing_window"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise FishConfigError(f"model watch {name}={v!r} must be finite and >= 0")
@@ -73,6 +99,9 @@ class ModelWatchState:
     fired_at: float | None = None
     message: str = ""
     peak: tuple[float, float, float] = (0.0, 0.0, 0.0)  # largest value of each after start
+    bias_side: int = 0  # -1 / +1: the limit side the bias last went beyond, 0: not yet
+    swings: tuple[float, ...] = ()  # s, times of the full swings within the last window
+    peak_swings: int = 0  # the largest number of swings within one window after start
 
 
 #: Names of the watched signals, in the order of ``ModelWatchState.above_since``.
@@ -118,9 +147,21 @@ class ModelWatch:
         peak = state.peak
         if t >= c.start:
             peak = (max(peak[0], e_x), max(peak[1], e_psi), max(peak[2], s))
+        side, swings = state.bias_side, state.swings
+        level = c.swing_level * p.bias_max
+        new_side = 1 if fin[1] > level else (-1 if fin[1] < -level else side)
+        if new_side != side:
+            if side != 0:
+                swings = (*swings, t)
+            side = new_side
+        swings = tuple(x for x in swings if x > t - c.swing_window)
+        peak_swings = state.peak_swings
+        if t >= c.start:
+            peak_swings = max(peak_swings, len(swings))
+        extra = {"bias_side": side, "swings": swings, "peak_swings": peak_swings}
         if state.fired_at is not None:
             return ModelWatchState(
-                e_x, e_psi, s, state.above_since, state.fired_at, state.message, peak
+                e_x, e_psi, s, state.above_since, state.fired_at, state.message, peak, **extra
             )
         bounds = (c.bound, c.bound, c.saturation_bound)
         since: list[float | None] = []
@@ -137,8 +178,15 @@ class ModelWatch:
                     f"model watch at t = {t:.1f} s: {SIGNALS[i]} {100 * v:.0f} % of the fin's "
                     f"authority (bound {100 * b:.0f} %) for {c.hold:g} s: {ADVICE}"
                 )
+        if fired_at is None and t >= c.start and len(swings) >= c.swing_count:
+            fired_at = t
+            message = (
+                f"model watch at t = {t:.1f} s: bias limit cycle, {len(swings)} full swings "
+                f"between +-{100 * c.swing_level:.0f} % of bias_max within {c.swing_window:g} s "
+                f"(the yaw loop oscillates: the fish is less damped than its model): {ADVICE}"
+            )
         return ModelWatchState(
-            e_x, e_psi, s, (since[0], since[1], since[2]), fired_at, message, peak
+            e_x, e_psi, s, (since[0], since[1], since[2]), fired_at, message, peak, **extra
         )
 
 

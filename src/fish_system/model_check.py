@@ -52,6 +52,7 @@ def model_watch_metrics(bag: BagData, params: FishParams) -> dict[str, Any]:
             "surge_estimate": state.peak[0],
             "yaw_estimate": state.peak[1],
             "fin_saturation": state.peak[2],
+            "bias_swings_in_window": state.peak_swings,  # full swings within swing_window
         },
     }
 
