@@ -158,10 +158,18 @@ class ModelWatch:
         peak_swings = state.peak_swings
         if t >= c.start:
             peak_swings = max(peak_swings, len(swings))
-        extra = {"bias_side": side, "swings": swings, "peak_swings": peak_swings}
         if state.fired_at is not None:
             return ModelWatchState(
-                e_x, e_psi, s, state.above_since, state.fired_at, state.message, peak, **extra
+                e_x,
+                e_psi,
+                s,
+                state.above_since,
+                state.fired_at,
+                state.message,
+                peak,
+                side,
+                swings,
+                peak_swings,
             )
         bounds = (c.bound, c.bound, c.saturation_bound)
         since: list[float | None] = []
@@ -186,7 +194,16 @@ class ModelWatch:
                 f"(the yaw loop oscillates: the fish is less damped than its model): {ADVICE}"
             )
         return ModelWatchState(
-            e_x, e_psi, s, (since[0], since[1], since[2]), fired_at, message, peak, **extra
+            e_x,
+            e_psi,
+            s,
+            (since[0], since[1], since[2]),
+            fired_at,
+            message,
+            peak,
+            side,
+            swings,
+            peak_swings,
         )
 
 
