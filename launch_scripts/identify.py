@@ -1,7 +1,7 @@
 """`fish-identify`: fly the excitation programme on a fish and fit its agent model (issue 11).
 
   fish-identify [--engine core] [--plant-params FILE|VARIANT] [--record BAG] --out FILE
-  fish-identify --engine processes|inprocess [--realtime] [--plant-cmd CMD]
+  fish-identify --engine processes|inprocess [--realtime [--rt-priority N]] [--plant-cmd CMD]
                 [--plant-params FILE|VARIANT] [--record BAG] --out FILE
   fish-identify --bag DIR [DIR ...] --out FILE
   fish-identify --list-variants
@@ -41,11 +41,13 @@ from fish_msgs_py.errors import FishConfigError
 from fish_plant.params import FishParams, load_fish_params
 from fish_plant.variants import list_variants, variant_path
 from fish_system.identify import (
+    EXCITATION_MARGIN_S,
     Record,
     excitation_scenario,
     fit_agent_model,
     format_fit,
     plot_fit,
+    programme_flown,
     record_from_bag,
     run_core_excitation,
     steady_maps,
@@ -82,6 +84,13 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"every segment's duration times this, within {TIME_SCALE_RANGE} (default 1)",
     )
     p.add_argument("--domain-id", type=int, default=None, help="graph engine: ROS_DOMAIN_ID")
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --realtime: the nodes with SCHED_FIFO priority N (1..99, as fish-run)",
+    )
     p.add_argument(
         "--plant-params",
         default=None,
@@ -145,6 +154,10 @@ def _check_options(args: argparse.Namespace) -> None:
     lo, hi = TIME_SCALE_RANGE
     if not lo <= args.time_scale <= hi:
         raise FishConfigError(f"--time-scale {args.time_scale:g} must be within [{lo:g}, {hi:g}]")
+    if args.rt_priority is not None and not (args.realtime and 1 <= args.rt_priority <= 99):
+        raise FishConfigError(
+            f"--rt-priority {args.rt_priority} needs --realtime and a value within 1..99"
+        )
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise FishConfigError(f"--domain-id {args.domain_id} must be within 0..232")
     if args.plant_cmd is not None:
@@ -164,9 +177,17 @@ def _graph_record(args: argparse.Namespace) -> Record:
     Raises:
         GraphRunError: a node failed or the graph stalled (exit code 1).
     """
-    from launch_scripts.graph_runner import GraphOptions, run_graph  # optional ROS extra
+    from launch_scripts.graph_runner import (  # optional ROS extra
+        GraphOptions,
+        GraphRunError,
+        run_graph,
+    )
 
-    scenario = excitation_scenario(args.base, _plant_path(args.plant_params), args.time_scale)
+    margin = EXCITATION_MARGIN_S if args.realtime else 0.0
+    scenario = excitation_scenario(
+        args.base, _plant_path(args.plant_params), args.time_scale, margin=margin
+    )
+    programme = excitation_programme(load_fish_params(args.base), args.time_scale)
     tmp = None
     if args.record is not None:
         bag = args.record
@@ -177,19 +198,27 @@ def _graph_record(args: argparse.Namespace) -> Record:
     mode = "real time" if args.realtime else "lockstep"
     plant = f"plant command {args.plant_cmd!r}" if args.plant_cmd else "fish-plant"
     print(
-        f"fish-identify: {scenario.duration:g} s programme through the node graph "
+        f"fish-identify: {programme_duration(programme):g} s programme through the node graph "
         f"({args.engine} engine, {mode}, {plant})",
         file=sys.stderr,
     )
+    options = GraphOptions(
+        engine=args.engine,
+        realtime=args.realtime,
+        plant_cmd=args.plant_cmd,
+        domain_id=args.domain_id,
+        progress=True,
+        rt_priority=args.rt_priority,
+    )
     try:
-        options = GraphOptions(
-            engine=args.engine,
-            realtime=args.realtime,
-            plant_cmd=args.plant_cmd,
-            domain_id=args.domain_id,
-            progress=True,
-        )
-        metrics = run_graph(scenario, bag, options)
+        problems: list[str] = []
+        try:
+            metrics = run_graph(scenario, bag, options)
+        except GraphRunError as exc:  # the bag is closed and holds the run up to the failure
+            if not (bag / "metadata.yaml").exists():
+                raise
+            problems.append(f"the run ended with: {exc}")
+            metrics = {}
         rt = metrics.get("realtime")
         if rt:
             print(
@@ -201,15 +230,19 @@ def _graph_record(args: argparse.Namespace) -> Record:
         if metrics.get("interrupted"):
             raise RunFailed(f"the run was stopped by {metrics['interrupted']}: no fit")
         faults = metrics.get("faults") or {}
-        if faults:  # a latched failsafe holds the neutral command: the programme was cut
-            what = "; ".join(f"{node}: {text}" for node, text in faults.items())
+        problems += [f"failsafe of {node}: {text}" for node, text in faults.items()]
+        # the criterion: the record holds the whole programme as commanded (a failsafe after
+        # the programme's end, in the held release, costs nothing)
+        record, departure = programme_flown(record_from_bag(bag), programme)
+        if departure:
+            kept = f"; the bag is kept in {args.record}" if args.record else ""
             raise RunFailed(
-                f"a failsafe latched during the programme ({what}); the fin was neutral from "
-                f"then on, so the record misses the rest of the programme: no fit. Re-run on an "
-                f"unloaded machine (or check the plant's link)"
-                + (f"; the bag is kept in {args.record}" if args.record else "")
+                f"{departure}: the programme was not flown whole, no fit"
+                + (f" ({'; '.join(problems)})" if problems else "")
+                + f". Re-run on an unloaded machine (or check the plant's link){kept}"
             )
-        record = record_from_bag(bag)
+        for problem in problems:
+            print(f"fish-identify: warning: after the programme's end: {problem}", file=sys.stderr)
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -143,25 +143,34 @@ def run_core_excitation(
 EXCITATION_REFERENCE: dict[str, Any] = {"type": "sine", "amplitude": 20.0, "speed": 0.02}
 
 
+#: s, the graph run lasts this much longer than the programme (the law holds the final
+#: release, f = 0): a plant process that counts the run's steps from its own start (fish-plant
+#: as a plant command) starts up to about 1 s before the graph arms (measured: 0.01-0.96 s),
+#: and the end of its run must not cut the programme.
+EXCITATION_MARGIN_S = 3.0
+
+
 def excitation_scenario(
     base_file: Path | None = None,
     plant_file: Path | None = None,
     time_scale: float = 1.0,
     control_rate: float = 100.0,
+    margin: float = 0.0,
 ) -> Scenario:
     """The scenario that flies the programme through the node graph (controller ``excitation``).
 
     The controller side's FishParams is ``base_file`` (the programme's fin limits come from
     it), the simulated plant's ``plant_file`` (ignored by a ``--plant-cmd`` process that is
     not a simulator). Calm water, from rest at the reference's start, the paper's start (the
-    guidance does not acquire: the law follows no path), duration = the programme's.
+    guidance does not acquire: the law follows no path), duration = the programme's plus
+    ``margin`` [s] (the final release held; :data:`EXCITATION_MARGIN_S` in real time).
     """
     base = load_fish_params(base_file)
     prog = excitation_programme(base, time_scale)
     data: dict[str, Any] = {
         "name": "excitation",
         "description": "fish-identify's excitation programme, open loop (issue 11)",
-        "duration": programme_duration(prog),
+        "duration": programme_duration(prog) + float(margin),
         "control_rate": float(control_rate),
         "seed": 0,
         "start": "paper",
@@ -175,6 +184,37 @@ def excitation_scenario(
     if plant_file is not None:
         data["plant_params_file"] = str(Path(plant_file).resolve())
     return scenario_from_dict(data)
+
+
+def programme_flown(rec: Record, programme: Sequence[Segment]) -> tuple[Record, str]:
+    """The part of ``rec`` that flew ``programme`` as commanded, and what is wrong if any.
+
+    Returns the record cut at the programme's end and ``""`` when every recorded command up
+    to the end is the programme's own and the record reaches the end; otherwise the record and
+    a sentence naming the first departure (a failsafe's neutral command, a stop) or how far
+    the record reaches.
+    """
+    end = programme_duration(programme)
+    dt = 1.0 / rec.rate
+    keep = rec.t <= end - 0.5 * dt
+    cut = Record(rec.t[keep], rec.nu[keep], rec.fin[keep], rec.source)
+    want = np.array([command_at(programme, float(t)) for t in cut.t]).reshape(-1, 2)
+    off: np.ndarray = (
+        np.flatnonzero(np.abs(cut.fin - want).max(axis=1) > 1e-9)
+        if len(cut.t)
+        else np.zeros(0, dtype=int)
+    )
+    if len(off):
+        k = int(off[0])
+        return cut, (
+            f"the recorded fin command leaves the programme at t = {cut.t[k]:.2f} s "
+            f"({cut.fin[k, 0]:.3g} Hz, {cut.fin[k, 1]:+.3g} rad instead of "
+            f"{want[k, 0]:.3g} Hz, {want[k, 1]:+.3g} rad)"
+        )
+    if not len(cut.t) or cut.t[-1] < end - 1.5 * dt:
+        reach = cut.t[-1] if len(cut.t) else 0.0
+        return cut, f"the record ends at t = {reach:.2f} s, before the programme's {end:g} s"
+    return cut, ""
 
 
 def record_from_bag(path: str | Path) -> Record:
@@ -745,6 +785,7 @@ def simulate_agent(params: FishParams, rec: Record) -> np.ndarray:
 
 __all__ = [
     "CUTOFF_HZ",
+    "EXCITATION_MARGIN_S",
     "EXCITATION_REFERENCE",
     "IDENTIFIED",
     "Coefficient",
@@ -758,6 +799,7 @@ __all__ = [
     "format_fit",
     "maps_from_model_only",
     "plot_fit",
+    "programme_flown",
     "record_from_bag",
     "run_core_excitation",
     "servo_response",

@@ -171,3 +171,18 @@ def test_fish_identify_refuses_contradictory_options(
     assert "error:" in err and "Traceback" not in err
     assert re.search(message, err), err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_programme_flown_accepts_the_whole_programme_only(nominal_record: Record) -> None:
+    """The graph path's criterion: every recorded command up to the end is the programme's."""
+    from fish_system.identify import programme_flown
+
+    prog = excitation_programme(load_fish_params())
+    cut, why = programme_flown(nominal_record, prog)
+    assert why == "" and len(cut.t) == len(nominal_record.t)
+    fin = nominal_record.fin.copy()
+    fin[3000:] = 0.0  # a failsafe's neutral command from t = 30 s on (a straight run)
+    held = Record(nominal_record.t, nominal_record.nu, fin)
+    assert "leaves the programme at t = 30.00 s" in programme_flown(held, prog)[1]
+    short = Record(nominal_record.t[:9000], nominal_record.nu[:9000], nominal_record.fin[:9000])
+    assert "ends at t = 89.99 s" in programme_flown(short, prog)[1]
