@@ -15,19 +15,17 @@ therefore compares the low-passed estimate with the fin's authority on the model
 the saturation of the fin, the fraction of time the command sits at f_max or +-bias_max (also
 low-passed), for the laws without observer.
 
-A yaw loop whose fish responds more weakly damped than its model (a fish with half the yaw
-damping: the loop gain is sized against the model's yaw time constant) does not need a large
-estimate to fail: it limit-cycles, the bias swinging from one limit to the other every few
-seconds (on damping_x0.5 every 2.7-3.7 s) while the estimate stays inside its bound. The watch
-therefore also counts the bias's **full swings**: the command going from beyond
--``swing_level`` bias_max to beyond +``swing_level`` bias_max or back. A shipped path asks for
-at most one sign change of the turn in a minute (the sine's bends alternate every ~95 s at
-0.08 m/s, the spiral and the cloverleaf turn one way), and acquisition at most two (onto the
-path, then the counter-turn that aligns; the nominal fish: 1), so ``swing_count`` swings within
-``swing_window`` seconds are the loop's own oscillation, not the path's demand.
+The watch also counts the bias's **full swings** (the command going from beyond
+-``swing_level`` bias_max to beyond +``swing_level`` bias_max or back) within ``swing_window``
+seconds and reports the largest count (``peak_swings``, in ``metrics.json``). It is a measure,
+not a trigger: a fish less damped in yaw than its model (damping_x0.5) chatters its bias from
+limit to limit (5-7 swings in 20 s) while tracking within the issue's 5 % of the body length,
+and the nominal fish itself shows the same bias sawtooth late in the shipped runs (3-5 swings
+in 20 s after 75-88 s of the sine and the cloverleaf), so no swing count separates them
+(docs/bringing_up_a_fish.md, "The model watch").
 
-It fires when one of the low-passed signals stays above its bound for ``hold`` seconds, or on
-``swing_count`` swings, after ``start`` seconds (the observer's own transient). Once fired it
+It fires when one of the low-passed signals stays above its bound for ``hold`` seconds, after
+``start`` seconds (the observer's own transient). Once fired it
 stays fired and names the signal, its value and the bound, with the advice to identify the
 fish (``fish-identify``, docs/bringing_up_a_fish.md).
 
@@ -36,9 +34,7 @@ Defaults (docs/bringing_up_a_fish.md has the measured margins): ``bound`` 0.4, t
 tracking: acquisition from rest drives the fin to f_max on any fish; the nominal fish flying
 the sine has its bias at a limit up to about 70 % of a 5 s window in the bends); ``window``
 5 s (five wave periods of the paper's 1 rad/s wave: its mean is attenuated to about 1/5);
-``hold`` 2 s; ``start`` 5 s; swings: 3 within 20 s beyond +-80 % of bias_max (the issue's 20 s
-for the diagnostic; the largest count of the non-oscillating runs in 20 s is 2, measured in
-docs/bringing_up_a_fish.md).
+``hold`` 2 s; ``start`` 5 s; swings counted beyond +-80 % of bias_max within 20 s.
 """
 
 from __future__ import annotations
@@ -64,8 +60,7 @@ class ModelWatchConfig:
     hold: float = 2.0  # s, a signal must stay above its bound this long
     start: float = 5.0  # s, no verdict before this time
     swing_level: float = 0.8  # -, a full swing goes beyond +-this fraction of bias_max
-    swing_count: int = 3  # full swings of the bias ...
-    swing_window: float = 20.0  # s, ... within this long: a limit cycle
+    swing_window: float = 20.0  # s, the swings are counted within this long (reported)
 
     def __post_init__(self) -> None:
         """Every value finite and > 0 (``start`` >= 0), FishConfigError naming it."""
@@ -73,10 +68,6 @@ class ModelWatchConfig:
             raise FishConfigError(
                 f"model watch swing_level={self.swing_level!r} must be in (0, 1]"
             )
-        if isinstance(self.swing_count, bool) or not (
-            isinstance(self.swing_count, int) and self.swing_count >= 2
-        ):
-            raise FishConfigError(f"model watch swing_count={self.swing_count!r} must be >= 2")
         for name in ("bound", "saturation_bound", "window", "hold", "start", "swing_window"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
@@ -186,13 +177,6 @@ class ModelWatch:
                     f"model watch at t = {t:.1f} s: {SIGNALS[i]} {100 * v:.0f} % of the fin's "
                     f"authority (bound {100 * b:.0f} %) for {c.hold:g} s: {ADVICE}"
                 )
-        if fired_at is None and t >= c.start and len(swings) >= c.swing_count:
-            fired_at = t
-            message = (
-                f"model watch at t = {t:.1f} s: bias limit cycle, {len(swings)} full swings "
-                f"between +-{100 * c.swing_level:.0f} % of bias_max within {c.swing_window:g} s "
-                f"(the yaw loop oscillates: the fish is less damped than its model): {ADVICE}"
-            )
         return ModelWatchState(
             e_x,
             e_psi,

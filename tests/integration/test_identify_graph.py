@@ -4,9 +4,11 @@ fish-run's orchestrator, its bag fitted.
 - lockstep, ``--engine processes`` (the graph's own fish-plant, one process per node): the bag
   is the core engine's (lockstep graphs equal the core loop), so the fit is the core's fit;
 - real time through ``--plant-cmd`` (a separate fish-plant process started as the plant
-  command, the way the real fish's bridge is): the fit of the shortened programme recovers
-  the nominal coefficients within 10 % (the core engine's fit of the same programme: within
-  7.4 %, the yaw inertia the weakest; docs/bringing_up_a_fish.md).
+  command, the way the real fish's bridge is; SCHED_FIFO where allowed, as a loaded machine
+  otherwise starves the controller into its failsafe): the record holds the whole programme
+  as commanded and its fit recovers the nominal coefficients within 10 % (the core engine's
+  fit of the same programme: within 7.4 %, the yaw inertia the weakest;
+  docs/bringing_up_a_fish.md).
 
 Both fly the programme at ``--time-scale 0.6`` (91 s of swimming), the shortest the fit
 accepts (fish_controller.excitation.TIME_SCALE_RANGE).
@@ -24,7 +26,7 @@ import pytest
 
 from fish_controller.excitation import excitation_programme
 from fish_plant.params import load_fish_params
-from fish_system.identify import record_from_bag, run_core_excitation
+from fish_system.identify import programme_flown, record_from_bag, run_core_excitation
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -91,6 +93,8 @@ def test_realtime_plant_cmd_identifies_the_nominal_fish(
             "--engine",
             "processes",
             "--realtime",
+            "--rt-priority",
+            "10",  # SCHED_FIFO where allowed (a warning and normal scheduling elsewhere)
             "--plant-cmd",
             plant,
             "--time-scale",
@@ -108,7 +112,8 @@ def test_realtime_plant_cmd_identifies_the_nominal_fish(
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "real time: state-to-command latency" in r.stderr
-    rec = record_from_bag(bag)
-    assert rec.duration == pytest.approx(91.2, abs=0.5)  # the whole programme was recorded
+    p = load_fish_params()
+    flown, why = programme_flown(record_from_bag(bag), excitation_programme(p, TIME_SCALE))
+    assert why == "" and flown.duration == pytest.approx(91.2, abs=0.02)  # flown whole
     errors = _errors(out)
     assert max(abs(e) for e in errors.values()) < TOLERANCE, errors

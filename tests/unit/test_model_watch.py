@@ -104,43 +104,27 @@ def test_core_engine_reports_the_watch_in_its_metrics(tmp_path: Path) -> None:
     assert quiet["model_watch"]["fired_at_s"] is None
 
 
-# --- the bias limit cycle (a fish less damped than its model) ------------------------------------
-def test_a_bias_limit_cycle_fires_on_the_third_swing_within_the_window() -> None:
+# --- the bias's full swings (a measure, not a trigger) ------------------------------------------
+def test_full_swings_are_counted_within_the_window_and_do_not_fire() -> None:
     p = load_fish_params()
     t = np.arange(int(40 * RATE)) / RATE
     bang = p.bias_max * np.sign(np.sin(2 * np.pi * t / 6.6))  # a swing every 3.3 s
-    fin = np.column_stack([np.full(len(t), 2.5), bang])
+    fin = np.column_stack([np.full(len(t), 2.5), 0.9 * bang])  # short of the saturation count
     state = _run(np.zeros((len(t), 3)), fin)
-    assert state.fired_at == pytest.approx(3 * 3.3, abs=0.05)  # swings at 3.3, 6.6, 9.9 s
-    assert "bias limit cycle" in state.message and "fish-identify" in state.message
-    assert state.peak_swings >= 3
-
-
-def test_path_demanded_bias_changes_do_not_fire() -> None:
-    """Acquisition's turn and counter-turn, then a bend one way, then the next bend the other
-    way 30 s later: two swings in any 20 s, as the shipped paths ask at most."""
-    p = load_fish_params()
-    t = np.arange(int(60 * RATE)) / RATE
-    bias = np.select(
-        [t < 6, t < 12, t < 40],
-        [-0.9 * p.bias_max, 0.9 * p.bias_max, 0.3 * p.bias_max],
-        -0.9 * p.bias_max,
-    )  # (0.9 bias_max: beyond the swing level, short of the saturation count's limit)
-    fin = np.column_stack([np.full(len(t), 2.5), bias])
-    state = _run(np.zeros((len(t), 3)), fin)
+    assert state.peak_swings == 7  # 3.3 s apart: 7 swings span 19.8 s < 20 s
     assert state.fired_at is None
-    assert state.peak_swings == 1  # the second swing comes 34 s after the first
-    with pytest.raises(FishConfigError, match="swing_count"):
-        ModelWatchConfig(swing_count=1)
+    slow = np.column_stack([np.full(len(t), 2.5), 0.9 * np.sign(np.sin(2 * np.pi * t / 50))])
+    assert _run(np.zeros((len(t), 3)), slow).peak_swings == 1  # one swing at 25 s
+    with pytest.raises(FishConfigError, match="swing_level"):
+        ModelWatchConfig(swing_level=1.5)
 
 
 @pytest.mark.slow
-def test_damping_half_limit_cycle_is_reported_within_twenty_seconds(tmp_path: Path) -> None:
-    """damping_x0.5 on the nominal gains: the estimate stays inside its bound, the bias swings."""
+def test_core_metrics_report_the_bias_swings(tmp_path: Path) -> None:
+    """damping_x0.5 on the nominal gains chatters its bias; the nominal fish's first 20 s not."""
     spiral = load_scenario("spiral").with_overrides(duration=20.0)
     weak = spiral.with_overrides(plant_params_file=variant_path("damping_x0.5"))
-    fired = run_core(weak, tmp_path / "weak", progress=False)["model_watch"]
-    assert fired["fired_at_s"] is not None and fired["fired_at_s"] <= 20.0, fired
-    assert "bias limit cycle" in fired["message"]
+    chatter = run_core(weak, tmp_path / "weak", progress=False)["model_watch"]
+    assert chatter["peak"]["bias_swings_in_window"] >= 3, chatter
     quiet = run_core(spiral, tmp_path / "nominal", progress=False)["model_watch"]
-    assert quiet["fired_at_s"] is None
+    assert quiet["peak"]["bias_swings_in_window"] <= 1, quiet
