@@ -97,6 +97,8 @@ def test_realtime_plant_cmd_identifies_the_nominal_fish(
             "10",  # SCHED_FIFO where allowed (a warning and normal scheduling elsewhere)
             "--plant-cmd",
             plant,
+            "--plant-params",
+            "nominal",  # what the plant command simulates: the errors against it are reported
             "--time-scale",
             str(TIME_SCALE),
             "--no-maps",
