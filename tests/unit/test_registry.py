@@ -136,7 +136,8 @@ def test_factory_validates_its_gains(name: str, params: FishParams, traj: Trajec
     with pytest.raises(FishConfigError, match=rf"unknown gain\(s\) \['nope'\].*'{name}'"):
         info.factory(params, {"nope": 1.0}, RATE, traj)
     first = dataclasses.fields(info.gains_class)[0].name
-    assert info.gains({first: 0.5}) == dataclasses.replace(info.default_gains, **{first: 0.5})
+    value = 0.75 if info.open_loop else 0.5  # the programme's time_scale is within [0.6, 4]
+    assert info.gains({first: value}) == dataclasses.replace(info.default_gains, **{first: value})
 
 
 # --- the flags match what the block reads ---------------------------------------------------

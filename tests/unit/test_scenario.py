@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import yaml
 
+from fish_controller.registry import CONTROLLERS
 from fish_msgs_py.errors import FishConfigError
 from fish_plant.disturbances import DisturbanceInjector
 from fish_plant.params import FishParams
 from fish_system import scenario as scenario_mod
 from fish_system.scenario import (
-    CONTROLLERS,
     Scenario,
     list_scenarios,
     load_scenario,
