@@ -13,8 +13,19 @@ therefore compares the low-passed estimate with the fin's authority on the model
 
 (LP: first-order low-pass of time constant ``window``, which takes the mean out of a wave), and
 the saturation of the fin, the fraction of time the command sits at f_max or +-bias_max (also
-low-passed), for the laws without observer. It fires when one of them stays above its bound
-for ``hold`` seconds, after ``start`` seconds (the observer's own transient). Once fired it
+low-passed), for the laws without observer.
+
+The watch also counts the bias's **full swings** (the command going from beyond
+-``swing_level`` bias_max to beyond +``swing_level`` bias_max or back) within ``swing_window``
+seconds and reports the largest count (``peak_swings``, in ``metrics.json``). It is a measure,
+not a trigger: a fish less damped in yaw than its model (damping_x0.5) chatters its bias from
+limit to limit (5-7 swings in 20 s) while tracking within the issue's 5 % of the body length,
+and the nominal fish itself shows the same bias sawtooth late in the shipped runs (3-5 swings
+in 20 s after 75-88 s of the sine and the cloverleaf), so no swing count separates them
+(docs/bringing_up_a_fish.md, "The model watch").
+
+It fires when one of the low-passed signals stays above its bound for ``hold`` seconds, after
+``start`` seconds (the observer's own transient). Once fired it
 stays fired and names the signal, its value and the bound, with the advice to identify the
 fish (``fish-identify``, docs/bringing_up_a_fish.md).
 
@@ -23,7 +34,7 @@ Defaults (docs/bringing_up_a_fish.md has the measured margins): ``bound`` 0.4, t
 tracking: acquisition from rest drives the fin to f_max on any fish; the nominal fish flying
 the sine has its bias at a limit up to about 70 % of a 5 s window in the bends); ``window``
 5 s (five wave periods of the paper's 1 rad/s wave: its mean is attenuated to about 1/5);
-``hold`` 2 s; ``start`` 5 s.
+``hold`` 2 s; ``start`` 5 s; swings counted beyond +-80 % of bias_max within 20 s.
 """
 
 from __future__ import annotations
@@ -48,10 +59,16 @@ class ModelWatchConfig:
     window: float = 5.0  # s, low-pass time constant
     hold: float = 2.0  # s, a signal must stay above its bound this long
     start: float = 5.0  # s, no verdict before this time
+    swing_level: float = 0.8  # -, a full swing goes beyond +-this fraction of bias_max
+    swing_window: float = 20.0  # s, the swings are counted within this long (reported)
 
     def __post_init__(self) -> None:
         """Every value finite and > 0 (``start`` >= 0), FishConfigError naming it."""
-        for name in ("bound", "saturation_bound", "window", "hold", "start"):
+        if not (0.0 < self.swing_level <= 1.0):
+            raise FishConfigError(
+                f"model watch swing_level={self.swing_level!r} must be in (0, 1]"
+            )
+        for name in ("bound", "saturation_bound", "window", "hold", "start", "swing_window"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise FishConfigError(f"model watch {name}={v!r} must be finite and >= 0")
@@ -73,6 +90,9 @@ class ModelWatchState:
     fired_at: float | None = None
     message: str = ""
     peak: tuple[float, float, float] = (0.0, 0.0, 0.0)  # largest value of each after start
+    bias_side: int = 0  # -1 / +1: the limit side the bias last went beyond, 0: not yet
+    swings: tuple[float, ...] = ()  # s, times of the full swings within the last window
+    peak_swings: int = 0  # the largest number of swings within one window after start
 
 
 #: Names of the watched signals, in the order of ``ModelWatchState.above_since``.
@@ -118,9 +138,29 @@ class ModelWatch:
         peak = state.peak
         if t >= c.start:
             peak = (max(peak[0], e_x), max(peak[1], e_psi), max(peak[2], s))
+        side, swings = state.bias_side, state.swings
+        level = c.swing_level * p.bias_max
+        new_side = 1 if fin[1] > level else (-1 if fin[1] < -level else side)
+        if new_side != side:
+            if side != 0:
+                swings = (*swings, t)
+            side = new_side
+        swings = tuple(x for x in swings if x > t - c.swing_window)
+        peak_swings = state.peak_swings
+        if t >= c.start:
+            peak_swings = max(peak_swings, len(swings))
         if state.fired_at is not None:
             return ModelWatchState(
-                e_x, e_psi, s, state.above_since, state.fired_at, state.message, peak
+                e_x,
+                e_psi,
+                s,
+                state.above_since,
+                state.fired_at,
+                state.message,
+                peak,
+                side,
+                swings,
+                peak_swings,
             )
         bounds = (c.bound, c.bound, c.saturation_bound)
         since: list[float | None] = []
@@ -138,7 +178,16 @@ class ModelWatch:
                     f"authority (bound {100 * b:.0f} %) for {c.hold:g} s: {ADVICE}"
                 )
         return ModelWatchState(
-            e_x, e_psi, s, (since[0], since[1], since[2]), fired_at, message, peak
+            e_x,
+            e_psi,
+            s,
+            (since[0], since[1], since[2]),
+            fired_at,
+            message,
+            peak,
+            side,
+            swings,
+            peak_swings,
         )
 
 

@@ -102,3 +102,29 @@ def test_core_engine_reports_the_watch_in_its_metrics(tmp_path: Path) -> None:
     assert "fish-identify" in fired["message"]
     quiet = run_core(sine.with_overrides(duration=12.0), tmp_path / "nominal", progress=False)
     assert quiet["model_watch"]["fired_at_s"] is None
+
+
+# --- the bias's full swings (a measure, not a trigger) ------------------------------------------
+def test_full_swings_are_counted_within_the_window_and_do_not_fire() -> None:
+    p = load_fish_params()
+    t = np.arange(int(40 * RATE)) / RATE
+    bang = p.bias_max * np.sign(np.sin(2 * np.pi * t / 6.6))  # a swing every 3.3 s
+    fin = np.column_stack([np.full(len(t), 2.5), 0.9 * bang])  # short of the saturation count
+    state = _run(np.zeros((len(t), 3)), fin)
+    assert state.peak_swings == 7  # 3.3 s apart: 7 swings span 19.8 s < 20 s
+    assert state.fired_at is None
+    slow = np.column_stack([np.full(len(t), 2.5), 0.9 * np.sign(np.sin(2 * np.pi * t / 50))])
+    assert _run(np.zeros((len(t), 3)), slow).peak_swings == 1  # one swing at 25 s
+    with pytest.raises(FishConfigError, match="swing_level"):
+        ModelWatchConfig(swing_level=1.5)
+
+
+@pytest.mark.slow
+def test_core_metrics_report_the_bias_swings(tmp_path: Path) -> None:
+    """damping_x0.5 on the nominal gains chatters its bias; the nominal fish's first 20 s not."""
+    spiral = load_scenario("spiral").with_overrides(duration=20.0)
+    weak = spiral.with_overrides(plant_params_file=variant_path("damping_x0.5"))
+    chatter = run_core(weak, tmp_path / "weak", progress=False)["model_watch"]
+    assert chatter["peak"]["bias_swings_in_window"] >= 3, chatter
+    quiet = run_core(spiral, tmp_path / "nominal", progress=False)["model_watch"]
+    assert quiet["peak"]["bias_swings_in_window"] <= 1, quiet
