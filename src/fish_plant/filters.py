@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from itertools import islice
 
 import numpy as np
 
@@ -35,9 +36,12 @@ class TailBeatFilter:
         self.rate = float(rate)
         self.max_window = max(2, int(math.ceil(rate / min_freq)) + 1)
         self.angle_index = tuple(angle_index)
-        self._buf: deque[np.ndarray] = deque(maxlen=self.max_window)
-        self._last_raw: np.ndarray | None = None
-        self._unwrapped: np.ndarray | None = None
+        # one deque of floats per component (the last max_window samples)
+        self._cols: tuple[deque[float], ...] = tuple(
+            deque(maxlen=self.max_window) for _ in range(self.size)
+        )
+        self._last_raw: list[float] | None = None
+        self._unwrapped: list[float] | None = None
         self._freq: float | None = None
         self.freq_lag = 0.3  # s, lag of the window frequency behind the command
 
@@ -66,28 +70,38 @@ class TailBeatFilter:
                 a = (1.0 / self.rate) / (self.freq_lag + 1.0 / self.rate)
                 self._freq += a * (float(freq_hz) - self._freq)
         freq_hz = self._freq if self._freq is not None else 0.0
-        x = np.array(sample, dtype=float).reshape(self.size)
+        x = np.asarray(sample, dtype=float).reshape(self.size).tolist()
         if self.angle_index:
             if self._last_raw is None:
-                self._unwrapped = x.copy()
+                self._unwrapped = list(x)
             else:
                 assert self._unwrapped is not None
-                un = x.copy()
+                un = list(x)
                 for i in self.angle_index:
                     dpsi = math.remainder(x[i] - self._last_raw[i], 2.0 * math.pi)
                     un[i] = self._unwrapped[i] + dpsi
                 self._unwrapped = un
             self._last_raw = x
-            x = self._unwrapped.copy()
-        self._buf.append(x)
-        w = min(float(len(self._buf)), self.window(freq_hz))
+            x = self._unwrapped
+        cols = self._cols
+        for col, v in zip(cols, x):
+            col.append(v)
+        filled = len(cols[0])
+        w = min(float(filled), self.window(freq_hz))
         n = int(w)
         frac = w - n
-        acc = np.zeros(self.size)
-        for k in range(1, n + 1):
-            acc += self._buf[-k]
-        if frac > 1e-12 and n < len(self._buf):
-            acc += frac * self._buf[-(n + 1)]
-        else:
+        # Newest first, one float at a time from 0.0: the same additions in the same order as
+        # summing the sample vectors, so the result is bit-identical to the vector sum (a
+        # running sum would differ in the last bits and cannot follow a moving window length).
+        out = []
+        tail = frac > 1e-12 and n < filled
+        for col in cols:
+            acc = 0.0
+            for v in islice(reversed(col), n):
+                acc += v
+            if tail:
+                acc += frac * col[-(n + 1)]
+            out.append(acc)
+        if not tail:
             w = float(n)
-        return acc / w
+        return np.array(out) / w

@@ -49,12 +49,12 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from fish_msgs_py.cdr import PlanarCodec
-from fish_msgs_py.convert import NS_PER_S, ns_from_seconds
+from fish_msgs_py.convert import MAX_STAMP_SEC, NS_PER_S, ns_from_seconds
 from fish_msgs_py.errors import NonFiniteError
 from fish_msgs_py.layouts import LAYOUTS, get_fields, layout_of
 from fish_msgs_py.topics import (
@@ -122,6 +122,8 @@ def _qos_profile(qos: QosSpec) -> Qos:
 
 def _stamp_ns(spec: TopicSpec, t: float) -> int:
     """Integer nanoseconds of stamp ``t`` [s] (``round(t * 1e9)``), checked finite and >= 0."""
+    if 0.0 <= t < MAX_STAMP_SEC:  # the common case, the same value as ns_from_seconds
+        return round(t * 1e9)
     try:
         return ns_from_seconds(t)
     except ValueError as exc:  # also NonFiniteError: the same type, naming the topic
@@ -134,6 +136,79 @@ def _refuse_non_finite(spec: TopicSpec, names: Iterable[str], values: Iterable[f
         if not math.isfinite(value):
             msg = f"{spec.name}: field {name} = {value!r} is not finite; not written"
             raise NonFiniteError(msg)
+
+
+#: An MCAP Message record's head: opcode 0x05, record length, channel id, sequence (0, as
+#: rosbags writes it), log time and publish time [ns] (MCAP spec, "Message (op=0x05)").
+_MESSAGE_HEAD: Final = struct.Struct("<BQHIQQ")
+#: Bytes of a Message record's fields before its data (channel, sequence, two times).
+_MESSAGE_FIELDS: Final = 2 + 4 + 8 + 8
+#: rosbags' McapWriter closes its pending chunk once it holds more than this many bytes.
+_CHUNK_BYTES: Final = 2**20
+
+
+class _ChunkAppender:
+    """``Writer.write`` of rosbags' MCAP storage without its per-call overhead.
+
+    rosbags' ``Writer.write`` searches its connection list by equality and its MCAP storage
+    builds each record through a fresh ``BytesIO`` and five small writes; at the core loop's
+    11 messages per step that was a third of the loop's time. This appends the same Message
+    record with one ``struct`` call and keeps the same bookkeeping (times, counts, the
+    chunk's message index, the 1 MiB chunk limit), so the file is byte-identical to rosbags'
+    (tests/unit/test_bag.py compares the two). Used only when the installed rosbags' writer
+    has the internals this relies on (:meth:`of`); otherwise ``Writer.write`` is used.
+    """
+
+    def __init__(self, writer: Writer, storage: Any) -> None:
+        """Append to ``writer``'s MCAP ``storage`` (use :meth:`of`)."""
+        self._writer = writer
+        self._storage = storage
+
+    @staticmethod
+    def of(writer: Writer) -> _ChunkAppender | None:
+        """The appender of an open uncompressed rosbags MCAP writer, or None if unsupported."""
+        storage = writer.storage
+        chunk = getattr(storage, "chunk", None)
+        supported = (
+            type(storage).__name__ == "McapWriter"
+            and getattr(writer, "compression_mode", None) == CompressionMode.NONE
+            and all(
+                hasattr(storage, a)
+                for a in ("close_chunk", "message_start_time", "message_end_time", "channel_stats")
+            )
+            and all(hasattr(writer, a) for a in ("counts", "min_timestamp", "max_timestamp"))
+            and all(
+                hasattr(chunk, a)
+                for a in ("bio", "msgs", "message_start_time", "message_end_time")
+            )
+        )
+        return _ChunkAppender(writer, storage) if supported else None
+
+    def append(self, cid: int, ns: int, data: bytes | memoryview) -> None:
+        """Append one message of channel ``cid`` at log time ``ns`` [ns] (as Writer.write)."""
+        st = self._storage
+        w = self._writer
+        chunk = st.chunk
+        if ns < st.message_start_time:
+            st.message_start_time = ns
+        if ns > st.message_end_time:
+            st.message_end_time = ns
+        if ns < chunk.message_start_time:
+            chunk.message_start_time = ns
+        if ns > chunk.message_end_time:
+            chunk.message_end_time = ns
+        if ns < w.min_timestamp:
+            w.min_timestamp = ns
+        if ns > w.max_timestamp:
+            w.max_timestamp = ns
+        st.channel_stats[cid] += 1
+        w.counts[cid] += 1
+        bio = chunk.bio
+        chunk.msgs[cid].append((ns, bio.tell()))
+        bio.write(_MESSAGE_HEAD.pack(0x05, _MESSAGE_FIELDS + len(data), cid, 0, ns, ns))
+        bio.write(data)
+        if bio.tell() > _CHUNK_BYTES:
+            st.close_chunk()
 
 
 class BagRecorder:
@@ -204,6 +279,7 @@ class BagRecorder:
             self._writer.abort()
             self._writer = None
             raise
+        self._appender = _ChunkAppender.of(self._writer)
         self.message_count = 0
         # --- hook (issue 15, live view): called with (topic, log time [ns], the bytes written)
         # for every message written; must not block (fish_system.live_view.LiveView.offer).
@@ -293,6 +369,7 @@ class BagRecorder:
     def close(self) -> None:
         """Finish the bag: last chunk, MCAP summary and footer, metadata.yaml. Idempotent."""
         writer, self._writer = self._writer, None
+        self._appender = None
         if writer is not None:
             writer.close()
 
@@ -309,6 +386,7 @@ class BagRecorder:
     # --- internals -------------------------------------------------------------------------
     def _abort(self) -> None:
         writer, self._writer = self._writer, None
+        self._appender = None
         if writer is not None:
             writer.abort()
 
@@ -340,11 +418,33 @@ class BagRecorder:
         ns = _stamp_ns(spec, t)
         self._write(conn, ns, codec.pack(ns, a, b, c))
 
+    def write_planar_step(
+        self, t: float, rows: Iterable[tuple[TopicSpec, float, float, float]]
+    ) -> None:
+        """Write one message per row ``(spec, a, b, c)``, all stamped ``t`` [s].
+
+        The same messages as the typed writers (``write_pose`` for a PoseStamped spec, ...)
+        called row by row, checked the same way; one call per control step of the core loop.
+
+        Raises:
+            KeyError: a spec is not recorded by this bag.
+            NonFiniteError: a value of a row is not finite (the rows before it are written).
+        """
+        for spec, a, b, c in rows:
+            conn, codec = self._target(spec, spec.msg_type)
+            if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+                _refuse_non_finite(spec, COLUMNS[spec.msg_type][1:], (a, b, c))
+            ns = _stamp_ns(spec, t)
+            self._write(conn, ns, codec.pack(ns, a, b, c))
+
     def _write(self, conn: Connection, ns: int, data: bytes | memoryview) -> None:
         if self._writer is None:
             msg = f"bag {self.path} is closed"
             raise RuntimeError(msg)
-        self._writer.write(conn, ns, data)
+        if self._appender is not None:
+            self._appender.append(conn.id, ns, data)
+        else:
+            self._writer.write(conn, ns, data)
         if self.tap is not None:  # hook (issue 15): the live view gets the same bytes
             self.tap(conn.topic, ns, data)
         self.message_count += 1

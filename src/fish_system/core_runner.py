@@ -20,18 +20,24 @@ from fish_system.ros_params import BAG_PARAMS_FILE, run_parameters, write_params
 
 def write_step(bag: BagRecorder, r: StepRecord) -> None:
     """The eleven topics of one control step, all stamped r.t."""
-    t = r.t
-    bag.write_pose(T.POSE, t, r.eta[0], r.eta[1], r.eta[2])
-    bag.write_twist(T.TWIST, t, r.nu[0], r.nu[1], r.nu[2])
-    bag.write_pose(T.REF_POSE, t, r.ref_eta[0], r.ref_eta[1], r.ref_eta[2])
-    bag.write_twist(T.REF_TWIST, t, r.ref_twist[0], 0.0, r.ref_twist[1])
-    bag.write_wrench(T.WRENCH, t, r.tau[0], r.tau[1], r.tau[2])
-    bag.write_vector3(T.FIN, t, r.fin[0], r.fin[1], r.fin[2])
-    bag.write_wrench(T.DIST_HAT, t, r.d_hat[0], r.d_hat[1], r.d_hat[2])
-    bag.write_twist(T.CURRENT_HAT, t, r.v_f_hat[0], r.v_f_hat[1], 0.0)
-    bag.write_wrench(T.DIST_TRUE, t, r.d_true[0], r.d_true[1], r.d_true[2])
-    bag.write_twist(T.CURRENT_TRUE, t, r.v_f_true[0], r.v_f_true[1], 0.0)
-    bag.write_vector3(T.REF_PHASE, t, r.phase[0], r.phase[1], r.phase[2])
+    eta, nu, ref, fin = r.eta, r.nu, r.ref_eta, r.fin
+    tau, d_hat, v_f_hat, d_true, v_f_true = r.tau, r.d_hat, r.v_f_hat, r.d_true, r.v_f_true
+    bag.write_planar_step(
+        r.t,
+        (
+            (T.POSE, eta[0], eta[1], eta[2]),
+            (T.TWIST, nu[0], nu[1], nu[2]),
+            (T.REF_POSE, ref[0], ref[1], ref[2]),
+            (T.REF_TWIST, r.ref_twist[0], 0.0, r.ref_twist[1]),
+            (T.WRENCH, tau[0], tau[1], tau[2]),
+            (T.FIN, fin[0], fin[1], fin[2]),
+            (T.DIST_HAT, d_hat[0], d_hat[1], d_hat[2]),
+            (T.CURRENT_HAT, v_f_hat[0], v_f_hat[1], 0.0),
+            (T.DIST_TRUE, d_true[0], d_true[1], d_true[2]),
+            (T.CURRENT_TRUE, v_f_true[0], v_f_true[1], 0.0),
+            (T.REF_PHASE, r.phase[0], r.phase[1], r.phase[2]),
+        ),
+    )
 
 
 def run_core(

@@ -428,3 +428,50 @@ def test_columns_are_the_layouts() -> None:
         tp.VECTOR3_STAMPED: ("t", "x", "y", "z"),
         tp.CLOCK_MSG: ("t",),
     }
+
+
+# --- the fast appender writes what rosbags' Writer.write writes (issue 13) --------------------
+def _mixed_bag(path: Path, *, fast: bool) -> BagRecorder:
+    """Typed steps, raw messages out of time order and flushes; > 1 MiB, so several chunks."""
+    bag = BagRecorder(path)
+    if not fast:
+        bag._appender = None  # every message through rosbags' own Writer.write
+    rng = np.random.default_rng(13)
+    planar = [s for s in tp.ALL_TOPICS if s.name in bag._codecs]
+    for k in range(2500):
+        rows = [(s, *map(float, rng.uniform(-3.0, 3.0, 3))) for s in planar]
+        bag.write_planar_step(k / 100, rows)
+        if k % 97 == 0:  # a late raw message (log time before the last one) and a flush
+            spec = planar[k % len(planar)]
+            ns = max(0, k * 10_000_000 - 35_000_000)
+            bag.write_raw(spec.name, ns, PlanarCodec(spec).pack(ns, 1.0, -2.0, 0.5))
+            bag.flush()
+    bag.close()
+    return bag
+
+
+def test_fast_appender_is_byte_identical_to_rosbags_writer(tmp_path: Path) -> None:
+    fast, slow = tmp_path / "fast" / "bag", tmp_path / "slow" / "bag"  # the name is in the file
+    probe = BagRecorder(tmp_path / "probe")
+    assert probe._appender is not None  # the installed rosbags is supported: the path is used
+    probe.close()
+    _mixed_bag(fast, fast=True)
+    _mixed_bag(slow, fast=False)
+    blob = (fast / "bag.mcap").read_bytes()
+    assert len(blob) > 3 * 2**20  # several chunks closed by the 1 MiB limit
+    assert blob == (slow / "bag.mcap").read_bytes()
+    assert (fast / "metadata.yaml").read_text() == (slow / "metadata.yaml").read_text()
+    assert read_bag(fast).metadata.message_count == 2500 * len(tp.ALL_TOPICS) + 26
+
+
+def test_write_planar_step_equals_the_typed_writers(tmp_path: Path) -> None:
+    typed, step = tmp_path / "typed" / "bag", tmp_path / "step" / "bag"
+    written = _record_all(typed, n_steps=20, seed=3)
+    with BagRecorder(step) as bag:
+        for k in range(20):
+            bag.write_planar_step(
+                k / 100, [(s, *map(float, written[s.name][k])) for s in tp.ALL_TOPICS]
+            )
+        with pytest.raises(NonFiniteError, match=tp.WRENCH.name):
+            bag.write_planar_step(0.2, [(tp.WRENCH, 1.0, math.nan, 0.0)])
+    assert (typed / "bag.mcap").read_bytes() == (step / "bag.mcap").read_bytes()

@@ -180,3 +180,42 @@ def test_bad_construction() -> None:
         TailBeatFilter(1, math.inf)
     with pytest.raises(FishConfigError, match="min_freq"):
         TailBeatFilter(1, RATE, min_freq=0.0)
+
+
+# --- the per-component sums equal the vector sums of commit 468fd3d bit for bit (issue 13) -----
+def _reference_average(buf: list[np.ndarray], w: float) -> np.ndarray:
+    """The average of 468fd3d: numpy vector adds newest first, then the fractional sample."""
+    n = int(w)
+    frac = w - n
+    acc = np.zeros(buf[0].shape)
+    for k in range(1, n + 1):
+        acc += buf[-k]
+    if frac > 1e-12 and n < len(buf):
+        acc += frac * buf[-(n + 1)]
+    else:
+        w = float(n)
+    return acc / w
+
+
+@pytest.mark.parametrize("angles", [(), (2,)])
+def test_average_is_bit_identical_to_vector_sums(angles: tuple[int, ...]) -> None:
+    """Random samples and frequencies (NaN now and then: the window holds): every output
+    equals the reference's to the last bit, while filling and after."""
+    rng = np.random.default_rng(5)
+    flt = TailBeatFilter(3, RATE, angle_index=angles)
+    fed: list[np.ndarray] = []
+    raw_prev: float | None = None
+    for k in range(600):
+        x = rng.normal(size=3) * np.array([0.1, 0.05, 4.0])  # yaw steps of up to ~2 pi
+        f = math.nan if k % 50 == 25 else float(rng.uniform(0.5, 4.0))
+        y = flt.step(x, f)
+        v = x.copy()
+        if angles:  # the filter's unwrap, recomputed
+            if raw_prev is not None:
+                v[2] = fed[-1][2] + math.remainder(x[2] - raw_prev, 2 * math.pi)
+            raw_prev = float(x[2])
+        fed.append(v)
+        buf = fed[-flt.max_window :]
+        assert flt._freq is not None
+        ref = _reference_average(buf, min(float(len(buf)), flt.window(flt._freq)))
+        assert y.tolist() == ref.tolist(), f"step {k}"
