@@ -66,6 +66,7 @@ from fish_msgs_py.topics import (
     QosSpec,
     TopicSpec,
 )
+from fish_system.bag_schemas import schemas
 
 __all__ = [
     "COLUMNS",
@@ -94,6 +95,19 @@ def typestore() -> Typestore:
     """The rosbags typestore with ROS 2 Jazzy definitions (Humble on rosbags without Jazzy)."""
     store = getattr(Stores, "ROS2_JAZZY", None) or Stores.ROS2_HUMBLE
     return get_typestore(store)
+
+
+def _schema_of(msg_type: str) -> dict[str, Any]:
+    """``add_connection`` keywords of a type: its shipped schema, else the typestore.
+
+    The shipped table (:mod:`fish_system.bag_schemas`) holds the Jazzy definitions; with a
+    rosbags that has no Jazzy store, or for a type outside the contract, the typestore
+    generates them.
+    """
+    shipped = schemas().get(msg_type)
+    if shipped is None or getattr(Stores, "ROS2_JAZZY", None) is None:
+        return {"typestore": typestore()}
+    return {"msgdef": shipped[0], "rihs01": shipped[1]}
 
 
 def _qos_profile(qos: QosSpec) -> Qos:
@@ -253,8 +267,6 @@ class BagRecorder:
             msg = f"topics hold a name twice: {names}"
             raise ValueError(msg)
 
-        store = typestore()
-        self._store = store
         self._flush_interval_s = flush_interval_s
         self._last_flush = time.monotonic()
         self._codecs = {
@@ -271,8 +283,8 @@ class BagRecorder:
                 conn = self._writer.add_connection(
                     spec.name,
                     spec.msg_type,
-                    typestore=store,
                     offered_qos_profiles=[_qos_profile(spec.qos)],
+                    **_schema_of(spec.msg_type),
                 )
                 self._topics[spec.name] = (spec, conn)
         except BaseException:
@@ -339,7 +351,7 @@ class BagRecorder:
         if isinstance(t_ns, bool) or not isinstance(t_ns, (int, np.integer)) or t_ns < 0:
             msg = f"{topic_name}: log time t_ns = {t_ns!r} must be an integer >= 0 ns"
             raise ValueError(msg)
-        _check_cdr(self._store, spec, cdr)
+        _check_cdr(typestore(), spec, cdr)
         self._write(conn, int(t_ns), cdr)
 
     # --- flushing and closing --------------------------------------------------------------

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import shutil
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,6 +21,7 @@ from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.convert import yaw_to_quaternion
 from fish_msgs_py.errors import NonFiniteError
 from fish_system.bag import COLUMNS, BagRecorder, read_bag, recover_bag, typestore
+from fish_system.bag_schemas import generate, schemas
 
 pytestmark = pytest.mark.unit
 
@@ -475,3 +478,29 @@ def test_write_planar_step_equals_the_typed_writers(tmp_path: Path) -> None:
         with pytest.raises(NonFiniteError, match=tp.WRENCH.name):
             bag.write_planar_step(0.2, [(tp.WRENCH, 1.0, math.nan, 0.0)])
     assert (typed / "bag.mcap").read_bytes() == (step / "bag.mcap").read_bytes()
+
+
+def test_shipped_schemas_equal_the_typestore() -> None:
+    """bag_schemas.json is what rosbags' Jazzy typestore generates (regenerate: python -m
+    fish_system.bag_schemas), for every message type of the contract."""
+    shipped = schemas()
+    assert shipped == generate()
+    assert {s.msg_type for s in tp.ALL_TOPICS} <= set(shipped)
+
+
+def test_recording_does_not_build_the_typestore(tmp_path: Path) -> None:
+    """A recorder writing typed messages opens and closes its bag without importing the
+    Jazzy store (0.1 s); reading the bag back does import it."""
+    code = (
+        "import sys\n"
+        "from fish_msgs_py import topics as tp\n"
+        "from fish_system.bag import BagRecorder, read_bag\n"
+        f"with BagRecorder({str(tmp_path / 'bag')!r}) as bag:\n"
+        "    bag.write_twist(tp.TWIST, 0.0, 1.0, 2.0, 3.0)\n"
+        "store = 'rosbags.typesys.stores.ros2_jazzy'\n"
+        "print(store in sys.modules, end=' ')\n"
+        f"assert read_bag({str(tmp_path / 'bag')!r})[tp.TWIST.name]['vx'].tolist() == [1.0]\n"
+        "print(store in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True"]
