@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fish_controller.fin_inverse import FinCommand, FinInverse, FinInverseResult
+from fish_msgs_py.convert import all_finite_vector
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
 
@@ -132,8 +133,8 @@ class InverseSlidingMode:
         nu = np.asarray(nu, dtype=float)
         d_hat = np.asarray(d_hat, dtype=float)
         if not (
-            np.all(np.isfinite(nu))
-            and np.all(np.isfinite(d_hat))
+            all_finite_vector(nu)
+            and all_finite_vector(d_hat)
             and math.isfinite(u_r)
             and math.isfinite(r_r)
         ):

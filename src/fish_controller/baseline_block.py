@@ -45,6 +45,7 @@ from fish_controller.blocks import ControlInputs, ControlStep, initial_fin_comma
 from fish_controller.fin_inverse import FinInverse, FinInverseResult
 from fish_controller.guidance import steady_turn_sway
 from fish_controller.trajectories import RefSample, Trajectory
+from fish_msgs_py.convert import all_finite_vector
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
 from fish_plant.filters import TailBeatFilter
@@ -209,9 +210,7 @@ class BaselineBlock(ABC):
         eta = np.asarray(inputs.eta, dtype=float)
         nu = np.asarray(inputs.nu, dtype=float)
         d_hat = np.asarray(inputs.d_hat, dtype=float)
-        if not (
-            np.all(np.isfinite(eta)) and np.all(np.isfinite(nu)) and np.all(np.isfinite(d_hat))
-        ):
+        if not (all_finite_vector(eta) and all_finite_vector(nu) and all_finite_vector(d_hat)):
             raise NonFiniteError(
                 f"controller input not finite: eta={eta.tolist()}, nu={nu.tolist()}, "
                 f"d_hat={d_hat.tolist()}"

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fish_controller.trajectories import RefSample
+from fish_msgs_py.convert import all_finite_vector
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.params import FishParams
 
@@ -232,7 +233,7 @@ class Guidance:
         g = self.gains
         eta = np.asarray(eta, dtype=float)
         nu = np.asarray(nu, dtype=float)
-        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(nu))):
+        if not (all_finite_vector(eta) and all_finite_vector(nu)):
             raise NonFiniteError(
                 f"guidance input not finite: eta={eta.tolist()}, nu={nu.tolist()}"
             )

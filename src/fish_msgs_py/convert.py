@@ -116,3 +116,13 @@ def check_finite(name: str, values: float | Iterable[float]) -> None:
         if not math.isfinite(value):
             msg = f"{name}[{i}] = {value!r} is not finite"
             raise NonFiniteError(msg)
+
+
+def all_finite_vector(values: Iterable[float]) -> bool:
+    """True if every number of a 1-D sequence or numpy vector is finite (no NaN, no inf).
+
+    The blocks' per-step input check: ``math.isfinite`` over ``tolist()`` costs a tenth of
+    ``np.all(np.isfinite(v))`` for a 3-vector, with the same answer.
+    """
+    tolist = getattr(values, "tolist", None)
+    return all(map(math.isfinite, values if tolist is None else tolist()))

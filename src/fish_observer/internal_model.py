@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from fish_msgs_py.convert import all_finite_vector
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
 
@@ -222,7 +223,7 @@ class InternalModelObserver:
         """
         nu = np.asarray(nu, dtype=float)
         tau = np.asarray(tau, dtype=float)
-        if not (np.all(np.isfinite(nu)) and np.all(np.isfinite(tau))):
+        if not (all_finite_vector(nu) and all_finite_vector(tau)):
             raise NonFiniteError(
                 f"observer input not finite: nu={nu.tolist()}, tau={tau.tolist()}"
             )

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fish_msgs_py.convert import all_finite_vector
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
 
@@ -55,7 +56,7 @@ class DisturbanceObserver:
         """One observer step; returns the new state and d_hat at this sample (Eq 9, 10)."""
         nu = np.asarray(nu, dtype=float)
         tau_prev = np.asarray(tau_prev, dtype=float)
-        if not (np.all(np.isfinite(nu)) and np.all(np.isfinite(tau_prev))):
+        if not (all_finite_vector(nu) and all_finite_vector(tau_prev)):
             raise NonFiniteError(
                 f"NDO input not finite: nu={nu.tolist()}, tau={tau_prev.tolist()}"
             )

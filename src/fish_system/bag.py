@@ -442,11 +442,13 @@ class BagRecorder:
             KeyError: a spec is not recorded by this bag.
             NonFiniteError: a value of a row is not finite (the rows before it are written).
         """
+        ns = -1  # the stamp, converted (and checked) at the first row
         for spec, a, b, c in rows:
             conn, codec = self._target(spec, spec.msg_type)
             if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
                 _refuse_non_finite(spec, COLUMNS[spec.msg_type][1:], (a, b, c))
-            ns = _stamp_ns(spec, t)
+            if ns < 0:
+                ns = _stamp_ns(spec, t)
             self._write(conn, ns, codec.pack(ns, a, b, c))
 
     def _write(self, conn: Connection, ns: int, data: bytes | memoryview) -> None:
