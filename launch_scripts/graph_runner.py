@@ -9,7 +9,9 @@
   the plant publishes step 0 only once all of those are there (fish_nodes.base.FishNode),
   so the first step starts on a fully matched graph.
 - End: when the recorder holds every message of the run (lockstep) or the last state plus a
-  grace period (real time), every child gets SIGINT, then SIGKILL after ``stop_timeout``.
+  grace period (real time), every child gets SIGINT (a complete lockstep run: all at once;
+  otherwise the plant first, the others once the recorder is quiet), then SIGKILL after
+  ``stop_timeout``.
 - Failures: a child that exits before the end, a graph that does not start within
   ``start_timeout`` or stops making progress for ``stall_timeout`` raise
   :class:`GraphRunError` naming the node (exit code 1). SIGINT / SIGTERM of this process stop
@@ -621,11 +623,12 @@ class _Run:
 
     # --- stop -------------------------------------------------------------------------------
     def stop(self) -> list[str]:
-        """Stop the children in two stages, recording meanwhile; SIGKILL what does not stop.
+        """Stop the children, recording meanwhile; SIGKILL what does not stop.
 
-        First the plant (no new state), then, once the recorder has been quiet for a moment
-        (the answers to the last state are in), every other node. Returns warnings (children
-        that had to be killed or exited non-zero after SIGINT).
+        A complete lockstep run: every child at once (the recorder holds every message).
+        Otherwise in two stages: first the plant (no new state), then, once the recorder has
+        been quiet for a moment (the answers to the last state are in), every other node.
+        Returns warnings (children that had to be killed or exited non-zero after SIGINT).
         """
         self.stopping = True
         notes: list[str] = []
@@ -635,7 +638,10 @@ class _Run:
         for node in self.nodes:  # inprocess: the plant node publishes no further state
             if hasattr(node, "halt"):
                 node.halt()
-        for stage in (plant, others):
+        # issue 13: a complete lockstep run has every answer recorded already, so every node
+        # gets its SIGINT at once and nothing is drained (one stage instead of two)
+        complete = self.lockstep and self.recorder is not None and self.recorder.complete
+        for stage in [self.children] if complete else [plant, others]:
             for c in stage:
                 if c.proc.poll() is None:
                     try:
@@ -644,7 +650,8 @@ class _Run:
                         pass
             while time.monotonic() < deadline and any(c.proc.poll() is None for c in stage):
                 self._spin_briefly()
-            self._drain(until=min(deadline, time.monotonic() + 3.0))
+            if not complete:
+                self._drain(until=min(deadline, time.monotonic() + 3.0))
         for c in self.children:
             if c.proc.poll() is None:
                 c.proc.kill()
@@ -779,7 +786,9 @@ def run_graph(
         raise
     if outcome == "done":
         run._progress(run.scenario.duration)
+    t_stop = time.monotonic()
     notes = run.stop()
+    t_stopped = time.monotonic()
     rec = run.recorder
     counts = rec.topic_counts()
     realtime = None if run.lockstep else rec.realtime_stats()
@@ -787,6 +796,7 @@ def run_graph(
     rejected = rec.rejected
     faults = dict(rec.faults)  # latched failsafes the nodes reported (real time)
     run.close()
+    t_closed = time.monotonic()
     for note in notes:
         run._say(f"fish-run: warning: {note}")
 
@@ -798,6 +808,7 @@ def run_graph(
         else ((last_ns or 0) / 1e9 + 1.0 / run.rate if last_ns is not None else 0.0)
     )
     metrics = compute_metrics(read_bag(out), run.scenario.fish_params())
+    t_metrics = time.monotonic()
     expected = run.n_steps if run.lockstep else None
     complete = (
         all(c == run.n_steps for c in counts.values())
@@ -827,6 +838,15 @@ def run_graph(
     )
     if realtime is not None:
         metrics["realtime"] = realtime
+    # issue 13: where a run's wall time goes (launch -> first state -> end -> children
+    # stopped -> bag closed and nodes destroyed -> bag read and metrics computed)
+    metrics["phases_s"] = {
+        "startup": metrics["startup_s"],
+        "loop": wall,
+        "stop": t_stopped - t_stop,
+        "close": t_closed - t_stopped,
+        "metrics": t_metrics - t_closed,
+    }
     if run.lockstep and outcome == "done" and not complete:
         short = {k: v for k, v in counts.items() if v != run.n_steps}
         metrics.setdefault("missing", []).append(

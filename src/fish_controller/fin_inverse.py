@@ -18,11 +18,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import j1
 
 from fish_msgs_py.errors import NonFiniteError
 from fish_plant.fin import mean_fin_wrench
-from fish_plant.params import FishParams
+from fish_plant.params import FishParams, j1
 
 
 @dataclass(frozen=True)

@@ -51,11 +51,9 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
 from fish_controller.baseline_block import BaselineBlock, path_errors
 from fish_controller.guidance import (
@@ -69,6 +67,10 @@ from fish_msgs_py.errors import FishConfigError
 from fish_plant.agent_model import AgentModel
 from fish_plant.envelope import fish_envelope
 from fish_plant.params import FishParams
+
+if TYPE_CHECKING:  # imported where used: osqp and scipy.sparse take ~0.2 s, only the MPC uses them
+    import osqp
+    import scipy.sparse as sp
 
 NX = 6  # state size of the model: x_e, y_e, psi_e, u, v, r
 NZ = 2  # integral states zeta = (int x_e, int y_e), appended in the prediction
@@ -516,6 +518,8 @@ class LtvMpc:
     ) -> MpcSolution:
         """Solve the QP with OSQP (set up on the first call, then updated and warm-started)."""
         if self._solver is None:
+            import osqp
+
             P, q, A, lo, hi = self.qp_data(lin, xi0, w_prev, zeta0)
             self._solver = osqp.OSQP()
             self._solver.setup(P, q, A, lo, hi, **self.settings)
@@ -550,6 +554,8 @@ def _tagged_csc(
     ``order`` is the entry number of every CSC slot, so that new values v (in entry order) go
     in as ``M.data = v[order]``.
     """
+    import scipy.sparse as sp
+
     tag = sp.coo_matrix(
         (np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=shape
     ).tocsc()

@@ -48,8 +48,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.integrate import solve_ivp
-from scipy.interpolate import make_interp_spline
 
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
 
@@ -292,6 +290,8 @@ class _TimeScaledCurve(Trajectory):
                 f"trajectory '{self.name}' sampled at t={t_needed} s needs {n_new - n_old} "
                 f"further tau-table nodes at once, limit {_MAX_NODES}"
             )
+        from scipy.integrate import solve_ivp  # lazily: scipy.integrate costs ~0.2 s to import
+
         t_nodes = np.arange(n_old, n_new + 1) * h
         sol = solve_ivp(
             self._tau_rate,
@@ -870,6 +870,8 @@ class CsvTrajectory(Trajectory):
         self._start = start
         self._cos_r = math.cos(self.rotation)
         self._sin_r = math.sin(self.rotation)
+
+        from scipy.interpolate import make_interp_spline  # lazily, as solve_ivp
 
         spl = make_interp_spline(t, xy, k=5)
         breaks = np.unique(spl.t[5:-5])

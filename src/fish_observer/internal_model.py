@@ -40,7 +40,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from fish_msgs_py.convert import all_finite_vector
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
@@ -136,6 +135,8 @@ def design_axis(mass: float, omegas: Sequence[float], bandwidth: float, dt: floa
     aug[:n, :n] = f
     aug[:n, n] = b
     aug[:n, n + 1] = gain
+    import scipy.linalg  # lazily: ~0.1 s to import, only this observer needs it
+
     e = scipy.linalg.expm(aug * dt)
     return _AxisDesign(om, gain, e[:n, :n], e[:n, n].copy(), e[:n, n + 1].copy())
 

@@ -14,9 +14,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import j1
 
-from fish_plant.params import FishParams
+from fish_plant.params import FishParams, j1
 
 TWO_PI = 2.0 * math.pi
 

@@ -16,14 +16,28 @@ import inspect
 import math
 import re
 from dataclasses import dataclass, field
+from functools import cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import yaml
-from scipy.special import j1
 
 from fish_msgs_py.errors import FishConfigError
+
+
+@cache
+def j1(x: float) -> float:
+    """J1(x), the Bessel function of the first kind of order one (``scipy.special.j1``).
+
+    Imported on first use and cached per argument: scipy.special takes about 0.2 s to import
+    (a node process that never evaluates the fin map does not pay it), and the fin map
+    evaluates J1(delta_A) of one amplitude every control step.
+    """
+    from scipy.special import j1 as scipy_j1
+
+    return float(scipy_j1(x))
+
 
 #: Default parameter file shipped with the package.
 DEFAULT_PARAMS_FILE = "fish_params.yaml"

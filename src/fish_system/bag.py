@@ -53,7 +53,7 @@ from rosbags.rosbag2 import CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
-from fish_msgs_py.cdr import PlanarCodec
+from fish_msgs_py.cdr import PlanarCodec, StampedCodec
 from fish_msgs_py.convert import MAX_STAMP_SEC, NS_PER_S, ns_from_seconds
 from fish_msgs_py.errors import NonFiniteError
 from fish_msgs_py.layouts import LAYOUTS, get_fields, layout_of
@@ -541,6 +541,34 @@ class BagData:
             raise KeyError(msg) from None
 
 
+def _cdr_reader(msg_type: str) -> Callable[[bytes | memoryview], tuple[float, ...]]:
+    """(stamp [s], planar values...) of a message's CDR bytes, as :func:`read_bag` stores it.
+
+    Header-and-float64 types are decoded by the nodes' codec (fish_msgs_py.cdr, any frame_id
+    and byte order) and their layout's ``decode``: the values rosbags' deserializer and
+    ``layout.read`` give, at a tenth of the cost (tests/unit/test_bag.py compares them).
+    Other types go through rosbags' typestore.
+    """
+    layout = LAYOUTS[msg_type]
+    try:
+        codec = StampedCodec(msg_type, "", skip=layout.constants)
+    except ValueError:  # not a header and float64 fields (e.g. Clock): rosbags
+        deserialize = typestore().deserialize_cdr
+
+        def by_typestore(raw: bytes | memoryview) -> tuple[float, ...]:
+            msg = deserialize(raw, msg_type)
+            return (layout.stamp_ns(msg) / 1e9, *layout.read(msg))
+
+        return by_typestore
+    decode = layout.decode
+
+    def by_codec(raw: bytes | memoryview) -> tuple[float, ...]:
+        ns, carried = codec.unpack(bytes(raw))
+        return (ns / 1e9, *decode(carried))
+
+    return by_codec
+
+
 def read_bag(path: str | Path) -> BagData:
     """Read a rosbag2 bag (directory) into per-topic numpy columns.
 
@@ -555,7 +583,6 @@ def read_bag(path: str | Path) -> BagData:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(errno.ENOENT, "no such bag", str(path))
-    store = typestore()
     rows: dict[str, list[tuple[float, ...]]] = {}
     skipped: list[str] = []
     try:
@@ -577,11 +604,9 @@ def read_bag(path: str | Path) -> BagData:
                 skipped.append(
                     f"{conn.topic}: message type {conn.msgtype} has no column layout; skipped"
                 )
-        deserialize: Callable[[bytes | memoryview, str], Any] = store.deserialize_cdr
+        fast = {t: _cdr_reader(t) for t in {c.msgtype for c in wanted}}
         for conn, _log_ns, raw in reader_cm.messages(connections=wanted):
-            msg = deserialize(raw, conn.msgtype)
-            layout = LAYOUTS[conn.msgtype]
-            rows.setdefault(conn.topic, []).append((layout.stamp_ns(msg) / 1e9, *layout.read(msg)))
+            rows.setdefault(conn.topic, []).append(fast[conn.msgtype](raw))
         metadata = BagMetadata(
             # rosbags reports end - start + 1 ns; the bag's own duration is last - first
             duration_s=(reader_cm.duration - 1) / 1e9 if reader_cm.message_count else 0.0,

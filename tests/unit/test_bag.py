@@ -489,18 +489,53 @@ def test_shipped_schemas_equal_the_typestore() -> None:
 
 
 def test_recording_does_not_build_the_typestore(tmp_path: Path) -> None:
-    """A recorder writing typed messages opens and closes its bag without importing the
-    Jazzy store (0.1 s); reading the bag back does import it."""
+    """Typed writes and read_bag of the planar topics never import the Jazzy store (0.1 s);
+    write_raw, which checks its bytes by deserializing them, does."""
+    bag = str(tmp_path / "bag")
     code = (
         "import sys\n"
         "from fish_msgs_py import topics as tp\n"
+        "from fish_msgs_py.cdr import PlanarCodec\n"
         "from fish_system.bag import BagRecorder, read_bag\n"
-        f"with BagRecorder({str(tmp_path / 'bag')!r}) as bag:\n"
-        "    bag.write_twist(tp.TWIST, 0.0, 1.0, 2.0, 3.0)\n"
         "store = 'rosbags.typesys.stores.ros2_jazzy'\n"
+        f"with BagRecorder({bag!r}) as bag:\n"
+        "    bag.write_twist(tp.TWIST, 0.0, 1.0, 2.0, 3.0)\n"
+        f"assert read_bag({bag!r})[tp.TWIST.name]['vx'].tolist() == [1.0]\n"
         "print(store in sys.modules, end=' ')\n"
-        f"assert read_bag({str(tmp_path / 'bag')!r})[tp.TWIST.name]['vx'].tolist() == [1.0]\n"
+        f"with BagRecorder({bag + '_raw'!r}) as bag:\n"
+        "    bag.write_raw(tp.TWIST.name, 10, PlanarCodec(tp.TWIST).pack(10, 4.0, 5.0, 6.0))\n"
         "print(store in sys.modules)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "True"]
+
+
+def test_read_bag_decodes_as_rosbags_deserializer(tmp_path: Path) -> None:
+    """read_bag's codec path gives, column by column and bit for bit, what rosbags'
+    deserializer plus the layout's read gives (poses through their quaternion; a Clock)."""
+    from rosbags.rosbag2 import Reader
+
+    from fish_msgs_py.cdr import ClockCodec
+    from fish_msgs_py.layouts import LAYOUTS
+
+    path = tmp_path / "bag"
+    with BagRecorder(path, topics=[*tp.ALL_TOPICS, tp.CLOCK]) as bag:
+        rng = np.random.default_rng(11)
+        for k in range(40):
+            for spec in tp.ALL_TOPICS:
+                _writer_for(bag, spec)(spec, k / 100, *map(float, rng.uniform(-4.0, 4.0, 3)))
+            bag.write_raw(tp.CLOCK.name, k * 10_000_000, ClockCodec().pack(k * 10_000_000))
+    data = read_bag(path)
+    store = typestore()
+    expected: dict[str, list[tuple[float, ...]]] = {}
+    with Reader(path) as reader:
+        for conn, _, raw in reader.messages():
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            layout = LAYOUTS[conn.msgtype]
+            row = (layout.stamp_ns(msg) / 1e9, *layout.read(msg))
+            expected.setdefault(conn.topic, []).append(row)
+    assert set(data.topics) == set(expected) and tp.CLOCK.name in expected
+    for topic, rows in expected.items():
+        names = COLUMNS[data.metadata.topic_types[topic]]
+        got = list(zip(*(data[topic][n].tolist() for n in names)))
+        assert got == rows, topic
