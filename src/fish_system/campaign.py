@@ -834,7 +834,8 @@ def local_cluster(workers: int | None = None) -> Any:
     (``allowed-failures = 0``), so that :func:`run_specs` retries it exactly once, and to hand
     a worker one task per thread at a time (``worker-saturation = 1.0``): a task queued on a
     worker that dies would count that death too, so a dying worker would take innocent runs
-    with it.
+    with it. The workers' statistical profiler is off: it samples the run's thread every
+    10 ms, a few per cent of CPU and GIL taken from pure-Python runs (docs/campaigns.md).
     """
     import dask  # lazy: a run without Dask (workers=0, tests of the grid) does not load it
     from distributed import LocalCluster
@@ -844,6 +845,7 @@ def local_cluster(workers: int | None = None) -> Any:
         {
             "distributed.scheduler.allowed-failures": 0,
             "distributed.scheduler.worker-saturation": 1.0,
+            "distributed.worker.profile.enabled": False,  # the nanny hands it to the workers
         }
     )
     return LocalCluster(

@@ -160,3 +160,25 @@ def test_a_run_that_kills_its_worker_twice_is_an_error_row(tmp_path: Path) -> No
     assert by_seed[0]["ok"] and by_seed[2]["ok"]
     assert not by_seed[1]["ok"] and "worker lost twice" in by_seed[1]["error"]
     assert "KilledWorker" in by_seed[1]["error"] and by_seed[1]["traceback"]
+
+
+def _worker_settings() -> tuple[Any, str | None]:
+    import dask
+
+    return dask.config.get("distributed.worker.profile.enabled"), os.environ.get(
+        "OPENBLAS_NUM_THREADS"
+    )
+
+
+def test_local_cluster_workers_are_single_threaded_without_profiler() -> None:
+    from distributed import Client
+
+    cluster = C.local_cluster(1)
+    try:
+        with Client(cluster) as client:
+            (settings,) = client.run(_worker_settings).values()
+            (threads,) = client.nthreads().values()
+    finally:
+        cluster.close()
+    assert tuple(settings) == (False, "1")
+    assert threads == 1
