@@ -412,8 +412,43 @@ def shipped_random_path(seed: int, index: int, base: Scenario) -> dict[str, Any]
     raise CampaignError(f"no feasible random path in 100 draws (seed {seed}, {index}): {last}")
 
 
+def any_path(seed: int, index: int, base: Scenario) -> dict[str, Any]:
+    """A random member of the any-path family (issue 9, fish_controller.path_family).
+
+    The member's curvature bound comes from the base scenario's fish, its largest current
+    and its yaw-torque margin, as ``fish-fly-family`` draws them (fish_system.family); the
+    member seed is drawn from ``(seed, index)``. Drawn again (up to 100 times) until every
+    check of building the base scenario's system with it accepts it. The run keeps the base
+    scenario's duration (the campaign's ``duration``), not the member's own.
+    """
+    from fish_controller.feasibility import yaw_margin_for
+    from fish_controller.path_family import random_member
+    from fish_plant.envelope import manoeuvring_envelope
+    from fish_system.family import base_current
+
+    params = base.fish_params()
+    env = manoeuvring_envelope(params)
+    torque = float(base.build_injector().max_force_amplitude()[2])
+    margin = yaw_margin_for(torque, params.c_t * params.max_thrust * math.sin(params.bias_max))
+    current = base_current(base)
+    rng = np.random.default_rng([seed, index])
+    last: Exception | None = None
+    for _ in range(100):
+        spec = dict(random_member(int(rng.integers(2**31)), env, current, margin).spec)
+        try:
+            d = base.to_dict()
+            d["trajectory"] = spec
+            build_system(scenario_from_dict(d, base.path))  # every refusal a run would make
+        except (InfeasibleTrajectoryError, FishConfigError) as exc:
+            last = exc
+            continue
+        return spec
+    raise CampaignError(f"no feasible any-path member in 100 draws (seed {seed}, {index}): {last}")
+
+
 #: Path generators by family name: (seed, index, base scenario) -> trajectory spec.
 PATH_FAMILIES: dict[str, Callable[[int, int, Scenario], dict[str, Any]]] = {
+    "any_path": any_path,
     "shipped_random": shipped_random_path,
 }
 

@@ -92,6 +92,17 @@ def test_shipped_campaigns_load_and_expand() -> None:
     rob = C.expand(C.load_campaign("robustness"), sample=6)
     assert len(rob.specs) == 6 and all(s.axes["path"] for s in rob.specs)
     assert rob.grid_size % (200 * 3) == 0
+    assert not rob.notes  # the any-path family of issue 9 is flown, not the fallback
+
+
+def test_any_path_members_are_seeded_random_paths_the_base_accepts() -> None:
+    base = C.load_scenario("sine")
+    a, b = C.any_path(2026, 0, base), C.any_path(2026, 1, base)
+    assert a["type"] == b["type"] == "random" and a["seed"] != b["seed"]
+    assert C.any_path(2026, 0, base) == a  # seeded
+    d = base.to_dict()
+    d["trajectory"] = a
+    C.build_system(C.scenario_from_dict(d, base.path))  # raises if a run would refuse it
 
 
 def _fake_runner(scenario: Scenario, out: Path) -> dict[str, Any]:
