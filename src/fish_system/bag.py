@@ -253,6 +253,7 @@ class BagRecorder:
         topics: Iterable[TopicSpec] = ALL_TOPICS,
         *,
         flush_interval_s: float | None = None,
+        keep_messages: bool = False,
     ) -> None:
         """Create the bag and one connection per topic (nothing is written yet)."""
         self.path = Path(path)
@@ -293,6 +294,10 @@ class BagRecorder:
             raise
         self._appender = _ChunkAppender.of(self._writer)
         self.message_count = 0
+        # issue 13: (log time, bytes) of every message written, per topic, for data()
+        self._kept: dict[str, list[tuple[int, bytes | memoryview]]] | None = (
+            {name: [] for name in self._topics} if keep_messages else None
+        )
         # --- hook (issue 15, live view): called with (topic, log time [ns], the bytes written)
         # for every message written; must not block (fish_system.live_view.LiveView.offer).
         self.tap: Callable[[str, int, bytes | memoryview], None] | None = None
@@ -385,6 +390,55 @@ class BagRecorder:
         if writer is not None:
             writer.close()
 
+    def data(self) -> BagData:
+        """What :func:`read_bag` of this bag returns, from the messages kept in memory.
+
+        The same bytes through the same decoder in the same order (log time, then write
+        order), without parsing the MCAP file: a 95 s core run's read-back took a fifth of
+        the run. Needs ``keep_messages=True``; valid before and after :meth:`close`.
+
+        Raises:
+            RuntimeError: the recorder does not keep its messages.
+        """
+        if self._kept is None:
+            msg = "BagRecorder(keep_messages=True) is needed for data(); use read_bag"
+            raise RuntimeError(msg)
+        topics: dict[str, dict[str, np.ndarray]] = {}
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        skipped: list[str] = []
+        for name, (spec, _) in self._topics.items():
+            kept = self._kept[name]
+            counts[name] = len(kept)
+            types[name] = spec.msg_type
+            if spec.msg_type not in COLUMNS:
+                skipped.append(
+                    f"{name}: message type {spec.msg_type} has no column layout; skipped"
+                )
+                continue
+            if not kept:
+                continue
+            read = _cdr_reader(spec.msg_type)
+            ordered = sorted(kept, key=lambda m: m[0])  # stable: log time, then write order
+            names = COLUMNS[spec.msg_type]
+            table = np.array([read(raw) for _, raw in ordered], dtype=np.float64)
+            table = table.reshape(len(ordered), len(names))
+            topics[name] = {col: table[:, i].copy() for i, col in enumerate(names)}
+        if any(self._kept.values()):
+            lo = min(ns for kept in self._kept.values() for ns, _ in kept)
+            hi = max(ns for kept in self._kept.values() for ns, _ in kept)
+        else:
+            lo = hi = 0
+        total = sum(counts.values())
+        metadata = BagMetadata(
+            duration_s=(hi - lo) / 1e9 if total else 0.0,
+            start_s=lo / 1e9 if total else 0.0,
+            message_count=total,
+            topic_counts=counts,
+            topic_types=types,
+        )
+        return BagData(path=self.path, topics=topics, metadata=metadata, skipped=tuple(skipped))
+
     @property
     def closed(self) -> bool:
         """True once :meth:`close` has run."""
@@ -459,6 +513,8 @@ class BagRecorder:
             self._appender.append(conn.id, ns, data)
         else:
             self._writer.write(conn, ns, data)
+        if self._kept is not None:
+            self._kept[conn.topic].append((ns, data))
         if self.tap is not None:  # hook (issue 15): the live view gets the same bytes
             self.tap(conn.topic, ns, data)
         self.message_count += 1

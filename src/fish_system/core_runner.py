@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from fish_msgs_py import topics as T
-from fish_system.bag import BagRecorder, read_bag
+from fish_system.bag import BagRecorder
 from fish_system.closed_loop import ClosedLoop, StepRecord
 from fish_system.metrics import compute_metrics, fin_residual_rms, timing_metrics
 from fish_system.model_check import model_watch_metrics  # issue 11 hook
@@ -60,7 +60,7 @@ def run_core(
     compute_times = np.empty(n)
     solve_times: list[float] = []
     stop: tuple[float, int, str] | None = None  # (t, phase, message) of an early end
-    with BagRecorder(out) as bag:
+    with BagRecorder(out, keep_messages=True) as bag:
         bag.tap = tap  # hook (issue 15): the live view
         # the bag keeps the parameters a graph run of this scenario would start its nodes with
         write_params_file(out / BAG_PARAMS_FILE, run_parameters(scenario, lockstep=True))
@@ -83,7 +83,7 @@ def run_core(
                     flush=True,
                 )
     wall = time.perf_counter() - t_wall
-    bag_data = read_bag(out)
+    bag_data = bag.data()  # what read_bag(out) returns, without parsing the file again
     metrics = compute_metrics(bag_data, loop.params)
     metrics["model_watch"] = model_watch_metrics(bag_data, loop.params)  # issue 11 hook
     metrics["engine"] = "core"

@@ -539,3 +539,26 @@ def test_read_bag_decodes_as_rosbags_deserializer(tmp_path: Path) -> None:
         names = COLUMNS[data.metadata.topic_types[topic]]
         got = list(zip(*(data[topic][n].tolist() for n in names)))
         assert got == rows, topic
+
+
+def test_data_in_memory_equals_read_bag(tmp_path: Path) -> None:
+    """BagRecorder.data() (keep_messages) is read_bag of the closed bag: every column, the
+    metadata and the skipped list; raw messages out of log-time order are sorted as there."""
+    path = tmp_path / "bag"
+    with BagRecorder(path, topics=[*tp.ALL_TOPICS, tp.CLOCK], keep_messages=True) as bag:
+        rng = np.random.default_rng(4)
+        for k in range(30):
+            bag.write_planar_step(
+                k / 100, [(s, *map(float, rng.uniform(-3.0, 3.0, 3))) for s in tp.ALL_TOPICS[:-2]]
+            )
+        late = PlanarCodec(tp.FIN).pack(5_000_000, 1.0, 0.1, 0.3)
+        bag.write_raw(tp.FIN.name, 5_000_000, late)  # between steps 0 and 1
+    mem, disk = bag.data(), read_bag(path)
+    assert mem.metadata == disk.metadata and mem.skipped == disk.skipped
+    assert set(mem.topics) == set(disk.topics)
+    for topic, cols in disk.topics.items():
+        assert set(mem.topics[topic]) == set(cols)
+        for name, values in cols.items():
+            assert mem.topics[topic][name].tolist() == values.tolist(), (topic, name)
+    with BagRecorder(tmp_path / "plain") as plain, pytest.raises(RuntimeError, match="keep"):
+        plain.data()
