@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -75,10 +76,11 @@ def _run(
     return m
 
 
-def _core_rtf(tree: Path | None, out: Path, duration: float) -> tuple[float, float]:
-    """Real-time factor and process wall time [s] of one ``fish-run --engine core`` of a tree.
+def _core_rtf(tree: Path | None, out: Path, duration: float) -> tuple[float, float, float]:
+    """Real-time factor, wall time [s] and CPU time [s] of one core ``fish-run`` of a tree.
 
-    ``tree`` None: this one.
+    ``tree`` None: this one. The CPU time (user + system of the process) is the least
+    load-sensitive of the three on a shared machine.
     """
     env = dict(os.environ)
     cwd = None
@@ -88,11 +90,14 @@ def _core_rtf(tree: Path | None, out: Path, duration: float) -> tuple[float, flo
     cmd = [sys.executable, "-m", "launch_scripts.run", "--engine", "core", "--out", str(out)]
     cmd += ["--duration", repr(duration), "--quiet"]
     t0 = time.perf_counter()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env, cwd=cwd)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if r.returncode != 0:
         raise SystemExit(f"bench: {' '.join(cmd)} in {cwd} failed ({r.returncode}):\n{r.stderr}")
-    return float(json.loads((out / "metrics.json").read_text())["real_time_factor"]), wall
+    return float(json.loads((out / "metrics.json").read_text())["real_time_factor"]), wall, cpu
 
 
 def core_versus(trees: list[Path], root: Path, duration: float, repeats: int) -> None:
@@ -100,11 +105,13 @@ def core_versus(trees: list[Path], root: Path, duration: float, repeats: int) ->
     labels = ["this tree", *[str(t) for t in trees]]
     runs: dict[str, list[float]] = {k: [] for k in labels}
     walls: dict[str, list[float]] = {k: [] for k in labels}
+    cpus: dict[str, list[float]] = {k: [] for k in labels}
     for i in range(repeats):
         for j, (label, tree) in enumerate(zip(labels, [None, *trees])):
-            rtf, wall = _core_rtf(tree, root / f"core_{i}_{j}", duration)
+            rtf, wall, cpu = _core_rtf(tree, root / f"core_{i}_{j}", duration)
             runs[label].append(rtf)
             walls[label].append(wall)
+            cpus[label].append(cpu)
     mine = statistics.median(runs["this tree"])
     print(f"\ncore engine, sine {duration:g} s, {repeats} interleaved runs each (median)")
     for label in labels:
@@ -112,7 +119,8 @@ def core_versus(trees: list[Path], root: Path, duration: float, repeats: int) ->
         each = " ".join(f"{x:.1f}" for x in runs[label])
         print(
             f"  {label:<32} {med:6.1f}x real time, start to prompt "
-            f"{statistics.median(walls[label]):5.2f} s  (runs: {each})"
+            f"{statistics.median(walls[label]):5.2f} s, process CPU "
+            f"{statistics.median(cpus[label]):5.2f} s  (runs: {each})"
         )
     for label in labels[1:]:
         ratio = mine / statistics.median(runs[label])
