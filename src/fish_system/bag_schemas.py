@@ -15,6 +15,8 @@ from functools import cache
 from pathlib import Path
 from typing import Final
 
+from fish_msgs_py import topics
+
 #: The generated table: message type -> [msgdef as rosbags generates it for ROS 2, RIHS01].
 SCHEMAS_FILE: Final = Path(__file__).with_name("bag_schemas.json")
 
@@ -29,8 +31,6 @@ def schemas() -> dict[str, tuple[str, str]]:
 def generate() -> dict[str, tuple[str, str]]:
     """The schemas of every message type of :mod:`fish_msgs_py.topics`, from the typestore."""
     from rosbags.typesys import Stores, get_typestore
-
-    from fish_msgs_py import topics
 
     store = get_typestore(Stores.ROS2_JAZZY)
     types = sorted({v.msg_type for v in vars(topics).values() if isinstance(v, topics.TopicSpec)})

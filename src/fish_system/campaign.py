@@ -69,14 +69,17 @@ from typing import Any
 import numpy as np
 import yaml
 
+from fish_controller.feasibility import yaw_margin_for
+from fish_controller.path_family import random_member
 from fish_controller.registry import CONTROLLERS
 from fish_controller.trajectories import check_feasible, make_trajectory
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
-from fish_plant.envelope import Envelope, fish_envelope
+from fish_plant.envelope import Envelope, fish_envelope, manoeuvring_envelope
 from fish_plant.params import FishParams, load_fish_params
 from fish_system.analysis import analyze_bag
 from fish_system.closed_loop import build_system
 from fish_system.core_runner import run_core
+from fish_system.family import base_current
 from fish_system.scenario import TOP_KEYS as SCENARIO_KEYS
 from fish_system.scenario import Scenario, load_scenario, scenario_from_dict
 
@@ -421,11 +424,6 @@ def any_path(seed: int, index: int, base: Scenario) -> dict[str, Any]:
     check of building the base scenario's system with it accepts it. The run keeps the base
     scenario's duration (the campaign's ``duration``), not the member's own.
     """
-    from fish_controller.feasibility import yaw_margin_for
-    from fish_controller.path_family import random_member
-    from fish_plant.envelope import manoeuvring_envelope
-    from fish_system.family import base_current
-
     params = base.fish_params()
     env = manoeuvring_envelope(params)
     torque = float(base.build_injector().max_force_amplitude()[2])
