@@ -212,6 +212,8 @@ def _polar(tau: Any, r: Any, r1: Any, r2: Any, r3: Any, m: Any) -> _CurveDerivs:
 class _TimeScaledCurve(Trajectory):
     """Base of the analytic curves: c(tau) flown at constant path speed (see module doc)."""
 
+    _last_sample: RefSample | None = None  # the last :meth:`sample` (read-only arrays)
+
     def __init__(
         self,
         speed: float,
@@ -385,12 +387,22 @@ class _TimeScaledCurve(Trajectory):
         )
 
     def sample(self, t: float) -> RefSample:
-        """Position and analytic derivatives at time ``t`` >= 0 [s] (chain rule, module doc)."""
+        """Position and analytic derivatives at time ``t`` >= 0 [s] (chain rule, module doc).
+
+        The last sample is kept (its arrays read-only) and returned again for the same ``t``:
+        acquisition projects from the time the previous step sampled (issue 13).
+        """
         t = float(t)
+        last = self._last_sample
+        if last is not None and last.t == t:
+            return last
         px, py, vx, vy, ax, ay, jx, jy = self._eval(self.tau(t), math)
-        return RefSample(
-            t, np.array((px, py)), np.array((vx, vy)), np.array((ax, ay)), np.array((jx, jy))
-        )
+        arrays = (np.array((px, py)), np.array((vx, vy)), np.array((ax, ay)), np.array((jx, jy)))
+        for a in arrays:
+            a.flags.writeable = False
+        sample = RefSample(t, *arrays)
+        self._last_sample = sample
+        return sample
 
     def sample_array(self, ts: Any) -> SampleArrays:
         """Vectorised :meth:`sample` over times ``ts`` >= 0 [s]."""

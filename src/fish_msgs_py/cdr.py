@@ -219,6 +219,26 @@ class PlanarCodec:
             *((c,) if ec is None else ec(c)),
         )
 
+    def received(self, a: float, b: float, c: float) -> tuple[float, float, float]:
+        """(a, b, c) as a node decodes them from this topic's message: ``unpack(pack(.))``.
+
+        Without the bytes: every field crosses as a float64, so encoding and decoding the
+        values directly gives the same floats (a pose's yaw through its quaternion).
+
+        Raises:
+            NonFiniteError: a pose's yaw ``c`` is not finite (no quaternion).
+        """
+        if self._direct:
+            return float(a), float(b), float(c)
+        ea, eb, ec = self._encoders
+        v = (
+            *((float(a),) if ea is None else ea(a)),
+            *((float(b),) if eb is None else eb(b)),
+            *((float(c),) if ec is None else ec(c)),
+        )
+        da, db, dc = self._decoders
+        return da(v), db(v), dc(v)
+
     def unpack(self, buf: bytes) -> tuple[int, float, float, float]:
         """(stamp [ns], a, b, c) of CDR bytes ``buf``.
 

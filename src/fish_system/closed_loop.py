@@ -199,10 +199,7 @@ class ClosedLoop:
     @staticmethod
     def _received(codec: PlanarCodec, values: np.ndarray) -> np.ndarray:
         """``values`` as a node decodes them from the message (yaw via the quaternion)."""
-        _, a, b, c = codec.unpack(
-            codec.pack(0, float(values[0]), float(values[1]), float(values[2]))
-        )
-        return np.array([a, b, c])
+        return np.array(codec.received(float(values[0]), float(values[1]), float(values[2])))
 
     def step(self) -> StepRecord:
         """One control step k: publish everything of step k, then advance the plant."""

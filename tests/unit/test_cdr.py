@@ -226,6 +226,10 @@ def test_codec_round_trips_the_layout(
     )  # fmt: skip
     be += bytes((-(len(be) - 4)) % 8) + struct.pack(f">{len(every)}d", *every)
     assert codec.unpack(be) == back
+    # received(): what unpack(pack()) gives, without the bytes (issue 13), bit for bit
+    assert [struct.pack("<d", v) for v in codec.received(a, b, c)] == [
+        struct.pack("<d", v) for v in back[1:]
+    ]
 
 
 def test_planar_codec_needs_planar_values() -> None:
