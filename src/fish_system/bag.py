@@ -12,7 +12,11 @@ etc. with encoding ``ros2msg``, messages are ``cdr``.
   bag's log time is the same instant in integer nanoseconds. Nothing non-finite is ever
   written.
 - :func:`read_bag` returns per-topic numpy columns (:class:`BagData`), the layouts' planar
-  values of each message deserialized by rosbags.
+  values of each message (decoded by the nodes' codec, equal to rosbags' deserializer);
+  :meth:`BagRecorder.data` returns the same from the messages a recorder kept in memory.
+- Speed (issue 13): messages are appended to rosbags' MCAP chunk by :class:`_ChunkAppender`
+  (byte-identical to ``Writer.write``), and a bag opens without rosbags' typestore
+  (:mod:`fish_system.bag_schemas`).
 - :func:`recover_bag` rewrites what a killed recorder left (no metadata.yaml, no MCAP summary)
   into a complete bag.
 
