@@ -639,13 +639,18 @@ class _Run:
             if hasattr(node, "halt"):
                 node.halt()
         # issue 13: a complete lockstep run has every answer recorded already, so every node
-        # gets its SIGINT at once and nothing is drained (one stage instead of two)
+        # is stopped at once and nothing is drained (one stage instead of two), by SIGTERM:
+        # a node ends at once on it, without waiting up to 2 s for the acknowledgements of
+        # readers that are stopping too (fish_nodes.base.run_node_main); a foreign plant
+        # command still gets SIGINT
         complete = self.lockstep and self.recorder is not None and self.recorder.complete
         for stage in [self.children] if complete else [plant, others]:
             for c in stage:
+                foreign = c.name == graph.PLANT.name and bool(self.opt.plant_cmd)
+                sig = signal.SIGTERM if complete and not foreign else signal.SIGINT
                 if c.proc.poll() is None:
                     try:
-                        c.proc.send_signal(signal.SIGINT)
+                        c.proc.send_signal(sig)
                     except ProcessLookupError:
                         pass
             while time.monotonic() < deadline and any(c.proc.poll() is None for c in stage):
@@ -660,7 +665,10 @@ class _Run:
                     f"node '{c.name}' (pid {c.pid}) did not stop within "
                     f"{self.opt.stop_timeout:g} s of SIGINT: killed"
                 )
-            elif c.proc.returncode not in (0, -signal.SIGINT) and c.name not in self._may_exit:
+            elif (
+                c.proc.returncode not in (0, -signal.SIGINT, -signal.SIGTERM if complete else 0)
+                and c.name not in self._may_exit
+            ):
                 notes.append(
                     f"node '{c.name}' (pid {c.pid}) exited with code "
                     f"{c.proc.returncode} when stopped"
@@ -807,7 +815,10 @@ def run_graph(
         if outcome == "done"
         else ((last_ns or 0) / 1e9 + 1.0 / run.rate if last_ns is not None else 0.0)
     )
-    metrics = compute_metrics(read_bag(out), run.scenario.fish_params())
+    bag = rec.bag
+    # the recorder's kept messages when it has them (lockstep): what read_bag(out) returns
+    bag_data = bag.data() if bag.keeps_messages else read_bag(out)
+    metrics = compute_metrics(bag_data, run.scenario.fish_params())
     t_metrics = time.monotonic()
     expected = run.n_steps if run.lockstep else None
     complete = (

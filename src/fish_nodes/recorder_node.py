@@ -82,7 +82,9 @@ class RecorderNode(FishNode):
             out = str(default_out_dir("record"))
         self.out = Path(out)
         self.out.parent.mkdir(parents=True, exist_ok=True)
-        self.bag = BagRecorder(self.out)
+        # lockstep: keep the messages, so that the metrics need not read the bag back
+        # (BagRecorder.data, issue 13); a real-time recording may be long
+        self.bag = BagRecorder(self.out, keep_messages=self.lockstep)
         _warm_up_typestore()
         self.counts = [0] * len(ALL_TOPICS)
         self.rejected = 0

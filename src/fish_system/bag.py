@@ -394,6 +394,11 @@ class BagRecorder:
         if writer is not None:
             writer.close()
 
+    @property
+    def keeps_messages(self) -> bool:
+        """True if the recorder keeps its messages for :meth:`data` (``keep_messages``)."""
+        return self._kept is not None
+
     def data(self) -> BagData:
         """What :func:`read_bag` of this bag returns, from the messages kept in memory.
 
