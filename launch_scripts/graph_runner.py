@@ -9,9 +9,9 @@
   the plant publishes step 0 only once all of those are there (fish_nodes.base.FishNode),
   so the first step starts on a fully matched graph.
 - End: when the recorder holds every message of the run (lockstep) or the last state plus a
-  grace period (real time), every child gets SIGINT (a complete lockstep run: all at once;
-  otherwise the plant first, the others once the recorder is quiet), then SIGKILL after
-  ``stop_timeout``.
+  grace period (real time), every child is stopped (a complete lockstep run: all at once by
+  SIGTERM, no acknowledgement wait; otherwise by SIGINT, the plant first, the others once
+  the recorder is quiet), then SIGKILL after ``stop_timeout``.
 - Failures: a child that exits before the end, a graph that does not start within
   ``start_timeout`` or stops making progress for ``stall_timeout`` raise
   :class:`GraphRunError` naming the node (exit code 1). SIGINT / SIGTERM of this process stop
