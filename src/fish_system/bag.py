@@ -12,7 +12,11 @@ etc. with encoding ``ros2msg``, messages are ``cdr``.
   bag's log time is the same instant in integer nanoseconds. Nothing non-finite is ever
   written.
 - :func:`read_bag` returns per-topic numpy columns (:class:`BagData`), the layouts' planar
-  values of each message deserialized by rosbags.
+  values of each message (decoded by the nodes' codec, equal to rosbags' deserializer);
+  :meth:`BagRecorder.data` returns the same from the messages a recorder kept in memory.
+- Speed (issue 13): messages are appended to rosbags' MCAP chunk by :class:`_ChunkAppender`
+  (byte-identical to ``Writer.write``), and a bag opens without rosbags' typestore
+  (:mod:`fish_system.bag_schemas`).
 - :func:`recover_bag` rewrites what a killed recorder left (no metadata.yaml, no MCAP summary)
   into a complete bag.
 
@@ -49,12 +53,12 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
-from fish_msgs_py.cdr import PlanarCodec
-from fish_msgs_py.convert import NS_PER_S, ns_from_seconds
+from fish_msgs_py.cdr import PlanarCodec, StampedCodec
+from fish_msgs_py.convert import MAX_STAMP_SEC, NS_PER_S, ns_from_seconds
 from fish_msgs_py.errors import NonFiniteError
 from fish_msgs_py.layouts import LAYOUTS, get_fields, layout_of
 from fish_msgs_py.topics import (
@@ -66,6 +70,7 @@ from fish_msgs_py.topics import (
     QosSpec,
     TopicSpec,
 )
+from fish_system.bag_schemas import schemas
 
 __all__ = [
     "COLUMNS",
@@ -96,6 +101,19 @@ def typestore() -> Typestore:
     return get_typestore(store)
 
 
+def _schema_of(msg_type: str) -> dict[str, Any]:
+    """``add_connection`` keywords of a type: its shipped schema, else the typestore.
+
+    The shipped table (:mod:`fish_system.bag_schemas`) holds the Jazzy definitions; with a
+    rosbags that has no Jazzy store, or for a type outside the contract, the typestore
+    generates them.
+    """
+    shipped = schemas().get(msg_type)
+    if shipped is None or getattr(Stores, "ROS2_JAZZY", None) is None:
+        return {"typestore": typestore()}
+    return {"msgdef": shipped[0], "rihs01": shipped[1]}
+
+
 def _qos_profile(qos: QosSpec) -> Qos:
     """The rosbags ``Qos`` (an offered_qos_profiles entry of the metadata) of a QosSpec."""
     if qos.deadline_s is None:
@@ -122,6 +140,8 @@ def _qos_profile(qos: QosSpec) -> Qos:
 
 def _stamp_ns(spec: TopicSpec, t: float) -> int:
     """Integer nanoseconds of stamp ``t`` [s] (``round(t * 1e9)``), checked finite and >= 0."""
+    if 0.0 <= t < MAX_STAMP_SEC:  # the common case, the same value as ns_from_seconds
+        return round(t * 1e9)
     try:
         return ns_from_seconds(t)
     except ValueError as exc:  # also NonFiniteError: the same type, naming the topic
@@ -134,6 +154,79 @@ def _refuse_non_finite(spec: TopicSpec, names: Iterable[str], values: Iterable[f
         if not math.isfinite(value):
             msg = f"{spec.name}: field {name} = {value!r} is not finite; not written"
             raise NonFiniteError(msg)
+
+
+#: An MCAP Message record's head: opcode 0x05, record length, channel id, sequence (0, as
+#: rosbags writes it), log time and publish time [ns] (MCAP spec, "Message (op=0x05)").
+_MESSAGE_HEAD: Final = struct.Struct("<BQHIQQ")
+#: Bytes of a Message record's fields before its data (channel, sequence, two times).
+_MESSAGE_FIELDS: Final = 2 + 4 + 8 + 8
+#: rosbags' McapWriter closes its pending chunk once it holds more than this many bytes.
+_CHUNK_BYTES: Final = 2**20
+
+
+class _ChunkAppender:
+    """``Writer.write`` of rosbags' MCAP storage without its per-call overhead.
+
+    rosbags' ``Writer.write`` searches its connection list by equality and its MCAP storage
+    builds each record through a fresh ``BytesIO`` and five small writes; at the core loop's
+    11 messages per step that was a third of the loop's time. This appends the same Message
+    record with one ``struct`` call and keeps the same bookkeeping (times, counts, the
+    chunk's message index, the 1 MiB chunk limit), so the file is byte-identical to rosbags'
+    (tests/unit/test_bag.py compares the two). Used only when the installed rosbags' writer
+    has the internals this relies on (:meth:`of`); otherwise ``Writer.write`` is used.
+    """
+
+    def __init__(self, writer: Writer, storage: Any) -> None:
+        """Append to ``writer``'s MCAP ``storage`` (use :meth:`of`)."""
+        self._writer = writer
+        self._storage = storage
+
+    @staticmethod
+    def of(writer: Writer) -> _ChunkAppender | None:
+        """The appender of an open uncompressed rosbags MCAP writer, or None if unsupported."""
+        storage = writer.storage
+        chunk = getattr(storage, "chunk", None)
+        supported = (
+            type(storage).__name__ == "McapWriter"
+            and getattr(writer, "compression_mode", None) == CompressionMode.NONE
+            and all(
+                hasattr(storage, a)
+                for a in ("close_chunk", "message_start_time", "message_end_time", "channel_stats")
+            )
+            and all(hasattr(writer, a) for a in ("counts", "min_timestamp", "max_timestamp"))
+            and all(
+                hasattr(chunk, a)
+                for a in ("bio", "msgs", "message_start_time", "message_end_time")
+            )
+        )
+        return _ChunkAppender(writer, storage) if supported else None
+
+    def append(self, cid: int, ns: int, data: bytes | memoryview) -> None:
+        """Append one message of channel ``cid`` at log time ``ns`` [ns] (as Writer.write)."""
+        st = self._storage
+        w = self._writer
+        chunk = st.chunk
+        if ns < st.message_start_time:
+            st.message_start_time = ns
+        if ns > st.message_end_time:
+            st.message_end_time = ns
+        if ns < chunk.message_start_time:
+            chunk.message_start_time = ns
+        if ns > chunk.message_end_time:
+            chunk.message_end_time = ns
+        if ns < w.min_timestamp:
+            w.min_timestamp = ns
+        if ns > w.max_timestamp:
+            w.max_timestamp = ns
+        st.channel_stats[cid] += 1
+        w.counts[cid] += 1
+        bio = chunk.bio
+        chunk.msgs[cid].append((ns, bio.tell()))
+        bio.write(_MESSAGE_HEAD.pack(0x05, _MESSAGE_FIELDS + len(data), cid, 0, ns, ns))
+        bio.write(data)
+        if bio.tell() > _CHUNK_BYTES:
+            st.close_chunk()
 
 
 class BagRecorder:
@@ -164,6 +257,7 @@ class BagRecorder:
         topics: Iterable[TopicSpec] = ALL_TOPICS,
         *,
         flush_interval_s: float | None = None,
+        keep_messages: bool = False,
     ) -> None:
         """Create the bag and one connection per topic (nothing is written yet)."""
         self.path = Path(path)
@@ -178,8 +272,6 @@ class BagRecorder:
             msg = f"topics hold a name twice: {names}"
             raise ValueError(msg)
 
-        store = typestore()
-        self._store = store
         self._flush_interval_s = flush_interval_s
         self._last_flush = time.monotonic()
         self._codecs = {
@@ -196,15 +288,20 @@ class BagRecorder:
                 conn = self._writer.add_connection(
                     spec.name,
                     spec.msg_type,
-                    typestore=store,
                     offered_qos_profiles=[_qos_profile(spec.qos)],
+                    **_schema_of(spec.msg_type),
                 )
                 self._topics[spec.name] = (spec, conn)
         except BaseException:
             self._writer.abort()
             self._writer = None
             raise
+        self._appender = _ChunkAppender.of(self._writer)
         self.message_count = 0
+        # issue 13: (log time, bytes) of every message written, per topic, for data()
+        self._kept: dict[str, list[tuple[int, bytes | memoryview]]] | None = (
+            {name: [] for name in self._topics} if keep_messages else None
+        )
         # --- hook (issue 15, live view): called with (topic, log time [ns], the bytes written)
         # for every message written; must not block (fish_system.live_view.LiveView.offer).
         self.tap: Callable[[str, int, bytes | memoryview], None] | None = None
@@ -263,7 +360,7 @@ class BagRecorder:
         if isinstance(t_ns, bool) or not isinstance(t_ns, (int, np.integer)) or t_ns < 0:
             msg = f"{topic_name}: log time t_ns = {t_ns!r} must be an integer >= 0 ns"
             raise ValueError(msg)
-        _check_cdr(self._store, spec, cdr)
+        _check_cdr(typestore(), spec, cdr)
         self._write(conn, int(t_ns), cdr)
 
     # --- flushing and closing --------------------------------------------------------------
@@ -293,8 +390,63 @@ class BagRecorder:
     def close(self) -> None:
         """Finish the bag: last chunk, MCAP summary and footer, metadata.yaml. Idempotent."""
         writer, self._writer = self._writer, None
+        self._appender = None
         if writer is not None:
             writer.close()
+
+    @property
+    def keeps_messages(self) -> bool:
+        """True if the recorder keeps its messages for :meth:`data` (``keep_messages``)."""
+        return self._kept is not None
+
+    def data(self) -> BagData:
+        """What :func:`read_bag` of this bag returns, from the messages kept in memory.
+
+        The same bytes through the same decoder in the same order (log time, then write
+        order), without parsing the MCAP file: a 95 s core run's read-back took a fifth of
+        the run. Needs ``keep_messages=True``; valid before and after :meth:`close`.
+
+        Raises:
+            RuntimeError: the recorder does not keep its messages.
+        """
+        if self._kept is None:
+            msg = "BagRecorder(keep_messages=True) is needed for data(); use read_bag"
+            raise RuntimeError(msg)
+        topics: dict[str, dict[str, np.ndarray]] = {}
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        skipped: list[str] = []
+        for name, (spec, _) in self._topics.items():
+            kept = self._kept[name]
+            counts[name] = len(kept)
+            types[name] = spec.msg_type
+            if spec.msg_type not in COLUMNS:
+                skipped.append(
+                    f"{name}: message type {spec.msg_type} has no column layout; skipped"
+                )
+                continue
+            if not kept:
+                continue
+            read = _cdr_reader(spec.msg_type)
+            ordered = sorted(kept, key=lambda m: m[0])  # stable: log time, then write order
+            names = COLUMNS[spec.msg_type]
+            table = np.array([read(raw) for _, raw in ordered], dtype=np.float64)
+            table = table.reshape(len(ordered), len(names))
+            topics[name] = {col: table[:, i].copy() for i, col in enumerate(names)}
+        if any(self._kept.values()):
+            lo = min(ns for kept in self._kept.values() for ns, _ in kept)
+            hi = max(ns for kept in self._kept.values() for ns, _ in kept)
+        else:
+            lo = hi = 0
+        total = sum(counts.values())
+        metadata = BagMetadata(
+            duration_s=(hi - lo) / 1e9 if total else 0.0,
+            start_s=lo / 1e9 if total else 0.0,
+            message_count=total,
+            topic_counts=counts,
+            topic_types=types,
+        )
+        return BagData(path=self.path, topics=topics, metadata=metadata, skipped=tuple(skipped))
 
     @property
     def closed(self) -> bool:
@@ -309,6 +461,7 @@ class BagRecorder:
     # --- internals -------------------------------------------------------------------------
     def _abort(self) -> None:
         writer, self._writer = self._writer, None
+        self._appender = None
         if writer is not None:
             writer.abort()
 
@@ -340,11 +493,37 @@ class BagRecorder:
         ns = _stamp_ns(spec, t)
         self._write(conn, ns, codec.pack(ns, a, b, c))
 
+    def write_planar_step(
+        self, t: float, rows: Iterable[tuple[TopicSpec, float, float, float]]
+    ) -> None:
+        """Write one message per row ``(spec, a, b, c)``, all stamped ``t`` [s].
+
+        The same messages as the typed writers (``write_pose`` for a PoseStamped spec, ...)
+        called row by row, checked the same way; one call per control step of the core loop.
+
+        Raises:
+            KeyError: a spec is not recorded by this bag.
+            NonFiniteError: a value of a row is not finite (the rows before it are written).
+        """
+        ns = -1  # the stamp, converted (and checked) at the first row
+        for spec, a, b, c in rows:
+            conn, codec = self._target(spec, spec.msg_type)
+            if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+                _refuse_non_finite(spec, COLUMNS[spec.msg_type][1:], (a, b, c))
+            if ns < 0:
+                ns = _stamp_ns(spec, t)
+            self._write(conn, ns, codec.pack(ns, a, b, c))
+
     def _write(self, conn: Connection, ns: int, data: bytes | memoryview) -> None:
         if self._writer is None:
             msg = f"bag {self.path} is closed"
             raise RuntimeError(msg)
-        self._writer.write(conn, ns, data)
+        if self._appender is not None:
+            self._appender.append(conn.id, ns, data)
+        else:
+            self._writer.write(conn, ns, data)
+        if self._kept is not None:
+            self._kept[conn.topic].append((ns, data))
         if self.tap is not None:  # hook (issue 15): the live view gets the same bytes
             self.tap(conn.topic, ns, data)
         self.message_count += 1
@@ -427,6 +606,34 @@ class BagData:
             raise KeyError(msg) from None
 
 
+def _cdr_reader(msg_type: str) -> Callable[[bytes | memoryview], tuple[float, ...]]:
+    """(stamp [s], planar values...) of a message's CDR bytes, as :func:`read_bag` stores it.
+
+    Header-and-float64 types are decoded by the nodes' codec (fish_msgs_py.cdr, any frame_id
+    and byte order) and their layout's ``decode``: the values rosbags' deserializer and
+    ``layout.read`` give, at a tenth of the cost (tests/unit/test_bag.py compares them).
+    Other types go through rosbags' typestore.
+    """
+    layout = LAYOUTS[msg_type]
+    try:
+        codec = StampedCodec(msg_type, "", skip=layout.constants)
+    except ValueError:  # not a header and float64 fields (e.g. Clock): rosbags
+        deserialize = typestore().deserialize_cdr
+
+        def by_typestore(raw: bytes | memoryview) -> tuple[float, ...]:
+            msg = deserialize(raw, msg_type)
+            return (layout.stamp_ns(msg) / 1e9, *layout.read(msg))
+
+        return by_typestore
+    decode = layout.decode
+
+    def by_codec(raw: bytes | memoryview) -> tuple[float, ...]:
+        ns, carried = codec.unpack(bytes(raw))
+        return (ns / 1e9, *decode(carried))
+
+    return by_codec
+
+
 def read_bag(path: str | Path) -> BagData:
     """Read a rosbag2 bag (directory) into per-topic numpy columns.
 
@@ -441,7 +648,6 @@ def read_bag(path: str | Path) -> BagData:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(errno.ENOENT, "no such bag", str(path))
-    store = typestore()
     rows: dict[str, list[tuple[float, ...]]] = {}
     skipped: list[str] = []
     try:
@@ -463,11 +669,9 @@ def read_bag(path: str | Path) -> BagData:
                 skipped.append(
                     f"{conn.topic}: message type {conn.msgtype} has no column layout; skipped"
                 )
-        deserialize: Callable[[bytes | memoryview, str], Any] = store.deserialize_cdr
+        fast = {t: _cdr_reader(t) for t in {c.msgtype for c in wanted}}
         for conn, _log_ns, raw in reader_cm.messages(connections=wanted):
-            msg = deserialize(raw, conn.msgtype)
-            layout = LAYOUTS[conn.msgtype]
-            rows.setdefault(conn.topic, []).append((layout.stamp_ns(msg) / 1e9, *layout.read(msg)))
+            rows.setdefault(conn.topic, []).append(fast[conn.msgtype](raw))
         metadata = BagMetadata(
             # rosbags reports end - start + 1 ns; the bag's own duration is last - first
             duration_s=(reader_cm.duration - 1) / 1e9 if reader_cm.message_count else 0.0,

@@ -69,14 +69,17 @@ from typing import Any
 import numpy as np
 import yaml
 
+from fish_controller.feasibility import yaw_margin_for
+from fish_controller.path_family import random_member
 from fish_controller.registry import CONTROLLERS
 from fish_controller.trajectories import check_feasible, make_trajectory
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
-from fish_plant.envelope import Envelope, fish_envelope
+from fish_plant.envelope import Envelope, fish_envelope, manoeuvring_envelope
 from fish_plant.params import FishParams, load_fish_params
 from fish_system.analysis import analyze_bag
 from fish_system.closed_loop import build_system
 from fish_system.core_runner import run_core
+from fish_system.family import base_current
 from fish_system.scenario import TOP_KEYS as SCENARIO_KEYS
 from fish_system.scenario import Scenario, load_scenario, scenario_from_dict
 
@@ -412,8 +415,38 @@ def shipped_random_path(seed: int, index: int, base: Scenario) -> dict[str, Any]
     raise CampaignError(f"no feasible random path in 100 draws (seed {seed}, {index}): {last}")
 
 
+def any_path(seed: int, index: int, base: Scenario) -> dict[str, Any]:
+    """A random member of the any-path family (issue 9, fish_controller.path_family).
+
+    The member's curvature bound comes from the base scenario's fish, its largest current
+    and its yaw-torque margin, as ``fish-fly-family`` draws them (fish_system.family); the
+    member seed is drawn from ``(seed, index)``. Drawn again (up to 100 times) until every
+    check of building the base scenario's system with it accepts it. The run keeps the base
+    scenario's duration (the campaign's ``duration``), not the member's own.
+    """
+    params = base.fish_params()
+    env = manoeuvring_envelope(params)
+    torque = float(base.build_injector().max_force_amplitude()[2])
+    margin = yaw_margin_for(torque, params.c_t * params.max_thrust * math.sin(params.bias_max))
+    current = base_current(base)
+    rng = np.random.default_rng([seed, index])
+    last: Exception | None = None
+    for _ in range(100):
+        spec = dict(random_member(int(rng.integers(2**31)), env, current, margin).spec)
+        try:
+            d = base.to_dict()
+            d["trajectory"] = spec
+            build_system(scenario_from_dict(d, base.path))  # every refusal a run would make
+        except (InfeasibleTrajectoryError, FishConfigError) as exc:
+            last = exc
+            continue
+        return spec
+    raise CampaignError(f"no feasible any-path member in 100 draws (seed {seed}, {index}): {last}")
+
+
 #: Path generators by family name: (seed, index, base scenario) -> trajectory spec.
 PATH_FAMILIES: dict[str, Callable[[int, int, Scenario], dict[str, Any]]] = {
+    "any_path": any_path,
     "shipped_random": shipped_random_path,
 }
 
@@ -834,7 +867,8 @@ def local_cluster(workers: int | None = None) -> Any:
     (``allowed-failures = 0``), so that :func:`run_specs` retries it exactly once, and to hand
     a worker one task per thread at a time (``worker-saturation = 1.0``): a task queued on a
     worker that dies would count that death too, so a dying worker would take innocent runs
-    with it.
+    with it. The workers' statistical profiler is off: it samples the run's thread every
+    10 ms, a few per cent of CPU and GIL taken from pure-Python runs (docs/campaigns.md).
     """
     import dask  # lazy: a run without Dask (workers=0, tests of the grid) does not load it
     from distributed import LocalCluster
@@ -844,6 +878,7 @@ def local_cluster(workers: int | None = None) -> Any:
         {
             "distributed.scheduler.allowed-failures": 0,
             "distributed.scheduler.worker-saturation": 1.0,
+            "distributed.worker.profile.enabled": False,  # the nanny hands it to the workers
         }
     )
     return LocalCluster(

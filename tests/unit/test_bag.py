@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import shutil
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,6 +21,7 @@ from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.convert import yaw_to_quaternion
 from fish_msgs_py.errors import NonFiniteError
 from fish_system.bag import COLUMNS, BagRecorder, read_bag, recover_bag, typestore
+from fish_system.bag_schemas import generate, schemas
 
 pytestmark = pytest.mark.unit
 
@@ -428,3 +431,134 @@ def test_columns_are_the_layouts() -> None:
         tp.VECTOR3_STAMPED: ("t", "x", "y", "z"),
         tp.CLOCK_MSG: ("t",),
     }
+
+
+# --- the fast appender writes what rosbags' Writer.write writes (issue 13) --------------------
+def _mixed_bag(path: Path, *, fast: bool) -> BagRecorder:
+    """Typed steps, raw messages out of time order and flushes; > 1 MiB, so several chunks."""
+    bag = BagRecorder(path)
+    if not fast:
+        bag._appender = None  # every message through rosbags' own Writer.write
+    rng = np.random.default_rng(13)
+    planar = [s for s in tp.ALL_TOPICS if s.name in bag._codecs]
+    for k in range(2500):
+        rows = [(s, *map(float, rng.uniform(-3.0, 3.0, 3))) for s in planar]
+        bag.write_planar_step(k / 100, rows)
+        if k % 97 == 0:  # a late raw message (log time before the last one) and a flush
+            spec = planar[k % len(planar)]
+            ns = max(0, k * 10_000_000 - 35_000_000)
+            bag.write_raw(spec.name, ns, PlanarCodec(spec).pack(ns, 1.0, -2.0, 0.5))
+            bag.flush()
+    bag.close()
+    return bag
+
+
+def test_fast_appender_is_byte_identical_to_rosbags_writer(tmp_path: Path) -> None:
+    fast, slow = tmp_path / "fast" / "bag", tmp_path / "slow" / "bag"  # the name is in the file
+    probe = BagRecorder(tmp_path / "probe")
+    assert probe._appender is not None  # the installed rosbags is supported: the path is used
+    probe.close()
+    _mixed_bag(fast, fast=True)
+    _mixed_bag(slow, fast=False)
+    blob = (fast / "bag.mcap").read_bytes()
+    assert len(blob) > 3 * 2**20  # several chunks closed by the 1 MiB limit
+    assert blob == (slow / "bag.mcap").read_bytes()
+    assert (fast / "metadata.yaml").read_text() == (slow / "metadata.yaml").read_text()
+    assert read_bag(fast).metadata.message_count == 2500 * len(tp.ALL_TOPICS) + 26
+
+
+def test_write_planar_step_equals_the_typed_writers(tmp_path: Path) -> None:
+    typed, step = tmp_path / "typed" / "bag", tmp_path / "step" / "bag"
+    written = _record_all(typed, n_steps=20, seed=3)
+    with BagRecorder(step) as bag:
+        for k in range(20):
+            bag.write_planar_step(
+                k / 100, [(s, *map(float, written[s.name][k])) for s in tp.ALL_TOPICS]
+            )
+        with pytest.raises(NonFiniteError, match=tp.WRENCH.name):
+            bag.write_planar_step(0.2, [(tp.WRENCH, 1.0, math.nan, 0.0)])
+    assert (typed / "bag.mcap").read_bytes() == (step / "bag.mcap").read_bytes()
+
+
+def test_shipped_schemas_equal_the_typestore() -> None:
+    """bag_schemas.json is what rosbags' Jazzy typestore generates (regenerate: python -m
+    fish_system.bag_schemas), for every message type of the contract."""
+    shipped = schemas()
+    assert shipped == generate()
+    assert {s.msg_type for s in tp.ALL_TOPICS} <= set(shipped)
+
+
+def test_recording_does_not_build_the_typestore(tmp_path: Path) -> None:
+    """Typed writes and read_bag of the planar topics never import the Jazzy store (0.1 s);
+    write_raw, which checks its bytes by deserializing them, does."""
+    bag = str(tmp_path / "bag")
+    code = (
+        "import sys\n"
+        "from fish_msgs_py import topics as tp\n"
+        "from fish_msgs_py.cdr import PlanarCodec\n"
+        "from fish_system.bag import BagRecorder, read_bag\n"
+        "store = 'rosbags.typesys.stores.ros2_jazzy'\n"
+        f"with BagRecorder({bag!r}) as bag:\n"
+        "    bag.write_twist(tp.TWIST, 0.0, 1.0, 2.0, 3.0)\n"
+        f"assert read_bag({bag!r})[tp.TWIST.name]['vx'].tolist() == [1.0]\n"
+        "print(store in sys.modules, end=' ')\n"
+        f"with BagRecorder({bag + '_raw'!r}) as bag:\n"
+        "    bag.write_raw(tp.TWIST.name, 10, PlanarCodec(tp.TWIST).pack(10, 4.0, 5.0, 6.0))\n"
+        "print(store in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True"]
+
+
+def test_read_bag_decodes_as_rosbags_deserializer(tmp_path: Path) -> None:
+    """read_bag's codec path gives, column by column and bit for bit, what rosbags'
+    deserializer plus the layout's read gives (poses through their quaternion; a Clock)."""
+    from rosbags.rosbag2 import Reader
+
+    from fish_msgs_py.cdr import ClockCodec
+    from fish_msgs_py.layouts import LAYOUTS
+
+    path = tmp_path / "bag"
+    with BagRecorder(path, topics=[*tp.ALL_TOPICS, tp.CLOCK]) as bag:
+        rng = np.random.default_rng(11)
+        for k in range(40):
+            for spec in tp.ALL_TOPICS:
+                _writer_for(bag, spec)(spec, k / 100, *map(float, rng.uniform(-4.0, 4.0, 3)))
+            bag.write_raw(tp.CLOCK.name, k * 10_000_000, ClockCodec().pack(k * 10_000_000))
+    data = read_bag(path)
+    store = typestore()
+    expected: dict[str, list[tuple[float, ...]]] = {}
+    with Reader(path) as reader:
+        for conn, _, raw in reader.messages():
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            layout = LAYOUTS[conn.msgtype]
+            row = (layout.stamp_ns(msg) / 1e9, *layout.read(msg))
+            expected.setdefault(conn.topic, []).append(row)
+    assert set(data.topics) == set(expected) and tp.CLOCK.name in expected
+    for topic, rows in expected.items():
+        names = COLUMNS[data.metadata.topic_types[topic]]
+        got = list(zip(*(data[topic][n].tolist() for n in names)))
+        assert got == rows, topic
+
+
+def test_data_in_memory_equals_read_bag(tmp_path: Path) -> None:
+    """BagRecorder.data() (keep_messages) is read_bag of the closed bag: every column, the
+    metadata and the skipped list; raw messages out of log-time order are sorted as there."""
+    path = tmp_path / "bag"
+    with BagRecorder(path, topics=[*tp.ALL_TOPICS, tp.CLOCK], keep_messages=True) as bag:
+        rng = np.random.default_rng(4)
+        for k in range(30):
+            bag.write_planar_step(
+                k / 100, [(s, *map(float, rng.uniform(-3.0, 3.0, 3))) for s in tp.ALL_TOPICS[:-2]]
+            )
+        late = PlanarCodec(tp.FIN).pack(5_000_000, 1.0, 0.1, 0.3)
+        bag.write_raw(tp.FIN.name, 5_000_000, late)  # between steps 0 and 1
+    mem, disk = bag.data(), read_bag(path)
+    assert mem.metadata == disk.metadata and mem.skipped == disk.skipped
+    assert set(mem.topics) == set(disk.topics)
+    for topic, cols in disk.topics.items():
+        assert set(mem.topics[topic]) == set(cols)
+        for name, values in cols.items():
+            assert mem.topics[topic][name].tolist() == values.tolist(), (topic, name)
+    with BagRecorder(tmp_path / "plain") as plain, pytest.raises(RuntimeError, match="keep"):
+        plain.data()
