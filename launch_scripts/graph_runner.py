@@ -265,11 +265,14 @@ class _Run:
         self._last_total = -1
         self._last_change = time.monotonic()
         self._realtime_end: float | None = None
+        #: a plant command that ended its own run: when its last state arrived (monotonic)
+        self.plant_ended_at: float | None = None
         self._may_exit: set[str] = set()  # children stopped on purpose before the end
         self._neutral_sent = False
         self._last_state_seen: tuple[int | None, float] = (None, time.monotonic())
         self._next_guard = 0.0
         self._fin_index = ALL_TOPICS.index(FIN)
+        self._state_index = ALL_TOPICS.index(graph.PLANT.publishes[0])
         self._last_fin: tuple[int, float] = (0, time.monotonic())
         self._params_dir: Path | None = None  # temporary directory of the parameters file
 
@@ -570,6 +573,7 @@ class _Run:
             >= (self.n_steps - 1.5) / self.rate
         ):
             self._realtime_end = now - self.opt.realtime_grace
+            self.plant_ended_at = rec.last_seen[self._state_index]
             self.send_neutral(END_OF_RUN, fin=False)
             plant = next((c for c in self.children if c.name == graph.PLANT.name), None)
             if plant is not None and plant.proc.poll() is None:
@@ -848,6 +852,15 @@ def run_graph(
     first_wall, last_ns = rec.first_state_wall, rec.last_state_ns
     rejected = rec.rejected
     faults = dict(rec.faults)  # latched failsafes the nodes reported (real time)
+    if run.plant_ended_at is not None and outcome == "done":
+        # a plant command that ends its own run (fish-plant) stops its states before the
+        # orchestrator's end of run reaches the nodes: a watchdog that latched after that last
+        # state saw the end of the stream, not a fault of the run (a NaN time counts as a fault)
+        for node in [n for n, at in rec.fault_at.items() if at >= run.plant_ended_at]:
+            run._say(
+                f"fish-run: note: {node} latched '{faults.pop(node)}' after the plant command "
+                f"ended its own run (its last state); not a fault of the run"
+            )
     run.close()
     t_closed = time.monotonic()
     for note in notes:

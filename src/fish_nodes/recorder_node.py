@@ -117,6 +117,8 @@ class RecorderNode(FishNode):
         self._pre_arm: deque[tuple[Any, bytes]] = deque(maxlen=256)
         #: real time: the latched faults the nodes reported on /diagnostics (node -> text)
         self.faults: dict[str, str] = {}
+        #: when each of those latched (its ``fault_at_monotonic``, this host's monotonic clock)
+        self.fault_at: dict[str, float] = {}
         #: real time: nodes that have reported an ERROR (the orchestrator's stop confirmed)
         self.errors_from: set[str] = set()
         if not self.lockstep:
@@ -203,6 +205,10 @@ class RecorderNode(FishNode):
             fault = values.get("fault", status.message)
             if "stop from the orchestrator" not in fault:
                 self.faults[status.name] = fault
+                try:
+                    self.fault_at[status.name] = float(values.get("fault_at_monotonic", "nan"))
+                except ValueError:
+                    self.fault_at[status.name] = float("nan")
 
     def _on_arm(self, raw: bytes) -> None:
         """The graph's arm: record from its time origin on (also what came since)."""

@@ -14,6 +14,7 @@ lockstep protocol: it publishes at the control rate and applies the latest fin c
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -225,3 +226,32 @@ def test_ros_clock_plant_without_handshake_tracks_like_the_handshake_plant(
 
 if __name__ == "__main__":
     plant_main(ros_clock="--ros-clock" in sys.argv[1:])
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_plant_command_that_ends_its_own_run_ends_it_cleanly(
+    tmp_path: Path,
+    fish_env: dict[str, str],
+    domain_id: int,
+    fish_run: Callable[..., subprocess.CompletedProcess[str]],
+) -> None:
+    """fish-plant as --plant-cmd stops its states after the run's length by its own clock.
+
+    The controller's watchdog (state_timeout 0.1 s) sees the stream end before the
+    orchestrator's end of run (0.3 s grace) reaches it; that latch is the end of the stream,
+    reported as a note, not a fault that fails a good run (exit 1 before the fix).
+    """
+    out = tmp_path / "bag"
+    plant = Path(sys.executable).with_name("fish-plant")
+    r = fish_run(
+        ["--realtime", "--plant-cmd", str(plant), "--duration", "4", "--out", str(out)]
+        + ["--domain-id", str(domain_id), "--quiet"],
+        fish_env,
+    )
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["ok"] is True and "/fish/controller" not in metrics["faults"], metrics
+    assert "after the plant command ended its own run" in r.stderr, r.stderr
+    data = read_bag(out)
+    assert 380 <= len(data[tp.POSE.name]["t"]) <= 410  # 4 s at 100 Hz of the plant's own clock
