@@ -856,7 +856,7 @@ def run_graph(
         # a plant command that ends its own run (fish-plant) stops its states before the
         # orchestrator's end of run reaches the nodes: a watchdog that latched after that last
         # state saw the end of the stream, not a fault of the run (a NaN time counts as a fault)
-        for node in [n for n, at in rec.fault_at.items() if at >= run.plant_ended_at]:
+        for node in [n for n, at in rec.fault_times.items() if at >= run.plant_ended_at]:
             run._say(
                 f"fish-run: note: {node} latched '{faults.pop(node)}' after the plant command "
                 f"ended its own run (its last state); not a fault of the run"

@@ -118,7 +118,7 @@ class RecorderNode(FishNode):
         #: real time: the latched faults the nodes reported on /diagnostics (node -> text)
         self.faults: dict[str, str] = {}
         #: when each of those latched (its ``fault_at_monotonic``, this host's monotonic clock)
-        self.fault_at: dict[str, float] = {}
+        self.fault_times: dict[str, float] = {}
         #: real time: nodes that have reported an ERROR (the orchestrator's stop confirmed)
         self.errors_from: set[str] = set()
         if not self.lockstep:
@@ -206,9 +206,9 @@ class RecorderNode(FishNode):
             if "stop from the orchestrator" not in fault:
                 self.faults[status.name] = fault
                 try:
-                    self.fault_at[status.name] = float(values.get("fault_at_monotonic", "nan"))
+                    self.fault_times[status.name] = float(values.get("fault_at_monotonic", "nan"))
                 except ValueError:
-                    self.fault_at[status.name] = float("nan")
+                    self.fault_times[status.name] = float("nan")
 
     def _on_arm(self, raw: bytes) -> None:
         """The graph's arm: record from its time origin on (also what came since)."""
