@@ -286,5 +286,6 @@ def test_sigkill_of_every_process_loses_at_most_0_1_s_and_recovers(
         assert a.returncode == 0, a.stderr
         print(f"crash {i}: lost {loss * 1e3:.0f} ms of states; fish-analyze exit 0")
     print(f"crash: worst loss {max(losses) * 1e3:.0f} ms over {len(losses)} trials")
-    # flush period 0.1 s, plus one control period for the state in flight to this process
-    assert max(losses) <= 0.1 + 0.011, losses
+    # issue 12's target: <= 0.1 s lost (flush period 0.08 s plus one control period for the
+    # state in flight to this process, 0.09 s)
+    assert max(losses) <= 0.1, losses
