@@ -3,8 +3,9 @@
 Subscribes the ten topics of ``fish_msgs_py.topics.ALL_TOPICS`` with ``raw=True`` and writes
 the CDR bytes as received (``BagRecorder.write_raw``; log time = header stamp). A timer
 flushes the bag every ``flush_period`` (0.08 s), so a recorder killed outright loses at most
-that much plus the state in flight (0.08 + 0.01 s, under the 0.1 s of issue 12) (``fish_system.bag.recover_bag`` rewrites what it left); SIGINT / SIGTERM close the
-bag completely. The recording subscriptions keep ``depth`` samples (1000, not the contract's
+that much plus the state in flight (0.08 + 0.01 s, under the 0.1 s of issue 12);
+``fish_system.bag.recover_bag`` rewrites what it left. SIGINT / SIGTERM close the bag
+completely. The recording subscriptions keep ``depth`` samples (1000, not the contract's
 10): the recorder is off the control loop and may fall behind a fast lockstep run for a while.
 
 Also measures what the orchestrator and the benchmark report: progress (stamps of the
