@@ -230,6 +230,15 @@ def _graph_record(args: argparse.Namespace) -> Record:
         if metrics.get("interrupted"):
             raise RunFailed(f"the run was stopped by {metrics['interrupted']}: no fit")
         faults = metrics.get("faults") or {}
+        plant_faults = [
+            f"{node}: {text}" for node, text in faults.items() if node.endswith("/plant")
+        ]
+        if plant_faults:  # the fin held neutral while the record shows the programme's commands
+            raise RunFailed(
+                f"the plant latched its neutral command ({'; '.join(plant_faults)}): the fish did "
+                f"not fly the programme as recorded, no fit. Re-run on an unloaded machine (or "
+                f"check the plant's link)"
+            )
         problems += [f"failsafe of {node}: {text}" for node, text in faults.items()]
         # the criterion: the record holds the whole programme as commanded (a failsafe after
         # the programme's end, in the held release, costs nothing)

@@ -73,6 +73,12 @@ class SafetyLimits:
             1e12 m sample is a sensor fault, not a position).
         position_noise: a pose may move this much more than the speed bound allows between
             two stamps [m] (measurement noise of a tracking camera; a tenth of a body length).
+        neutral_stream_gap: a neutral command feeds the plant's command timer only when it
+            continues a live command stream, the previous valid command having arrived at most
+            this long before [s] (five periods at 100 Hz: a controller commanding f = 0, bias 0
+            on purpose, e.g. the identification programme's releases, answers every state; a
+            single neutral command after a silence, fish-run's with its stop or a failsafe's,
+            is no sign of a live controller and does not restart the timer).
     """
 
     state_timeout: float = 0.1
@@ -86,6 +92,7 @@ class SafetyLimits:
     yaw_rate_beats: float = 1.0
     max_position: float = 1.0e4
     position_noise: float = 0.045
+    neutral_stream_gap: float = 0.05
 
     def __post_init__(self) -> None:
         """Refuse non-positive or non-finite limits."""
@@ -99,6 +106,7 @@ class SafetyLimits:
             "yaw_rate_beats",
             "max_position",
             "position_noise",
+            "neutral_stream_gap",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -527,8 +535,11 @@ class CommandWatchdog:
     valid swimming command arrived for ``cmd_timeout`` or the latest is older than that by its
     stamp (``stamp_age`` given), and from then on (latched) until :meth:`arm`. Arms itself on
     the first valid swimming command: before it the plant holds the neutral command anyway. A
-    neutral command (f = 0, bias 0) is applied at once but does not feed the timer: it is
-    what a failsafe upstream sends, not a sign of a live controller.
+    neutral command (f = 0, bias 0) is applied at once; it feeds the timer only as part of a
+    live stream (the previous valid command at most ``neutral_stream_gap`` before): a single
+    neutral command after a silence is what a failsafe upstream sends, not a sign of a live
+    controller, while a controller that commands neutral on purpose (the identification
+    programme's releases) answers every state.
 
     Attributes:
         fault: the reason of the latched neutral, None while healthy.
@@ -541,7 +552,8 @@ class CommandWatchdog:
         self.fault: str | None = None
         self.trips = 0
         self.last_command: tuple[float, float] = (limits.neutral_freq, limits.neutral_bias)
-        self.last_at: float | None = None
+        self.last_at: float | None = None  # the last command that fed the timer
+        self.last_any_at: float | None = None  # the last valid command of any kind
         self.fault_at: float | None = None
 
     @property
@@ -555,12 +567,18 @@ class CommandWatchdog:
         """A valid command (f [Hz], bias [rad]) arrived at ``now``; ``stamp_age``: now - stamp."""
         if self.fault is not None:
             return
-        if cmd == self.neutral_command:
-            # applied, but no sign of a live controller: the neutral command of a failsafe
-            # upstream (the controller's, or fish-run's with its stop) must not restart the
-            # timer, or the plant's own rule would latch up to cmd_timeout later than the last
-            # swimming command (a stop that came late then gave 0.4 + 0.5 s, not 0.5 s)
+        previous, self.last_any_at = self.last_any_at, now
+        if cmd == self.neutral_command and (
+            previous is None or now - previous > self.limits.neutral_stream_gap
+        ):
+            # applied, but no sign of a live controller: the single neutral command of a
+            # failsafe upstream (the controller's, or fish-run's with its stop) after a silence
+            # must not restart the timer, or the plant's own rule would latch up to cmd_timeout
+            # later than the last swimming command (a stop that came late gave 0.4 + 0.5 s)
             self.last_command = cmd
+            return
+        if cmd == self.neutral_command and not self.armed:
+            self.last_command = cmd  # neutral before the first swimming command: no arm
             return
         if stamp_age is not None and stamp_age > self.limits.cmd_timeout:
             self.trip(
@@ -609,6 +627,7 @@ class CommandWatchdog:
         self.fault = None
         self.armed = False
         self.last_at = None
+        self.last_any_at = None
         self.last_command = self.neutral_command
         return f"armed (cleared: {before})" if before else "armed"
 

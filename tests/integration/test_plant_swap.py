@@ -252,6 +252,9 @@ def test_a_plant_command_that_ends_its_own_run_ends_it_cleanly(
     assert r.returncode == 0, r.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["ok"] is True and "/fish/controller" not in metrics["faults"], metrics
-    assert "after the plant command ended its own run" in r.stderr, r.stderr
+    # whether rule C latches before the end of run reaches the controller is a race of 0.1 s
+    # against the 0.3 s grace: when it does, it is the note, never a fault
+    if "[fish.controller]: failsafe" in r.stderr:
+        assert "after the plant command ended its own run" in r.stderr, r.stderr
     data = read_bag(out)
     assert 380 <= len(data[tp.POSE.name]["t"]) <= 410  # 4 s at 100 Hz of the plant's own clock

@@ -186,7 +186,8 @@ def test_closed_loop_wires_the_flags(name: str, sine: Scenario) -> None:
     info = REGISTRY[name]
     s = build_system(sine, name)
     assert bool(s.observer.active(20.0)) == info.uses_observer
-    assert s.guidance.guidance.gains.adapt_current is True  # one current estimate for all
+    # one current estimate for every closed-loop law; an open-loop programme follows no path
+    assert s.guidance.guidance.gains.adapt_current is (not info.open_loop)
     assert isinstance(s.control, type(info.factory(s.params, {}, s.rate, s.trajectory)))
 
 

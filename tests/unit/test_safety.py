@@ -232,6 +232,30 @@ def test_command_watchdog_is_not_fed_by_neutral_commands() -> None:
     assert d.output(5.0) == (0.0, 0.0) and d.fault is None and not d.armed
 
 
+def test_command_watchdog_is_fed_by_a_live_stream_of_neutral_commands() -> None:
+    """A controller that commands neutral on purpose (the identification programme's 2 s
+    releases) answers every state: that stream is a live controller, the plant must not latch
+    (it did: the real-time fish-identify test fitted c_t = 0 after a latch at t = 29 s)."""
+    dt = 0.01
+    c = sf.CommandWatchdog()
+    t = 0.0
+    for cmd, length in (((3.0, 0.4), 0.5), ((0.0, 0.0), 2.0), ((2.0, -0.3), 0.5)):
+        end = t + length
+        while t < end - 1e-9:
+            c.command(t, cmd, stamp_age=0.0)
+            assert c.output(t, horizon=dt) == cmd, (t, c.fault)
+            t += dt
+    assert c.fault is None and c.trips == 0
+    # the same release with one gap beyond neutral_stream_gap: that neutral feeds nothing,
+    # so a silence after it still latches within cmd_timeout of the last fed command
+    d = sf.CommandWatchdog()
+    d.command(0.0, (3.0, 0.4), stamp_age=0.0)
+    d.command(0.3, (0.0, 0.0), stamp_age=0.0)  # a single neutral after 0.3 s of silence
+    assert d.output(0.3, horizon=dt) == (0.0, 0.0) and d.fault is None
+    d.output(0.5, horizon=dt)
+    assert d.fault is not None and "no valid command" in d.fault
+
+
 @pytest.mark.parametrize("phase", [0.0, 0.0003, 0.0051, 0.0099])
 @pytest.mark.parametrize("late", [0.0, 0.0003, 0.004])
 def test_command_watchdog_latches_in_time_with_late_ticks(phase: float, late: float) -> None:
