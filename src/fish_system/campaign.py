@@ -387,8 +387,8 @@ def shipped_random_path(seed: int, index: int, base: Scenario) -> dict[str, Any]
     env = _envelope(base.fish_params())
     rng = np.random.default_rng([seed, index])
     r_min = 1.0 / (0.8 * env.max_curvature)  # m, the tightest radius allowed (80 % of Eq 15)
-    last: Exception | None = None
-    for _ in range(100):
+
+    def draw() -> dict[str, Any]:
         kind = ("sine", "spiral", "cloverleaf")[int(rng.integers(3))]
         spec: dict[str, Any] = {
             "type": kind,
@@ -402,17 +402,33 @@ def shipped_random_path(seed: int, index: int, base: Scenario) -> dict[str, Any]
             spec.update(r0=float(rng.uniform(r_min, 4.0 * r_min)), k=float(rng.uniform(0.3, 1.5)))
         else:
             spec.update(radius=float(rng.uniform(2.0 * r_min, 8.0 * r_min)))
+        traj = make_trajectory(spec)
+        check_feasible(traj, float(base.duration), env.max_curvature, env.max_reference_speed)
+        return spec
+
+    return _first_buildable(draw, base, f"random path (seed {seed}, {index})")
+
+
+def _first_buildable(
+    draw: Callable[[], dict[str, Any]], base: Scenario, what: str
+) -> dict[str, Any]:
+    """The first of up to 100 ``draw()`` specs that the base scenario's system accepts.
+
+    ``draw`` may refuse a spec itself (InfeasibleTrajectoryError or FishConfigError); then
+    building the base scenario's system with it makes every refusal a run would make.
+    """
+    last: Exception | None = None
+    for _ in range(100):
         try:
-            traj = make_trajectory(spec)
-            check_feasible(traj, float(base.duration), env.max_curvature, env.max_reference_speed)
+            spec = draw()
             d = base.to_dict()
             d["trajectory"] = spec
-            build_system(scenario_from_dict(d, base.path))  # every refusal a run would make
+            build_system(scenario_from_dict(d, base.path))
         except (InfeasibleTrajectoryError, FishConfigError) as exc:
             last = exc
             continue
         return spec
-    raise CampaignError(f"no feasible random path in 100 draws (seed {seed}, {index}): {last}")
+    raise CampaignError(f"no feasible {what} in 100 draws: {last}")
 
 
 def any_path(seed: int, index: int, base: Scenario) -> dict[str, Any]:
@@ -430,18 +446,11 @@ def any_path(seed: int, index: int, base: Scenario) -> dict[str, Any]:
     margin = yaw_margin_for(torque, params.c_t * params.max_thrust * math.sin(params.bias_max))
     current = base_current(base)
     rng = np.random.default_rng([seed, index])
-    last: Exception | None = None
-    for _ in range(100):
-        spec = dict(random_member(int(rng.integers(2**31)), env, current, margin).spec)
-        try:
-            d = base.to_dict()
-            d["trajectory"] = spec
-            build_system(scenario_from_dict(d, base.path))  # every refusal a run would make
-        except (InfeasibleTrajectoryError, FishConfigError) as exc:
-            last = exc
-            continue
-        return spec
-    raise CampaignError(f"no feasible any-path member in 100 draws (seed {seed}, {index}): {last}")
+    return _first_buildable(
+        lambda: dict(random_member(int(rng.integers(2**31)), env, current, margin).spec),
+        base,
+        f"any-path member (seed {seed}, {index})",
+    )
 
 
 #: Path generators by family name: (seed, index, base scenario) -> trajectory spec.
