@@ -366,8 +366,9 @@ class _Run:
         """Real time: arm the graph once every state reader listens and a state has come.
 
         The time origin is the stamp of the latest state (the plant's own time base: any
-        clock); nodes step from it on and the recorder writes relative to it. The plant needs
-        no handshake: states before the arm are simply not part of the run.
+        clock), for fish-plant its first state (its step 0); nodes step from it on and the
+        recorder writes relative to it. The plant needs no handshake: states before the arm
+        are simply not part of the run.
         """
         rec = self.recorder
         if self.lockstep or self.armed_at is not None or rec.latest_state_ns is None:
@@ -380,7 +381,12 @@ class _Run:
             )
             if rec.count_subscribers(spec.name) < want:
                 return
-        origin = int(rec.latest_state_ns)
+        # fish-plant's start gate makes its first state step 0 of the run (it publishes
+        # n_steps states from there): that state is the origin, not whichever state is the
+        # latest when this 10 ms poll comes (a poll after the second state made a run of
+        # n_steps - 1 states); a bridge's stream has no step 0: its latest state is the origin
+        first = rec.first_seen_state_ns
+        origin = int(rec.latest_state_ns if self.opt.plant_cmd or first is None else first)
         msg = self._arm_msg()
         msg.clock.sec, msg.clock.nanosec = divmod(origin, 1_000_000_000)
         self._arm_pub.publish(msg)

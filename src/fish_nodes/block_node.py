@@ -138,7 +138,7 @@ class BlockNode(FishNode):
             joined_names = tuple(inlets[i].topic.name for i in joined)
             self.watchdog = StateWatchdog(self.safety_limits, inputs=joined_names)
             self.create_timer(
-                self.safety_limits.state_timeout / 5.0,
+                self.watchdog.check_period,
                 self._check_watchdog,
                 clock=RclClock(clock_type=ClockType.STEADY_TIME),
             )

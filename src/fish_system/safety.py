@@ -406,6 +406,15 @@ class StateValidator:
 
 
 # --- watchdogs ---------------------------------------------------------------------------------
+#: the controller's watchdog checks its inputs this many times per ``state_timeout``
+#: (20 ms at 0.1 s: the failsafe acts within a fifth of the timeout after it)
+CHECKS_PER_TIMEOUT = 5
+#: a check that comes more than this many check periods after the previous one is late: the
+#: node did not run in between (1.5: a timer's jitter is a few ms of its 20 ms period; a
+#: missed tick is 40 ms)
+LATE_CHECK = 1.5
+
+
 class StateWatchdog:
     """The controller's latched failsafe on its inputs (docs/safety.md, rule C).
 
@@ -440,6 +449,14 @@ class StateWatchdog:
         self.fault_at: float | None = None
         self.trips = 0
         self.last_fresh: float | None = None
+        #: wall time [s] of the previous :meth:`check` (the timer's own heartbeat)
+        self.last_check: float | None = None
+        #: the previous check found a stale verdict but deferred it (its own lateness)
+        self.deferred = False
+        #: how many verdicts were deferred so far, and the longest own gap seen [s]
+        self.deferrals = 0
+        self.deferred_gap = 0.0
+        self.worst_check_gap = 0.0
         #: per input: wall time [s] of its last valid message (None: none since the arm)
         self.input_at: dict[str, float | None] = dict.fromkeys(inputs)
         #: per input: why its last refused message was refused (a REASONS key), if any
@@ -473,18 +490,49 @@ class StateWatchdog:
                 out.append((name, None if at is None else now - at))
         return out
 
+    @property
+    def check_period(self) -> float:
+        """Period [s] at which the node calls :meth:`check`: ``state_timeout`` / 5."""
+        return self.limits.state_timeout / CHECKS_PER_TIMEOUT
+
     def check(self, now: float) -> str | None:
         """Trip if armed and no fresh step for ``state_timeout``; returns a new fault only.
 
-        The reason names the stale inputs (each with its age and, if its last message was
-        refused, why), or says that every input is fresh but their stamps do not join.
+        Call it every :attr:`check_period`. The reason names the stale inputs (each with its
+        age and, if its last message was refused, why), or says that every input is fresh but
+        their stamps do not join.
+
+        **A late check defers its verdict once.** When this check comes more than
+        ``LATE_CHECK`` periods after the previous one, the node itself was not running (its
+        process descheduled, or a long callback): the inputs' messages that arrived meanwhile
+        wait in the executor's queue behind this timer, so "no fresh input" is the node's
+        own lateness, not the upstream's. The stale verdict is then deferred to the next
+        check, after the executor has taken those messages; never twice in a row, so a node
+        that is late at every check still trips, one check period later at most.
         """
+        gap = None if self.last_check is None else now - self.last_check
+        self.last_check = now
+        if gap is not None:
+            self.worst_check_gap = max(self.worst_check_gap, gap)
         if not self.armed or self.fault is not None or self.last_fresh is None:
             return None
         age = now - self.last_fresh
         limit = f"state_timeout {self.limits.state_timeout:g} s"
         if age <= self.limits.state_timeout:
+            self.deferred = False
             return None
+        if gap is not None and gap > LATE_CHECK * self.check_period and not self.deferred:
+            self.deferred = True
+            self.deferred_gap = gap
+            self.deferrals += 1
+            return None
+        own = ""
+        if self.deferred:
+            own = (
+                f"; deferred once, this node's own check having come "
+                f"{self.deferred_gap * 1e3:.0f} ms after the previous one"
+            )
+        self.deferred = False
         stale = self.stale_inputs(now)
         if not self.inputs:
             what = f"no fresh valid state for {age:.3f} s ({limit})"
@@ -500,7 +548,7 @@ class StateWatchdog:
                 f"no complete step for {age:.3f} s although every input is fresh: their "
                 f"stamps do not join ({limit})"
             )
-        return self.trip(now, what)
+        return self.trip(now, what + own)
 
     def trip(self, now: float, reason: str) -> str | None:
         """Latch a fault (None if one is latched already)."""
@@ -522,6 +570,8 @@ class StateWatchdog:
         self.fault_at = None
         self.armed = True
         self.last_fresh = now
+        self.last_check = now
+        self.deferred = False
         self.input_at = dict.fromkeys(self.inputs, now)
         self.input_refused.clear()
         return f"armed (cleared: {before})" if before else "armed"

@@ -92,6 +92,7 @@ def test_state_watchdog_trips_latches_and_rearms() -> None:
     assert "cleared" in w.arm(0.3)
     assert not w.neutral
     assert w.check(0.35) is None
+    assert w.check(0.37) is None and w.check(0.39) is None  # every check period (20 ms)
     assert w.check(0.41) is not None and w.trips == 2
 
 
@@ -122,14 +123,58 @@ def test_state_watchdog_names_the_stale_input_not_the_state() -> None:
     w.input_fresh(1.0, ref)
     w.input_fresh(1.0, d_hat)
     w.refused(twist, sf.STAMP_REPEATED)
+    assert all(w.check(t) is None for t in (1.02, 1.04, 1.06, 1.08, 1.095))
     reason = w.check(1.11)
     assert reason is not None and twist in reason and sf.STAMP_REPEATED in reason
     # every input fresh, but the stamps never join
     w.arm(2.0)
     for name in (ref, d_hat, twist):
         w.input_fresh(2.1, name)
+    assert all(w.check(t) is None for t in (2.02, 2.04, 2.06, 2.08, 2.095))
     reason = w.check(2.11)
     assert reason is not None and "do not join" in reason
+
+
+def test_state_watchdog_defers_a_late_verdict_once() -> None:
+    """The node's own scheduling gap is not the upstream's silence (issue 12, spurious latch).
+
+    Replayed from the 2 of 20 real-time trials that latched rule C before the kill: the
+    controller did not run for 111 ms; its timer came first when it woke, ahead of the states
+    waiting in its queue, and found every input 0.111 s old.
+    """
+    twist = "/fish/state/twist"
+    w = sf.StateWatchdog(inputs=(twist,))
+    assert w.check_period == pytest.approx(0.02)
+    t = 0.0
+    for _ in range(10):  # healthy at 100 Hz, checked every 20 ms
+        w.input_fresh(t, twist)
+        w.fresh(t)
+        if round(t * 100) % 2 == 0:
+            assert w.check(t) is None
+        t = round(t + 0.01, 6)
+    last = t - 0.01
+    # the node sleeps 111 ms; it wakes with the timer first: a stale verdict, deferred
+    wake = last + 0.111
+    assert w.check(wake) is None and w.deferrals == 1 and not w.neutral
+    # then the executor takes the states that waited in its queue: healthy again
+    w.input_fresh(wake + 0.0005, twist)
+    w.fresh(wake + 0.0005)
+    assert w.check(wake + 0.02) is None and not w.neutral
+    assert w.worst_check_gap == pytest.approx(0.111 + 0.01, abs=1e-9)
+    # a real silence found by an on-time check is not deferred
+    t = wake + 0.02
+    while (reason := w.check(t)) is None:
+        t += 0.02
+    assert t - (wake + 0.0005) <= 0.1 + 0.02 + 1e-9 and "deferred" not in reason
+    # a silence found by a late check trips at the next check, which says so
+    w.arm(5.0)
+    assert w.check(5.15) is None and w.deferrals == 2  # late by 150 ms: deferred
+    reason = w.check(5.17)
+    assert reason is not None and "deferred once" in reason and "150 ms" in reason
+    # a node late at every check still trips, one (late) check later at most
+    w.arm(10.0)
+    assert w.check(10.15) is None
+    assert w.check(10.30) is not None  # late again: never deferred twice in a row
 
 
 def test_stalled_node_names_the_upstream_node_that_stopped() -> None:
