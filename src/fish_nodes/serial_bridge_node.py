@@ -20,6 +20,11 @@ the MAVLink 2 link of docs/serial_protocol.md (``fish_msgs_py.wire``, pyserial).
 - **Arming**: the fish is armed when the graph is ready, and again after a reboot if it was
   armed (``auto_arm``); after a latched failsafe only the ``~/arm`` service (std_srvs/Trigger)
   re-arms; ``~/disarm`` disarms.
+- **Rule P on the host** (docs/safety.md): no valid fin command for the run's
+  ``safety.cmd_timeout`` of ``/fish/plant`` (or one older than that by its stamp) -> a neutral
+  command and a disarm to the fish, latched until ``~/arm``, a /diagnostics ERROR. The fish's
+  firmware keeps its own failsafe (its compiled-in ``cmd_timeout``), which the bridge does not
+  change: a host can stop the fin earlier, never later.
 - **Reconnect**: a port that fails or disappears is reopened every 0.2 s (re-plug); a
   reboot (the fish's clock restarts) resets the clock mapping.
 - **Shutdown** (SIGINT, SIGTERM): a neutral command and a disarm go out before the port closes.
@@ -52,7 +57,7 @@ from fish_msgs_py.wire.link import LinkEndpoint, host_endpoint, read_key
 from fish_nodes.base import FishNode, ParamSpec, run_node_main
 from fish_nodes.msgs import MSG_TYPES, qos_profile
 from fish_nodes.plant_node import PlantNode
-from fish_system.safety import LIMITS, STAMP_REASONS, StateValidator
+from fish_system.safety import LIMITS, STAMP_REASONS, CommandWatchdog, StateValidator
 
 #: Environment variable naming the signing key file when no parameter or option gives one.
 KEY_ENV = "FISH_SIGNING_KEY_FILE"
@@ -75,7 +80,9 @@ class SerialBridgeNode(FishNode):
 
     SPEC = graph.PLANT
     EXTRA_PARAMS = (
-        *PlantNode.EXTRA_PARAMS,  # the plant section of the run's file (the fish ignores them)
+        # the plant section of the run's file: the fish ignores the simulator's, the bridge
+        # keeps safety.cmd_timeout (rule P on the host side, beside the fish's own)
+        *PlantNode.EXTRA_PARAMS,
         ParamSpec("port", "", "serial port of the fish, or the emulator's pty"),
         ParamSpec("baud", 115200, "line rate (8N1)", "bit/s", 1200, 10_000_000),
         ParamSpec("signing_key_file", "", f"shared signing key file ('' = ${KEY_ENV})"),
@@ -121,6 +128,12 @@ class SerialBridgeNode(FishNode):
         self._fin_codec = PlanarCodec(FIN)
         self.add_input(FIN, self._on_fin)
         self.validator = StateValidator(self.fish_params, self.safety_limits)
+        # rule P on the host side (docs/safety.md): the run's safety.cmd_timeout, which the
+        # fish's firmware does not receive (its own failsafe, compiled in, stays the last line:
+        # a host can make the stop earlier, never later)
+        self.cmd_watchdog = CommandWatchdog(self.safety_limits)
+        self._host_fault_reported = False  # the host latch was logged and acted on
+        self._graph_stopped = False  # the orchestrator's stop latched it (no fault of ours)
         self.create_subscription(
             MSG_TYPES[SAFETY_STOP.msg_type],
             SAFETY_STOP.name,
@@ -347,6 +360,12 @@ class SerialBridgeNode(FishNode):
         if fish_ms is None:
             self.counts["commands_unmatched"] += 1  # answers a state of another boot or none
             return
+        now = time.monotonic()
+        dog = self.cmd_watchdog
+        dog.command(now, (v[0], v[1]), stamp_age=max(self._last_stamp - ns, 0) * 1e-9)
+        if dog.fault is not None:  # latched (or this command too old): nothing swims
+            self._host_failsafe(now)
+            return
         p = self.fish_params
         c = codec.FinCommand(
             state_time_boot_ms=fish_ms,
@@ -355,7 +374,6 @@ class SerialBridgeNode(FishNode):
             amplitude=min(max(v[2], 0.0), p.delta_a),
             valid_ms=self.validity_ms,
         )
-        now = time.monotonic()
         with self._lock:
             frames = self.ep.command(c)
             frames += self._extras(now)
@@ -400,10 +418,27 @@ class SerialBridgeNode(FishNode):
     def _on_stop(self, msg: Any) -> None:
         """The orchestrator's stop (fish_msgs_py.topics.SAFETY_STOP): neutral, disarm."""
         self._event("graph_stop", reason=str(msg.data), end_of_run=msg.data == END_OF_RUN)
+        self.cmd_watchdog.trip(f"stop from the orchestrator: {msg.data}", time.monotonic())
+        self._host_fault_reported = self._graph_stopped = True  # the stop is its own report
         self._request_arm(False)
         self._send_neutral()
 
+    def _host_failsafe(self, now: float) -> None:
+        """Rule P latched on the host: neutral and disarm the fish, report once."""
+        if self._host_fault_reported:
+            return
+        self._host_fault_reported = True
+        self._event("host_failsafe", reason=self.cmd_watchdog.fault)
+        self.get_logger().error(
+            f"neutral fin command, fish disarmed (latched until ~/arm): {self.cmd_watchdog.fault}"
+        )
+        self._request_arm(False)
+        self._send_neutral()
+        self._publish_diagnostics()
+
     def _srv_arm(self, _req: Any, res: Any) -> Any:
+        self.cmd_watchdog.arm()
+        self._host_fault_reported = self._graph_stopped = False
         self._request_arm(True)
         res.success = self.link_up
         res.message = "arm sent" if self.link_up else "arm queued: the link is down"
@@ -418,6 +453,10 @@ class SerialBridgeNode(FishNode):
     # --- watchdog and diagnostics ---------------------------------------------------------------
     def _watchdog(self) -> None:
         now = time.monotonic()
+        dog = self.cmd_watchdog  # rule P: neutral within cmd_timeout, one period ahead
+        dog.output(now, horizon=WATCHDOG_PERIOD_S)
+        if dog.fault is not None:
+            self._host_failsafe(now)
         last = self._last_valid_mono
         up = last is not None and now - last <= self.link_timeout
         if up != self.link_up:
@@ -447,6 +486,8 @@ class SerialBridgeNode(FishNode):
             return 2, f"port {self.port} not open (reconnecting)"
         if not self.link_up:
             return 2, f"link lost: no valid state for more than {self.link_timeout:g} s"
+        if self.cmd_watchdog.fault is not None and not self._graph_stopped:
+            return 2, f"host failsafe latched ({self.cmd_watchdog.fault}): call ~/arm"
         if self.fish_flags & codec.FLAG_FAILSAFE:
             return 2, "fish failsafe latched (no valid command for cmd_timeout): call ~/arm"
         if not self.fish_flags & codec.FLAG_ARMED:

@@ -142,6 +142,29 @@ def _trial(
     rng: random.Random,
     target: str = "controller",
 ) -> dict:
+    """One trial; a run whose failsafe had latched before the kill is run once more.
+
+    Such a run measured nothing: rule C latched on a gap of more than ``state_timeout`` in
+    its inputs (every upstream node alive, on a loaded 2-core machine: docs/safety.md, "Rule
+    C"), before the kill that the trial measures. It is reported (``early_retried``), and a
+    second run that latches before the kill fails the trial (``early``).
+    """
+    r = _one_trial(tmp, env, domain_id, sig, rng, target)
+    if r["early"]:
+        first = r["early"]
+        r = _one_trial(tmp, env, domain_id, sig, rng, target)
+        r["early_retried"] = first
+    return r
+
+
+def _one_trial(
+    tmp: Path,
+    env: dict[str, str],
+    domain_id: int,
+    sig: int,
+    rng: random.Random,
+    target: str = "controller",
+) -> dict:
     out = tmp / f"bag_{sig}_{rng.random():.6f}"
     w = Watch(
         ["--realtime", "--duration", "10", "--out", str(out), "--domain-id", str(domain_id)],
@@ -193,13 +216,26 @@ def test_controller_killed_or_stopped_plant_neutral_reported_no_orphans(
         r = _trial(tmp_path, fish_env, domain_id, sig, rng)
         r["signal"] = signal.Signals(sig).name
         results.append(r)
+        report = "never" if r["report_s"] is None else f"{r['report_s'] * 1e3:.0f} ms"
+        errors = [line for line in r["stderr"].splitlines() if "error" in line.lower()]
         print(
             f"trial {i}: {r['signal']}: plant neutral after {r['neutral_s'] * 1e3:.0f} ms, "
-            f"reported after {r['report_s'] and r['report_s'] * 1e3:.0f} ms, exit {r['code']}"
+            f"reported after {report}, exit {r['code']}"
             + (f"; FAILED BEFORE THE KILL: {r['early']}" if r["early"] else "")
+            + ("" if r["report_s"] is not None else f"; its errors: {errors[:3]}")
+            + (
+                f"; retried, a first run latched before the kill: {r['early_retried']}"
+                if r.get("early_retried")
+                else ""
+            )
         )
     ok = [r for r in results if not r["early"] and 0.0 <= r["neutral_s"] <= 0.5]
-    print(f"{len(ok)} of {len(results)} trials: plant neutral within 0.5 s of the kill")
+    retried = sum(bool(r.get("early_retried")) for r in results)
+    print(
+        f"{len(ok)} of {len(results)} trials: plant neutral within 0.5 s of the kill "
+        f"({retried} run(s) had latched before the kill and were run again; load "
+        f"{os.getloadavg()[0]:.1f})"
+    )
     for r in results:
         assert r["code"] == 1, r["stderr"]
         assert not r["orphans"], r

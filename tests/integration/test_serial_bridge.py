@@ -567,3 +567,101 @@ def test_controller_killed_the_fish_goes_neutral_over_the_link(
         e["t_mono"] for e in ev if e["kind"] in ("disarm", "failsafe") and e["t_mono"] > t_kill
     ]
     assert neutral and neutral[0] - t_kill <= 0.5
+
+
+class FinDriver(Listener):
+    """A controller stand-in: answers every pose of the bridge with a swimming fin command."""
+
+    def __init__(self, domain_id: int) -> None:
+        super().__init__(domain_id)
+        from geometry_msgs.msg import PoseStamped, Vector3Stamped
+
+        from fish_nodes.msgs import qos_profile
+
+        self.sending = True
+        self.last_sent: float | None = None
+        pub = self.node.create_publisher(Vector3Stamped, tp.FIN.name, qos_profile(tp.FIN.qos))
+
+        def answer(msg: PoseStamped) -> None:
+            if not self.sending:
+                return
+            cmd = Vector3Stamped()
+            cmd.header = msg.header
+            cmd.vector.x, cmd.vector.y, cmd.vector.z = 2.0, 0.1, 0.3
+            pub.publish(cmd)
+            self.last_sent = time.monotonic()
+
+        self.node.create_subscription(PoseStamped, tp.POSE.name, answer, qos_profile(tp.POSE.qos))
+
+
+def test_bridge_keeps_the_runs_cmd_timeout_on_the_host(
+    tmp_path: Path, key_file: Path, fish_env: dict[str, str], domain_id: int
+) -> None:
+    """Rule P on the host: the run's safety.cmd_timeout (0.2 s here) stops the fish, not only
+    the firmware's own 0.5 s, which the bridge does not change (issue 12 gap: the parameter
+    was declared and ignored)."""
+    stats_e, stats_br = tmp_path / "e.json", tmp_path / "br.json"
+    emu, path = start_emulator(key_file, "--stats", str(stats_e))
+    driver = FinDriver(domain_id)
+    bridge = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fish_nodes.serial_bridge_node",
+            "--port",
+            path,
+            "--key-file",
+            str(key_file),
+            "--stats",
+            str(stats_br),
+            "--ros-args",
+            "-p",
+            "safety.cmd_timeout:=0.2",
+        ],
+        env=fish_env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    lines: list[str] = []
+    threading.Thread(
+        target=lambda: lines.extend(iter(bridge.stderr.readline, "")), daemon=True
+    ).start()  # type: ignore[union-attr]
+    try:
+        from std_srvs.srv import Trigger
+
+        client = driver.node.create_client(Trigger, "/fish/plant/arm")
+        assert client.wait_for_service(timeout_sec=30)
+        future = client.call_async(Trigger.Request())
+        t_end = time.monotonic() + 10
+        while not future.done() and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert future.done()
+        time.sleep(2.0)  # the fish swims on the driver's commands
+        driver.sending = False  # the controller stops answering
+        time.sleep(1.5)
+        assert stop(bridge) == 0
+    finally:
+        for p in (bridge, emu):
+            if p.poll() is None:
+                stop(p)
+        driver.close()
+    assert stop(emu) == 0
+    last = driver.last_sent
+    assert last is not None
+    e = json.loads(stats_e.read_text())
+    br = json.loads(stats_br.read_text())
+    host = [x for x in br["events"] if x["kind"] == "host_failsafe"]
+    assert host, (br["events"][-6:], lines[-5:])
+    assert "cmd_timeout 0.2 s" in host[0]["reason"]
+    fish = [(x["kind"], x["t_mono"] - last) for x in e["events"] if x["t_mono"] > last]
+    disarm = [t for kind, t in fish if kind == "disarm"]
+    firmware = [t for kind, t in fish if kind == "failsafe"]
+    print(
+        f"FIGURE last command -> bridge host failsafe {host[0]['t_mono'] - last:.3f} s, fish "
+        f"disarmed {disarm[:1]} s (firmware failsafe {firmware[:1]})"
+    )
+    assert 0.15 <= host[0]["t_mono"] - last <= 0.3, host
+    assert disarm and disarm[0] <= 0.35, fish  # the fish stopped before its own 0.5 s
+    assert not [t for t in firmware if t < disarm[0]], fish
+    assert any("host failsafe" in x or "neutral fin command" in x for x in lines), lines[-5:]
