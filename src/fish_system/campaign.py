@@ -52,6 +52,7 @@ import csv
 import functools
 import hashlib
 import html
+import importlib.util
 import json
 import math
 import os
@@ -160,6 +161,35 @@ def software_version() -> str:
         return metadata.version("robofish-dob-asmc")
     except metadata.PackageNotFoundError:
         return "unknown"
+
+
+#: the packages whose source decides a run's result (the ROS nodes and scripts do not enter a
+#: core-engine run; the in-process engine runs the nodes, which only wrap these)
+SOURCE_PACKAGES = ("fish_msgs_py", "fish_plant", "fish_observer", "fish_controller", "fish_system")
+
+
+@functools.cache
+def source_fingerprint() -> str:
+    """Hash of the source a run is computed with (16 hex digits).
+
+    Every ``.py``, ``.yaml``, ``.json`` and ``.csv`` file of :data:`SOURCE_PACKAGES` as this
+    process imports them, by relative path and content. The package version alone does not
+    change with the code (it stays 0.1.0 through every commit), so a campaign resumed after a
+    change of the code would mix two versions' results under one table; each row records the
+    fingerprint of the worker that ran it, and a resume runs every row of another source again.
+    """
+    h = hashlib.sha256()
+    for name in SOURCE_PACKAGES:
+        spec = importlib.util.find_spec(name)
+        if spec is None or not spec.submodule_search_locations:
+            h.update(f"{name}: missing\n".encode())
+            continue
+        root = Path(next(iter(spec.submodule_search_locations)))
+        for f in sorted(root.rglob("*")):
+            if f.suffix in (".py", ".yaml", ".json", ".csv") and "__pycache__" not in f.parts:
+                h.update(f"{name}/{f.relative_to(root).as_posix()}\n".encode())
+                h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -731,6 +761,7 @@ def execute(
     cpu0 = time.thread_time()
     row: dict[str, Any] = {**spec.axes, "key": spec.key, "engine": spec.engine}
     row["version"] = software_version()
+    row["source"] = source_fingerprint()
     tmp = Path(tempfile.mkdtemp(prefix=f"fish-campaign-{spec.key}-"))
     error: str | None = None
     tb: str | None = None
@@ -789,6 +820,7 @@ def lost_row(spec: RunSpec, exc: BaseException, tb: str) -> dict[str, Any]:
         "key": spec.key,
         "engine": spec.engine,
         "version": software_version(),
+        "source": source_fingerprint(),
         "ok": False,
         "success": False,
         "error": f"{type(exc).__name__}: {exc} (worker lost twice)",
@@ -918,10 +950,19 @@ def run_specs(
     """
     stream = stream or sys.stderr
     done = store.done()
-    todo = [s for s in specs if s.key not in done]
-    if len(todo) < len(specs):
+    source = source_fingerprint()
+    stale = [s for s in specs if s.key in done and done[s.key].get("source") != source]
+    todo = [s for s in specs if s.key not in done or done[s.key].get("source") != source]
+    if len(todo) < len(specs) or stale:
         print(
-            f"resuming: {len(specs) - len(todo)} of {len(specs)} runs already recorded",
+            f"resuming: {len(specs) - len(todo)} of {len(specs)} runs already recorded by "
+            f"this source ({source})"
+            + (
+                f"; {len(stale)} recorded by another source (or before sources were recorded) "
+                f"run again"
+                if stale
+                else ""
+            ),
             file=stream,
         )
     progress = Progress(len(todo), stream)

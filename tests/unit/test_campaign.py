@@ -145,6 +145,43 @@ def test_failures_are_rows_and_a_second_start_resumes(tmp_path: Path) -> None:
     again = C.run_campaign(camp, out, workers=0, runner=counting)
     assert len(calls) == 1 and len(again.rows) == 12
     assert json.loads((out / "runs" / f"{victim}.json").read_text())["key"] == victim
+    # rows of another source (the code changed since) are run again, not mixed into the table
+    assert {r["source"] for r in again.rows} == {C.source_fingerprint()}
+    other = next(k for k in rows if k != victim)
+    f = out / "runs" / f"{other}.json"
+    f.write_text(json.dumps({**json.loads(f.read_text()), "source": "0123456789abcdef"}))
+    calls.clear()
+    C.run_campaign(camp, out, workers=0, runner=counting)
+    assert len(calls) == 1
+    assert json.loads(f.read_text())["source"] == C.source_fingerprint()
+
+
+def test_source_fingerprint_follows_the_code(tmp_path: Path, monkeypatch: Any) -> None:
+    """Same files, same fingerprint; one byte changed in one module, another one."""
+    import importlib.util
+
+    pkg = tmp_path / "fish_plant"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("x = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    real = importlib.util.find_spec
+
+    def find(name: str, *a: Any) -> Any:
+        if name == "fish_plant":
+            return importlib.util.spec_from_file_location(
+                name, pkg / "__init__.py", submodule_search_locations=[str(pkg)]
+            )
+        return real(name, *a)
+
+    monkeypatch.setattr(importlib.util, "find_spec", find)
+    C.source_fingerprint.cache_clear()
+    first = C.source_fingerprint()
+    C.source_fingerprint.cache_clear()
+    assert C.source_fingerprint() == first
+    (pkg / "__init__.py").write_text("x = 2\n")
+    C.source_fingerprint.cache_clear()
+    assert C.source_fingerprint() != first
+    C.source_fingerprint.cache_clear()
 
 
 def test_core_engine_run_gives_the_metrics_of_fish_run(tmp_path: Path) -> None:
