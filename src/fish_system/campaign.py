@@ -16,8 +16,10 @@ axes, how many points to take and what to keep::
         strengths: [1.0]        # factor on every component's magnitude (STRENGTH_KEYS)
       seeds: 20                 # int N (0..N-1) or a list of ints
     randomize:                  # what a seed changes besides the scenario's own random draws
-      wave_phase: true          # every `wave` component gets a phase uniform in [0, 2 pi)
-      current_rotation_deg: 0.0 # constant currents turned by a uniform angle in +-this
+      wave_phase: true          # every wave component (`wave`, `wave_orbital`, `wave_drift`)
+                                # gets a phase uniform in [0, 2 pi)
+      current_rotation_deg: 0.0 # the current (constant, stepped, turning, a tether's) turned
+                                # by one uniform angle in +-this
       initial_offset: [0, 0, 0] # m, m, rad: uniform +-this added to the start offset
     sample: null                # {n: N, seed: S}: a seeded random sample of N grid points
     keep: {bags: failures, sample: 0, worst: 5}   # failures | all | none; worst: re-run for bags
@@ -380,16 +382,33 @@ def randomize(d: dict[str, Any], rules: Mapping[str, Any], seed: int) -> None:
             if comp.get("type") == "wave":
                 ph = float(rng.uniform(0.0, 2.0 * math.pi))
                 comp["phase"] = [ph, ph, ph]  # one phase on every axis, as the paper's F
+            elif comp.get("type") in ("wave_orbital", "wave_drift"):
+                # issue 10's wave classes: each wave system (a swell, a chop, the drift's
+                # group envelope) has its own phase
+                comp["phase"] = float(rng.uniform(0.0, 2.0 * math.pi))
     rot = float(rules.get("current_rotation_deg", 0.0))
     if rot:
+        # one water current, one direction: every component that carries it (a constant or
+        # stepped current, a turning current's heading at onset, the current a tether is
+        # dragged through) is turned by the same angle, drawn once
+        a: float | None = None
         for comp in d["disturbances"]:
-            if comp.get("type") in ("current_constant", "step_current"):
+            kind = comp.get("type")
+            key = {"current_constant": "velocity", "step_current": "velocity"}.get(kind or "")
+            if kind == "tether" and "current" in comp:
+                key = "current"
+            if key is None and kind != "current_turning":
+                continue
+            if a is None:
                 a = math.radians(float(rng.uniform(-rot, rot)))
-                vx, vy = (float(v) for v in comp["velocity"])
-                comp["velocity"] = [
-                    vx * math.cos(a) - vy * math.sin(a),
-                    vx * math.sin(a) + vy * math.cos(a),
-                ]
+            if kind == "current_turning":
+                comp["heading"] = float(comp["heading"]) + a
+                continue
+            vx, vy = (float(v) for v in comp[key])
+            comp[key] = [
+                vx * math.cos(a) - vy * math.sin(a),
+                vx * math.sin(a) + vy * math.cos(a),
+            ]
     box = rules.get("initial_offset")
     if box:
         off = d["initial_state"]["offset"]

@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
 from fish_system import campaign as C
-from fish_system.scenario import Scenario
+from fish_system.scenario import Scenario, scenario_from_dict
 from launch_scripts import campaign as cli
 
 pytestmark = pytest.mark.unit
@@ -213,3 +215,43 @@ def test_command_line_list_and_bad_input(
     assert "bogus" in capsys.readouterr().err
     assert cli.main(["no_such_campaign"]) == 2
     assert cli.main([]) == 2
+
+
+def test_a_seed_turns_the_whole_current_and_phases_every_wave(tmp_path: Path) -> None:
+    """Offshore's seeds differ (they were 20 identical runs): issue 10's classes are drawn too."""
+    camp = C.load_campaign(
+        _write(
+            tmp_path,
+            axes={"scenarios": ["offshore", "sine"], "controllers": ["dob_asmc"], "seeds": 3},
+            randomize={"wave_phase": True, "current_rotation_deg": 30.0},
+        )
+    )
+    specs = C.expand(camp).specs
+    offshore = [s.scenario for s in specs if s.axes["scenario"] == "offshore"]
+    assert len(offshore) == 3
+    angles = []
+    for d in offshore:
+        by = {}
+        for comp in d["disturbances"]:
+            by.setdefault(comp["type"], []).append(comp)
+        turn = by["current_turning"][0]["heading"] - (-math.pi / 2)  # offshore.yaml's heading
+        cx, cy = by["tether"][0]["current"]
+        tether_turn = math.atan2(cy, cx) - math.atan2(-0.02, 0.0)
+        assert abs(turn) <= math.radians(30.0) + 1e-12
+        assert tether_turn == pytest.approx(turn, abs=1e-12)  # one current, one direction
+        phases = [c["phase"] for c in by["wave_orbital"] + by["wave_drift"]]
+        assert len(set(phases)) == 3 and all(0.0 <= p < 2 * math.pi for p in phases)
+        angles.append(turn)
+        scenario_from_dict(copy.deepcopy(d), None)  # the schema takes the drawn values
+    assert len(set(angles)) == 3  # every seed its own water
+    # the paper's sine: one wave phase and one current turn per seed, drawn as before
+    sine = next(s.scenario for s in specs if s.axes["scenario"] == "sine" and s.axes["seed"] == 1)
+    rng = np.random.default_rng([1, 13])
+    ph = float(rng.uniform(0.0, 2.0 * math.pi))
+    a = math.radians(float(rng.uniform(-30.0, 30.0)))
+    wave = next(c for c in sine["disturbances"] if c["type"] == "wave")
+    assert wave["phase"] == [ph, ph, ph]
+    cur = next(c for c in sine["disturbances"] if c["type"] == "current_constant")
+    assert math.atan2(cur["velocity"][1], cur["velocity"][0]) == pytest.approx(
+        math.atan2(-0.02, 0.0) + a, abs=1e-9
+    )
