@@ -8,8 +8,11 @@ Two observers (``kind``, :class:`ObserverConfig`):
 * ``paper``: the NDO of Eq 9-10 (:mod:`fish_observer.ndo`) on the beat-averaged velocity and
   the cycle-averaged wrench of the last command (the reference implementation);
 * ``internal_model``: a bias plus oscillators at the wave frequencies
-  (:mod:`fish_observer.internal_model`) on beat-clean inputs: velocity and fin wrench through
-  the same one-beat moving average, the estimate advanced by the average's delay; the
+  (:mod:`fish_observer.internal_model`) on beat-clean inputs: fin wrench and velocity
+  increments through the same one-beat moving average (the velocity re-integrated from its
+  averaged increments, :class:`fish_plant.filters.IncrementAverage`, so the model's v' is the
+  average of v' also while the window follows a changing beat frequency), the estimate
+  advanced by the average's delay; the
   frequencies given or estimated online by a frequency-locked loop; the fin wrench from the
   identified fin map (:mod:`fish_plant.fin_map`) or the exact cycle average.
 """
@@ -30,7 +33,7 @@ from fish_observer.internal_model import (
 )
 from fish_observer.ndo import DisturbanceObserver, NdoState
 from fish_plant.agent_model import AgentModel
-from fish_plant.filters import TailBeatFilter
+from fish_plant.filters import IncrementAverage, TailBeatFilter
 from fish_plant.fin import mean_fin_wrench
 from fish_plant.fin_map import FinMap, load_fin_map
 from fish_plant.params import FishParams
@@ -115,6 +118,8 @@ class ObserverBlock:
             self.im = InternalModelObserver(model, cfg.frequencies, cfg.bandwidth, self.dt)
             self._im_state: InternalModelState = self.im.initial_state()
             self.tau_filter = TailBeatFilter(3, rate)
+            # the measurement: increments averaged over the same window (docs/design.md 5a)
+            self.y_filter = IncrementAverage(3, rate)
             self._freq_lagged = 0.0
             self.fin_map = load_fin_map(params) if cfg.fin_map else None
             self.fll: FrequencyLockedLoop | None = None
@@ -141,7 +146,8 @@ class ObserverBlock:
         """d_hat [N, N, N m] at t from the raw velocity nu and the previous (freq, bias)."""
         nu_avg = self.filter.step(nu, fin_prev[0])
         if self.kind == "internal_model":
-            return self._step_internal_model(t, nu_avg, fin_prev)
+            y = self.y_filter.step(nu, fin_prev[0])
+            return self._step_internal_model(t, nu_avg, y, fin_prev)
         on = bool(self.active(t))
         if on and not self._was_on:
             self._state = self.ndo.initial_state()  # switched on now (Fig. 4): start from 0
@@ -153,7 +159,7 @@ class ObserverBlock:
         return d_hat
 
     def _step_internal_model(
-        self, t: float, nu_avg: np.ndarray, fin_prev: tuple[float, float]
+        self, t: float, nu_avg: np.ndarray, y: np.ndarray, fin_prev: tuple[float, float]
     ) -> np.ndarray:
         cfg = self.config
         # the fin wrench through the same one-beat average as the velocity: both delayed alike
@@ -176,7 +182,9 @@ class ObserverBlock:
         a = self.dt / (self.filter.freq_lag + self.dt)
         self._freq_lagged += a * (fin_prev[0] - self._freq_lagged)
         delay = self.average_delay(self._freq_lagged) if cfg.advance else 0.0
-        self._im_state, d_hat = self.im.step(self._im_state, nu_avg, tau_avg, delay)
+        # y: the level whose increments are the window's average increments (so the model's
+        # v' is the average of v' also while the window changes); B(v) v at the average
+        self._im_state, d_hat = self.im.step(self._im_state, y, tau_avg, delay, damping_nu=nu_avg)
         return d_hat
 
     def average_delay(self, freq_hz: float) -> float:

@@ -22,8 +22,10 @@ constant or sinusoidal d at the omega_i the error decays to zero at the rate lam
 Inputs held over a control step, the observer is integrated exactly: with F = A - L C,
 x_hat_k = e^{F dt} x_hat_{k-1} + (integral_0^dt e^{F s} ds) (B u_{k-1} + L y_{k-1}).
 
-Beat-clean inputs (docs/design.md): the velocity is the tail-beat average and the fin wrench
-is passed through the same moving average, so the observer sees the agent model's signals
+Beat-clean inputs (docs/design.md): the fin wrench and the velocity's increments pass through
+the same tail-beat moving average (the measurement is the sum of the averaged increments, so
+its derivative is the average of v' even while the window changes with the beat frequency;
+B(v) v is evaluated at the averaged velocity), so the observer sees the agent model's signals
 delayed consistently by half a beat, T_b / 2, and estimates d(t - T_b / 2). The oscillator
 states are then advanced by T_b / 2 (rotated by omega_i T_b / 2) and divided by the moving
 average's gain at omega_i, sin(omega T_b / 2) / (omega T_b / 2); the bias is not advanced.
@@ -207,14 +209,19 @@ class InternalModelObserver:
         nu: np.ndarray,
         tau: np.ndarray,
         delay: float = 0.0,
+        damping_nu: np.ndarray | None = None,
     ) -> tuple[InternalModelState, np.ndarray]:
         """One step from the (averaged) velocity nu and the (averaged) fin wrench tau.
 
         Args:
             state: the state (modified in place and returned).
-            nu: (3,) velocity [m/s, m/s, rad/s] at this sample.
+            nu: (3,) the measurement y: velocity [m/s, m/s, rad/s] at this sample.
             tau: (3,) fin wrench [N, N, N m] of the previous interval.
             delay: the delay of the inputs [s] that the oscillators are advanced by.
+            damping_nu: (3,) the velocity B(v) v is evaluated at (default ``nu``); the block
+                passes the beat-averaged velocity here and, as ``nu``, the level whose
+                increments are the averaged increments
+                (:class:`fish_plant.filters.IncrementAverage`).
 
         Returns:
             The state and d_hat (3,) [N, N, N m].
@@ -224,9 +231,11 @@ class InternalModelObserver:
         """
         nu = np.asarray(nu, dtype=float)
         tau = np.asarray(tau, dtype=float)
-        if not (all_finite_vector(nu) and all_finite_vector(tau)):
+        v_b = nu if damping_nu is None else np.asarray(damping_nu, dtype=float)
+        if not (all_finite_vector(nu) and all_finite_vector(tau) and all_finite_vector(v_b)):
             raise NonFiniteError(
-                f"observer input not finite: nu={nu.tolist()}, tau={tau.tolist()}"
+                f"observer input not finite: nu={nu.tolist()}, tau={tau.tolist()}, "
+                f"damping_nu={v_b.tolist()}"
             )
         if state.x is None:
             x = np.zeros((3, self.order))
@@ -238,7 +247,7 @@ class InternalModelObserver:
                 state.x[j] = (
                     des.ad @ state.x[j] + des.bu * state.last_u[j] + des.by * (state.last_y[j])
                 )
-        state.last_u = tau - self.model.b_times_v(nu)
+        state.last_u = tau - self.model.b_times_v(v_b)
         state.last_y = nu.copy()
         return state, self.estimate(state, delay)
 

@@ -105,3 +105,47 @@ class TailBeatFilter:
         if not tail:
             w = float(n)
         return np.array(out) / w
+
+
+class IncrementAverage:
+    """A level whose every increment is the one-beat average of the signal's increments.
+
+    An observer built on ``M v' = tau - B(v) v + d`` differentiates its velocity measurement
+    through the model. Fed the moving average of the velocity, it needs
+    ``d/dt avg(v) = avg(v')``, and that holds only while the window length is constant: with a
+    window W(t) that follows the commanded beat frequency,
+
+        d/dt avg(v) = avg(v') + (W' / W) (v(t - W) - avg(v)),
+
+    and the second term, the tail-beat ripple at the window's edge times the window's rate of
+    change, is reported as disturbance. At low beat frequencies the window (rate / f samples)
+    changes by several samples per step as the frequency slews, and the fin command's own
+    beat-locked residue rectifies the term into a slowly varying error (docs/design.md 5a).
+
+    This filter averages the per-sample increments x_k - x_(k-1) over the same window
+    (:class:`TailBeatFilter`, the same frequency lag) and sums them: every increment of the
+    output is the window average of the signal's increments, whatever the window does, so
+    ``d/dt`` of the output is ``avg(v')`` exactly (in the rectangle rule of the samples). For
+    a constant window the output is the moving average itself (after the first window); when
+    the window changes, the two differ by a slowly varying offset that an observer absorbs
+    into its velocity state (a constant measurement offset does not move its estimate).
+    """
+
+    def __init__(self, size: int, rate: float, min_freq: float = 1.0) -> None:
+        """``size`` components at ``rate`` [Hz]; the window as :class:`TailBeatFilter`'s."""
+        self.size = int(size)
+        self.increments = TailBeatFilter(size, rate, min_freq)
+        self._last: np.ndarray | None = None
+        self._level: np.ndarray | None = None
+
+    def step(self, sample: np.ndarray, freq_hz: float) -> np.ndarray:
+        """Push one sample; returns the level (the first sample itself at the first call)."""
+        x = np.asarray(sample, dtype=float).reshape(self.size)
+        if self._last is None or self._level is None:
+            self.increments.step(np.zeros(self.size), freq_hz)  # keep the window in step
+            self._level = x.copy()
+        else:
+            self._level = self._level + self.increments.step(x - self._last, freq_hz)
+        self._last = x.copy()
+        level: np.ndarray = self._level.copy()
+        return level

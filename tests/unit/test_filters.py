@@ -12,7 +12,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from fish_msgs_py.errors import FishConfigError
-from fish_plant.filters import TailBeatFilter
+from fish_plant.filters import IncrementAverage, TailBeatFilter
 
 pytestmark = pytest.mark.unit
 
@@ -219,3 +219,48 @@ def test_average_is_bit_identical_to_vector_sums(angles: tuple[int, ...]) -> Non
         assert flt._freq is not None
         ref = _reference_average(buf, min(float(len(buf)), flt.window(flt._freq)))
         assert y.tolist() == ref.tolist(), f"step {k}"
+
+
+# --- IncrementAverage: the average of the increments, re-integrated (issue 10) ----------------
+def test_increment_average_is_the_moving_average_for_a_constant_window() -> None:
+    """Window constant (one command frequency): once the window is full the level differs
+    from the moving average by a constant (the start), so its increments are the average's."""
+    rng = np.random.default_rng(3)
+    inc = IncrementAverage(2, RATE)
+    avg = TailBeatFilter(2, RATE)
+    diffs = []
+    for _ in range(400):
+        x = rng.normal(size=2)
+        diffs.append(inc.step(x, 2.5) - avg.step(x, 2.5))
+    late = np.array(diffs[avg.max_window :])
+    assert np.ptp(late, axis=0).max() < 1e-12
+
+
+def test_increment_average_keeps_the_derivative_when_the_window_changes() -> None:
+    """A beat ripple x = sin(phi) whose beat frequency (and so the window) swings between 1 and
+    3.3 Hz at the servo's slew limit, as a fish's does in waves. Every increment of the level is
+    the window average of the increments (the mean of x' over the window, the identity an
+    observer on M v' = tau + d needs); the moving average's own increments are not: they carry
+    (W'/W) (x(t - W) - avg x), here as large as the ripple's averaged rate itself."""
+    inc = IncrementAverage(1, RATE)
+    avg = TailBeatFilter(1, RATE)
+    ref = TailBeatFilter(1, RATE)  # the window average of the increments, recomputed
+    phi, f_servo = 0.0, 1.0
+    x_prev: float | None = None
+    lvl_prev = avg_prev = 0.0
+    err_inc, err_avg, size = [], [], []
+    for k in range(2000):
+        t = k * DT
+        target = 3.3 if (t % 4.0) < 2.0 else 1.0
+        f_servo += min(max(target - f_servo, -10.0 * DT), 10.0 * DT)  # f_slew 10 Hz/s
+        x = math.sin(phi)
+        lvl, a = inc.step(np.array([x]), f_servo)[0], avg.step(np.array([x]), f_servo)[0]
+        r = ref.step(np.array([0.0 if x_prev is None else x - x_prev]), f_servo)[0]
+        if k >= 200:
+            err_inc.append(lvl - lvl_prev - r)
+            err_avg.append(a - avg_prev - r)
+            size.append(r)
+        x_prev, lvl_prev, avg_prev = x, lvl, a
+        phi += 2.0 * math.pi * f_servo * DT
+    assert np.abs(err_inc).max() < 1e-12
+    assert np.sqrt(np.mean(np.square(err_avg))) > 0.5 * np.sqrt(np.mean(np.square(size)))

@@ -19,8 +19,10 @@ from fish_observer.internal_model import (
 from fish_observer.ndo import DisturbanceObserver
 from fish_observer.options import config_from_options
 from fish_plant.agent_model import AgentModel
-from fish_plant.fin import mean_fin_wrench
+from fish_plant.filters import IncrementAverage, TailBeatFilter
+from fish_plant.fin import lighthill_wrench, mean_fin_wrench
 from fish_plant.params import load_fish_params
+from fish_plant.plant import ExactPlant
 
 pytestmark = pytest.mark.unit
 
@@ -148,3 +150,89 @@ def test_gain_matches_the_closed_form_of_docs_design() -> None:
     l2 = m * lam**4 / w**2
     expected = [4 * lam, l2, m * (6 * lam**2 - w**2) - l2, 4 * m * lam * (lam**2 - w**2) / w]
     assert_allclose(gain, expected, rtol=1e-9)
+
+
+# --- the measurement while the beat frequency swings (issue 10, offshore) ---------------------
+D_CONST = np.array([-0.01, 0.0048, -0.0006])  # N, N, N m: a tether-like pull and offshore's
+# fin asymmetry (offshore.yaml)
+
+
+def _swinging_beat(seconds: float = 40.0) -> dict[str, np.ndarray]:
+    """The exact plant, open loop, under D_CONST: the tail beat steps between 1.0 and 3.3 Hz
+    every 3 s at the servo's slew limit (a fish slowing and speeding up in waves), bias 0.1 rad.
+
+    Returns the samples a 100 Hz observer gets: t, nu, the command of the interval before,
+    and the plant's instantaneous fin wrench (Eq 43 at its phase) at each sample.
+    """
+    plant = ExactPlant(P)
+    st = plant.initial_state([0.0, 0.0, 0.0], [0.08, 0.0, 0.0])
+    dt, f_cmd, prev = 0.01, 0.0, (0.0, 0.0)
+    rows: dict[str, list[np.ndarray]] = {"t": [], "nu": [], "cmd": [], "fin": []}
+    for k in range(int(seconds / dt)):
+        target = 3.3 if (k * dt) % 6.0 < 3.0 else 1.0
+        f_cmd += min(max(target - f_cmd, -P.f_slew * dt), P.f_slew * dt)
+        w = 2.0 * math.pi * st.freq
+        s_phi = math.sin(float(st.x[6]))
+        fin = lighthill_wrench(P, st.bias + P.delta_a * s_phi, -P.delta_a * w * w * s_phi)
+        rows["t"].append(np.array([k * dt]))
+        rows["nu"].append(st.nu)
+        rows["cmd"].append(np.array(prev))
+        rows["fin"].append(np.array(fin))
+        st = plant.step(st, (f_cmd, 0.1), D_CONST, np.zeros(2), dt)
+        prev = (f_cmd, 0.1)
+    return {k: np.array(v) for k, v in rows.items()}
+
+
+def _late_rms(t: np.ndarray, d_hat: np.ndarray) -> np.ndarray:
+    late = t[:, 0] >= 10.0
+    rel: np.ndarray = np.sqrt(np.mean((d_hat[late] - D_CONST) ** 2, axis=0)) / np.abs(D_CONST)
+    return rel
+
+
+def test_averaged_increments_make_the_exact_lumped_model_exact() -> None:
+    """With the exact plant's own fin wrench in the model (averaged over the beat like the
+    damping), the only thing left between the observer and D_CONST is its measurement. The
+    sum of the averaged velocity increments (IncrementAverage) gives < 12 % on every axis; the
+    moving average of the velocity (the observer before) is > 30 % wrong on every axis: the
+    window follows the beat frequency, and d/dt of an average over a changing window is not the
+    average of v' (docs/design.md 5a)."""
+    run = _swinging_beat()
+    f = run["cmd"][:, 0]
+
+    def estimate(measure: IncrementAverage | TailBeatFilter) -> np.ndarray:
+        avg_u = TailBeatFilter(3, 100.0)
+        im = InternalModelObserver(MODEL, [0.5], 0.8, 0.01)
+        st = im.initial_state()
+        out = []
+        for nu, fin, fk in zip(run["nu"], run["fin"], f):
+            u = avg_u.step(fin - MODEL.b_times_v(nu), fk)  # the averaged lumped input
+            y = measure.step(nu, fk)
+            # u already holds the damping: B(v) v at zero velocity is 0
+            st, d_hat = im.step(st, y, u, delay=0.0, damping_nu=np.zeros(3))
+            out.append(d_hat)
+        return np.array(out)
+
+    new = _late_rms(run["t"], estimate(IncrementAverage(3, 100.0)))
+    old = _late_rms(run["t"], estimate(TailBeatFilter(3, 100.0)))
+    assert np.all(new < 0.12), new
+    assert np.all(old > 0.30), old
+
+
+def test_block_surge_estimate_survives_a_swinging_beat() -> None:
+    """The observer block as shipped (identified fin map, beat-averaged B(v) v) on the same
+    run: surge within 10 % of the true force (the moving-average measurement gave 36 %). Sway
+    and yaw stay 53 / 133 % wrong here (32 / 84 % before, where the measurement's error partly
+    cancelled the rest): the fin's mean-wrench model itself misses the Lighthill wrench's
+    beat average while the frequency swings within a beat (docs/design.md 5a), which no
+    measurement can fix; the test above shows that part is the fin model, not the observer."""
+    run = _swinging_beat()
+    cfg = ObserverConfig(kind="internal_model", frequencies=(0.5,))
+    block = ObserverBlock(P, 0.78, 100.0, config=cfg)
+    d_hat = np.array(
+        [
+            block.step(float(t[0]), nu, (float(c[0]), float(c[1])))
+            for t, nu, c in zip(run["t"], run["nu"], run["cmd"])
+        ]
+    )
+    rel = _late_rms(run["t"], d_hat)
+    assert rel[0] < 0.10, rel
