@@ -929,13 +929,18 @@ def format_summary(m: Mapping[str, Any]) -> str:
         lines.append(f"run ended early: {stopped['message']}")
     obs = m.get("observer")
     if obs:
-        parts = []
-        for axis, v in obs.items():
-            r = v.get("rms_error_over_amplitude")
-            parts.append(f"{axis} {'n/a' if r is None else f'{100 * r:.1f} %'}")
-        lines.append(
-            f"observer RMS error / amplitude (t >= {OBSERVER_FROM:g} s): " + ", ".join(parts)
-        )
+        # both windows: from 3 s (with the observer's start-up) and issue 10's from 10 s
+        windows = [(OBSERVER_FROM, obs), (OBSERVER_LATE_FROM, m.get("observer_late") or {})]
+        texts = []
+        for start, scores in windows:
+            if not scores:
+                continue
+            parts = []
+            for axis, v in scores.items():
+                r = v.get("rms_error_over_amplitude")
+                parts.append(f"{axis} {'n/a' if r is None else f'{100 * r:.1f} %'}")
+            texts.append(f"t >= {start:g} s: " + ", ".join(parts))
+        lines.append("observer RMS error / amplitude, " + "; ".join(texts))
     if "current_max_rel_error" in m:
         c = m["current_max_rel_error"]
         lines.append(
