@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from fish_controller.fin_inverse import FinCommand, FinInverse, FinInverseResult
-from fish_msgs_py.convert import all_finite_vector
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
+from fish_plant.vec import floats
 
 
 @dataclass(frozen=True)
@@ -130,17 +130,16 @@ class InverseSlidingMode:
         Raises:
             NonFiniteError: an input is NaN or infinite.
         """
-        nu = np.asarray(nu, dtype=float)
-        d_hat = np.asarray(d_hat, dtype=float)
+        n = floats(nu)
+        d = floats(d_hat)
         if not (
-            all_finite_vector(nu)
-            and all_finite_vector(d_hat)
+            all(map(math.isfinite, n))
+            and all(map(math.isfinite, d))
             and math.isfinite(u_r)
             and math.isfinite(r_r)
         ):
             raise NonFiniteError(
-                f"controller input not finite: nu={nu.tolist()}, u_r={u_r}, r_r={r_r}, "
-                f"d_hat={d_hat.tolist()}"
+                f"controller input not finite: nu={n}, u_r={u_r}, r_r={r_r}, d_hat={d}"
             )
         g = self.gains
         p = self.model.params
@@ -152,11 +151,11 @@ class InverseSlidingMode:
         if state.last_u_r is not None and state.last_r_r is not None:
             u_r_dot += a * ((u_r - state.last_u_r) / dt - u_r_dot)
             r_r_dot += a * ((r_r - state.last_r_r) / dt - r_r_dot)
-        s_u = float(nu[0]) - u_r
-        s_r = float(nu[2]) - r_r
-        bv = self.model.b_times_v(nu)
-        tau_u = p.m11 * (u_r_dot - g.h_u * s_u - g.c2_u * sat(s_u / g.phi_u)) + bv[0] - d_hat[0]
-        tau_r = p.m33 * (r_r_dot - g.h_r * s_r - g.c2_r * sat(s_r / g.phi_r)) + bv[2] - d_hat[2]
+        s_u = n[0] - u_r
+        s_r = n[2] - r_r
+        bv = self.model.b_times_v_values(n[0], n[1], n[2])
+        tau_u = p.m11 * (u_r_dot - g.h_u * s_u - g.c2_u * sat(s_u / g.phi_u)) + bv[0] - d[0]
+        tau_r = p.m33 * (r_r_dot - g.h_r * s_r - g.c2_r * sat(s_r / g.phi_r)) + bv[2] - d[2]
         fin = self.fin_inverse.solve(tau_u, tau_r, state.last_command, dt)
         out = InverseSlidingModeOutput(
             tau=fin.tau_requested,

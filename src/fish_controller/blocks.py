@@ -43,6 +43,7 @@ from fish_controller.guidance import (
     water_velocity_world,
 )
 from fish_controller.trajectories import RefSample, Trajectory
+from fish_plant.vec import floats
 from fish_controller.watch import WatchState, divergence_message, watch_step
 from fish_plant.agent_model import AgentModel, disturbance_crab_angle, lateral_force
 from fish_plant.beat import BeatAverage
@@ -131,10 +132,11 @@ class GuidanceBlock:
         a beat).
         """
         hf = self.heading_filter
-        avg = float(hf.step(np.array([psi]), freq)[0])
         if isinstance(hf, BeatAverage):
+            avg = float(hf.step(np.array([psi]), freq)[0])
             half = hf.half_window
         else:
+            avg = hf.step_values((psi,), freq)[0]
             f_win = hf._freq if hf._freq is not None else freq
             half = 0.5 * hf.window(f_win) / self.rate
         return avg + r_avg * half
@@ -159,8 +161,13 @@ class GuidanceBlock:
         # the position ripples by < 1 mm over a beat: guidance takes the raw position (an
         # average would lag it by half a beat, 10-20 mm at the reference speed); the heading
         # and the velocity are beat-averaged (their ripple is as large as steering needs)
-        nu_avg = self.filter.step(nu, fin_prev[0])
-        eta = np.asarray(eta, dtype=float)
+        flt = self.filter
+        nu_avg = (  # (3,) floats
+            flt.step_values(nu, fin_prev[0])
+            if isinstance(flt, TailBeatFilter)
+            else floats(flt.step(nu, fin_prev[0]))
+        )
+        eta = floats(eta)
         # --- issue 10 hook: the crab a slowly varying lateral disturbance needs, from the
         # observer's estimate low-passed below the lateral loop's bandwidth (u_d / lookahead
         # ~ 0.2 1/s): a wave-frequency estimate fed forward makes the tracking worse
@@ -178,10 +185,10 @@ class GuidanceBlock:
             p_fb = eta[:2]
             if self.gains.position_average:
                 pf = self.position_filter
-                p_avg = pf.step(eta[:2], fin_prev[0])
+                p_avg = pf.step(np.array(eta[:2]), fin_prev[0])
                 v_ground = water_velocity_world(psi_fb, nu_avg) + self._state.v_f_hat
-                p_fb = p_avg + v_ground * pf.half_window
-            eta_g = np.array([p_fb[0], p_fb[1], psi_fb])
+                p_fb = floats(p_avg + v_ground * pf.half_window)
+            eta_g = [p_fb[0], p_fb[1], psi_fb]
         else:
             eta_g = eta
         acq = self.acquisition
@@ -335,9 +342,15 @@ class InverseSlidingModeBlock:
 
     def step(self, inputs: ControlInputs) -> ControlStep:
         """The wrench tau and fin command at inputs.t (eta and ref_pose are not read)."""
-        nu_avg = self.filter.step(inputs.nu, self._last.freq)
-        d_hat = np.asarray(inputs.d_hat, dtype=float)
+        flt = self.filter
+        nu_avg = (
+            flt.step_values(inputs.nu, self._last.freq)
+            if isinstance(flt, TailBeatFilter)
+            else flt.step(inputs.nu, self._last.freq)
+        )
+        d_hat = inputs.d_hat
         if not self.use_observer:  # not compensated, but refused if not finite like any input
+            d_hat = np.asarray(d_hat, dtype=float)
             d_hat = np.where(np.isfinite(d_hat), 0.0, d_hat)
         self._state, out = self.law.step(
             self._state, nu_avg, inputs.u_r, inputs.r_r, d_hat, self.dt

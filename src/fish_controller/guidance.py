@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from fish_controller.trajectories import RefSample
-from fish_msgs_py.convert import all_finite_vector
+from fish_plant.vec import floats
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.params import FishParams
 
@@ -191,6 +192,21 @@ def clip_norm(v: np.ndarray, bound: float) -> np.ndarray:
     return v * (bound / norm) if norm > bound else v
 
 
+def _clip_norm2(v0: float, v1: float, bound: float) -> tuple[float, float]:
+    """:func:`clip_norm` of the vector (v0, v1) in floats (the same values).
+
+    The norm is np.hypot's, as there (math.hypot may differ in the last bit); a vector well
+    inside the disc (|v|^2 below 0.98 bound^2, far beyond the rounding of either) needs none.
+    """
+    if v0 * v0 + v1 * v1 < 0.98 * bound * bound:
+        return v0, v1
+    norm = float(np.hypot(v0, v1))
+    if norm > bound:
+        k = bound / norm
+        return v0 * k, v1 * k
+    return v0, v1
+
+
 def kinematic_current_step(
     v_f_hat: np.ndarray,
     p_now: np.ndarray,
@@ -261,25 +277,29 @@ class Guidance:
             NonFiniteError: eta or nu is NaN or infinite.
             FishConfigError: the reference speed through the water is ~0 (Eq 17 undefined).
         """
+        # Python floats throughout (a step's 2-vectors as numpy arrays cost more than their
+        # arithmetic): every operation as the array form of the module docstring, elementwise
+        # and in the same order, so the values are the same to the last bit.
         g = self.gains
-        eta = np.asarray(eta, dtype=float)
-        nu = np.asarray(nu, dtype=float)
-        if not (all_finite_vector(eta) and all_finite_vector(nu)):
-            raise NonFiniteError(
-                f"guidance input not finite: eta={eta.tolist()}, nu={nu.tolist()}"
-            )
-        v_f_hat = state.v_f_hat
-        w = ref.dp - v_f_hat  # reference velocity through the water
-        w_dot = ref.ddp  # the current estimate is treated as slowly varying (Eq 33)
-        u_d = float(math.hypot(w[0], w[1]))
+        e = floats(eta)
+        n = floats(nu)
+        if not (all(map(math.isfinite, e)) and all(map(math.isfinite, n))):
+            raise NonFiniteError(f"guidance input not finite: eta={e}, nu={n}")
+        vf0, vf1 = floats(state.v_f_hat)
+        dp0, dp1 = floats(ref.dp)
+        ddp0, ddp1 = floats(ref.ddp)
+        rp0, rp1 = floats(ref.p)
+        w0, w1 = dp0 - vf0, dp1 - vf1  # reference velocity through the water
+        # w' = p_d'': the current estimate is treated as slowly varying (Eq 33)
+        u_d = math.hypot(w0, w1)
         if u_d < 1e-6:
             raise FishConfigError(
                 f"reference speed through the water {u_d:.3g} m/s at t={ref.t:.2f} s is ~0: "
                 "the fish cannot hold a heading without moving (Eq 17 undefined)"
             )
-        psi_d = math.atan2(w[1], w[0])  # Eq 17
-        r_d = (w[0] * w_dot[1] - w[1] * w_dot[0]) / (u_d * u_d)  # corrected r_d below Eq 19
-        x, y, psi = float(eta[0]), float(eta[1]), float(eta[2])
+        psi_d = math.atan2(w1, w0)  # Eq 17
+        r_d = (w0 * ddp1 - w1 * ddp0) / (u_d * u_d)  # corrected r_d below Eq 19
+        x, y, psi = e[0], e[1], e[2]
         # sideslip: the fin's side force makes the fish crab (v ~ 0.3 u in the tightest turn),
         # so the errors are taken in the frame of the course chi = psi + beta (Eq 16-22 with
         # psi -> chi), beta the crab angle the reference turn needs on the agent model (a
@@ -288,7 +308,7 @@ class Guidance:
         if g.sideslip_feedforward:
             beta += math.atan2(steady_turn_sway(self.params, u_d, r_d), u_d)
         chi = psi + beta
-        ex, ey = x - ref.p[0], y - ref.p[1]
+        ex, ey = x - rp0, y - rp1
         c, s = math.cos(chi), math.sin(chi)
         x_e = c * ex + s * ey  # Eq 16
         y_e = -s * ex + c * ey
@@ -308,31 +328,46 @@ class Guidance:
             los = math.atan(g.k_y * u_d * y_e / g.k_psi) if g.k_psi > 0.0 else 0.0
         r_r = r_d - g.k_psi * math.sin(psi_e + los)
         r_r = min(max(r_r, -g.r_max), g.r_max)
-        z1 = np.array([ex, ey])  # Eq 24
-        er = eta if eta_raw is None else np.asarray(eta_raw, dtype=float)
-        p_now = np.array([float(er[0]), float(er[1])])
-        nr = nu if nu_raw is None else np.asarray(nu_raw, dtype=float)
-        water_now = water_velocity_world(float(er[2]), nr)
-        v_new = v_f_hat
-        v_kin = v_f_hat if state.v_f_kin is None else state.v_f_kin
-        v_rate = np.zeros(2) if state.v_f_rate is None else state.v_f_rate
+        # z1 = p - p_d (Eq 24); the current estimate's inputs: the raw pose and velocity
+        er = e if eta_raw is None else floats(eta_raw)
+        nr = n if nu_raw is None else floats(nu_raw)
+        pn0, pn1 = er[0], er[1]
+        cw, sw = math.cos(er[2]), math.sin(er[2])  # J(psi) (u, v), water_velocity_world
+        wn0, wn1 = cw * nr[0] - sw * nr[1], sw * nr[0] + cw * nr[1]
+        v0, v1 = vf0, vf1
+        k0, k1 = (vf0, vf1) if state.v_f_kin is None else floats(state.v_f_kin)
+        q0, q1 = (0.0, 0.0) if state.v_f_rate is None else floats(state.v_f_rate)
         if g.adapt_current and state.last_p is not None:
             if g.current_law == "kinematic":
                 # the measurable current error (kinematic_current_step, docs/design.md)
-                v_kin = clip_norm(
-                    kinematic_current_step(
-                        v_kin, p_now, state.last_p, water_now, state.last_water, dt, g.gamma
-                    ),
-                    g.v_f_max,
+                pl0, pl1 = floats(state.last_p)
+                gr0, gr1 = (pn0 - pl0) / dt, (pn1 - pl1) / dt
+                if state.last_water is None:
+                    wa0, wa1 = wn0, wn1
+                else:
+                    wl0, wl1 = floats(state.last_water)
+                    wa0, wa1 = 0.5 * (wn0 + wl0), 0.5 * (wn1 + wl1)
+                kg = dt * g.gamma
+                k0, k1 = _clip_norm2(
+                    k0 + kg * (gr0 - wa0 - k0), k1 + kg * (gr1 - wa1 - k1), g.v_f_max
                 )
-                v_new = v_kin
+                v0, v1 = k0, k1
                 if g.current_cutoff > 0.0:  # issue 10: the waves' orbital velocity out
-                    v_new, v_rate = wave_filter_step(v_f_hat, v_rate, v_kin, dt, g.current_cutoff)
+                    wc = float(g.current_cutoff)  # wave_filter_step
+                    wc2, wcs = wc * wc, math.sqrt(2.0) * wc
+                    q0 = q0 + dt * (wc2 * (k0 - vf0) - wcs * q0)
+                    q1 = q1 + dt * (wc2 * (k1 - vf1) - wcs * q1)
+                    v0, v1 = vf0 + dt * q0, vf1 + dt * q1
             else:  # "paper": Eq 35 with z2 = z1' + c1 z1 measured from the pose
                 assert state.last_z1 is not None
-                z2 = (z1 - state.last_z1) / dt + g.c1 * z1
-                v_new = v_f_hat + dt * g.gamma * (z1 + g.c1 * z2)
-            v_new = clip_norm(v_new, g.v_f_max)  # projection onto Assumption 1's bound
+                lz0, lz1 = floats(state.last_z1)
+                z20 = (ex - lz0) / dt + g.c1 * ex
+                z21 = (ey - lz1) / dt + g.c1 * ey
+                kg = dt * g.gamma
+                v0, v1 = vf0 + kg * (ex + g.c1 * z20), vf1 + kg * (ey + g.c1 * z21)
+            v0, v1 = _clip_norm2(v0, v1, g.v_f_max)  # projection onto Assumption 1's bound
+        z1 = np.array((ex, ey))
+        v_new = np.array((v0, v1))
         out = GuidanceOutput(
             psi_d=psi_d,
             u_d=u_d,
@@ -349,10 +384,10 @@ class Guidance:
             GuidanceState(
                 v_f_hat=v_new,
                 last_z1=z1,
-                last_p=p_now,
-                last_water=water_now,
-                v_f_kin=v_kin,
-                v_f_rate=v_rate,
+                last_p=np.array((pn0, pn1)),
+                last_water=np.array((wn0, wn1)),
+                v_f_kin=np.array((k0, k1)),
+                v_f_rate=np.array((q0, q1)),
             ),
             out,
         )

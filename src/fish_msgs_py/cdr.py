@@ -204,6 +204,14 @@ class PlanarCodec:
             NonFiniteError: a pose's yaw ``c`` is not finite (no quaternion).
         """
         sec, nanosec = divmod(ns, NS_PER_S)
+        return self.pack_split(sec, nanosec, a, b, c)
+
+    def pack_split(self, sec: int, nanosec: int, a: float, b: float, c: float) -> bytes:
+        """:meth:`pack` with the stamp given as ``divmod(ns, 10**9)`` (converted once per step).
+
+        Raises:
+            NonFiniteError: a pose's yaw ``c`` is not finite (no quaternion).
+        """
         frame = self._frame
         if self._direct:
             return self._pack(_ENCAPSULATION_LE, sec, nanosec, len(frame), frame, a, b, c)

@@ -31,7 +31,7 @@ from fish_observer.internal_model import (
 from fish_observer.ndo import DisturbanceObserver, NdoState
 from fish_plant.agent_model import AgentModel
 from fish_plant.filters import TailBeatFilter
-from fish_plant.fin import mean_fin_wrench
+from fish_plant.fin import mean_fin_wrench, mean_fin_wrench_values
 from fish_plant.fin_map import FinMap, load_fin_map
 from fish_plant.params import FishParams
 
@@ -139,16 +139,16 @@ class ObserverBlock:
 
     def step(self, t: float, nu: np.ndarray, fin_prev: tuple[float, float]) -> np.ndarray:
         """d_hat [N, N, N m] at t from the raw velocity nu and the previous (freq, bias)."""
-        nu_avg = self.filter.step(nu, fin_prev[0])
         if self.kind == "internal_model":
-            return self._step_internal_model(t, nu_avg, fin_prev)
+            return self._step_internal_model(t, self.filter.step(nu, fin_prev[0]), fin_prev)
+        nu_avg = self.filter.step_values(nu, fin_prev[0])
         on = bool(self.active(t))
         if on and not self._was_on:
             self._state = self.ndo.initial_state()  # switched on now (Fig. 4): start from 0
         self._was_on = on
         if not on:
             return np.zeros(3)
-        tau_prev = mean_fin_wrench(self.params, fin_prev[0], fin_prev[1])
+        tau_prev = mean_fin_wrench_values(self.params, fin_prev[0], fin_prev[1])
         self._state, d_hat = self.ndo.step(self._state, nu_avg, tau_prev, self.dt)
         return d_hat
 

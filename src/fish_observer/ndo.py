@@ -22,6 +22,7 @@ import numpy as np
 from fish_msgs_py.convert import all_finite_vector
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
+from fish_plant.vec import floats
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,13 @@ class DisturbanceObserver:
             raise FishConfigError(f"NDO gain K={gain} 1/s must be > 0 (Eq 14 needs K > 0)")
         self.model = model
         self.gain = float(gain)
+        # the agent model's M is diagonal (Eq 3): M v is then three products, the same floats
+        # as the matrix product (whose zero terms only add +0.0, hence the + 0.0 below)
+        m = np.asarray(model.M, dtype=float)
+        diag = np.diag(np.diag(m))
+        self._m_diag: tuple[float, ...] | None = (
+            tuple(np.diag(m).tolist()) if m.shape == (3, 3) and np.array_equal(m, diag) else None
+        )
 
     def initial_state(self) -> NdoState:
         """The state before the first sample: z = 0 and no previous velocity."""
@@ -54,6 +62,37 @@ class DisturbanceObserver:
         self, state: NdoState, nu: np.ndarray, tau_prev: np.ndarray, dt: float
     ) -> tuple[NdoState, np.ndarray]:
         """One observer step; returns the new state and d_hat at this sample (Eq 9, 10)."""
+        if self._m_diag is None:
+            return self._step_matrix(state, nu, tau_prev, dt)
+        n = floats(nu)
+        tp = floats(tau_prev)
+        if not (all(map(math.isfinite, n)) and all(map(math.isfinite, tp))):
+            raise NonFiniteError(f"NDO input not finite: nu={n}, tau={tp}")
+        K = self.gain
+        m0, m1, m2 = self._m_diag
+        u, v, r = n
+        if state.last_nu is None:
+            k = -K  # d_hat(0) = 0
+            z = (k * (m0 * u + 0.0), k * (m1 * v + 0.0), k * (m2 * r + 0.0))
+        else:
+            u0, v0, r0 = floats(state.last_nu)
+            b0, b1, b2 = self.model.b_times_v_values(u0, v0, r0)
+            t0 = b0 - tp[0] - K * (m0 * u0 + 0.0)
+            t1 = b1 - tp[1] - K * (m1 * v0 + 0.0)
+            t2 = b2 - tp[2] - K * (m2 * r0 + 0.0)
+            a = math.exp(-K * dt)
+            c = 1.0 - a
+            z0, z1, z2 = floats(state.z)
+            z = (a * z0 + c * t0, a * z1 + c * t1, a * z2 + c * t2)  # Eq 10, exact over dt
+        d_hat = np.array(
+            (z[0] + K * (m0 * u + 0.0), z[1] + K * (m1 * v + 0.0), z[2] + K * (m2 * r + 0.0))
+        )  # Eq 9
+        return NdoState(z=np.array(z), last_nu=np.array(n)), d_hat
+
+    def _step_matrix(
+        self, state: NdoState, nu: np.ndarray, tau_prev: np.ndarray, dt: float
+    ) -> tuple[NdoState, np.ndarray]:
+        """:meth:`step` with a full (non-diagonal) M, in numpy."""
         nu = np.asarray(nu, dtype=float)
         tau_prev = np.asarray(tau_prev, dtype=float)
         if not (all_finite_vector(nu) and all_finite_vector(tau_prev)):

@@ -27,14 +27,15 @@ class AgentModel:
 
     def b_times_v(self, nu: np.ndarray) -> np.ndarray:
         """B(v) v [N, N, N m]: Coriolis-centripetal (rigid body + added mass) and damping."""
+        return np.array(self.b_times_v_values(float(nu[0]), float(nu[1]), float(nu[2])))
+
+    def b_times_v_values(self, u: float, v: float, r: float) -> tuple[float, float, float]:
+        """:meth:`b_times_v` of nu = (u, v, r) as three floats (the per-step form)."""
         p = self.params
-        u, v, r = float(nu[0]), float(nu[1]), float(nu[2])
-        return np.array(
-            [
-                -p.m22 * v * r + (p.x_u + p.x_uu * abs(u)) * u,
-                p.m11 * u * r + (p.y_v + p.y_vv * abs(v)) * v + p.y_r * r,
-                -(p.m11 - p.m22) * u * v + p.n_v * v + (p.n_r + p.n_rr * abs(r)) * r,
-            ]
+        return (
+            -p.m22 * v * r + (p.x_u + p.x_uu * abs(u)) * u,
+            p.m11 * u * r + (p.y_v + p.y_vv * abs(v)) * v + p.y_r * r,
+            -(p.m11 - p.m22) * u * v + p.n_v * v + (p.n_r + p.n_rr * abs(r)) * r,
         )
 
     def acceleration(self, nu: np.ndarray, tau: np.ndarray, d: np.ndarray) -> np.ndarray:

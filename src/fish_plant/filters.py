@@ -10,12 +10,14 @@ its price is a delay of half a period (0.15 s at 3.3 Hz).
 from __future__ import annotations
 
 import math
-from collections import deque
-from itertools import islice
+from typing import Any
 
 import numpy as np
 
 from fish_msgs_py.errors import FishConfigError
+
+#: The sequential cumulative sum (np.cumsum's ufunc, without its dispatch: a third the cost)
+_accumulate = np.add.accumulate
 
 
 class TailBeatFilter:
@@ -36,10 +38,11 @@ class TailBeatFilter:
         self.rate = float(rate)
         self.max_window = max(2, int(math.ceil(rate / min_freq)) + 1)
         self.angle_index = tuple(angle_index)
-        # one deque of floats per component (the last max_window samples)
-        self._cols: tuple[deque[float], ...] = tuple(
-            deque(maxlen=self.max_window) for _ in range(self.size)
-        )
+        # the last max_window samples, newest first, at rows _head .. _head + max_window - 1:
+        # each sample is written twice, max_window rows apart, so the window is one slice
+        self._buf = np.zeros((2 * self.max_window, self.size))
+        self._head = self.max_window
+        self._filled = 0
         self._last_raw: list[float] | None = None
         self._unwrapped: list[float] | None = None
         self._freq: float | None = None
@@ -63,14 +66,28 @@ class TailBeatFilter:
         ``freq_lag`` seconds (the servo's own slew makes the real beat lag the command too),
         which also keeps the command from feeding back into its own filter at 100 Hz.
         """
+        return np.array(self.step_values(sample, freq_hz))
+
+    def step_values(self, sample: Any, freq_hz: float) -> list[float]:
+        """:meth:`step` as a list of floats (the same values, no array): for per-step callers.
+
+        ``sample`` is an array, list or tuple of ``size`` numbers.
+        """
+        rate = self.rate
         if math.isfinite(freq_hz):
             if self._freq is None:
                 self._freq = float(freq_hz)
             else:
-                a = (1.0 / self.rate) / (self.freq_lag + 1.0 / self.rate)
+                a = (1.0 / rate) / (self.freq_lag + 1.0 / rate)
                 self._freq += a * (float(freq_hz) - self._freq)
         freq_hz = self._freq if self._freq is not None else 0.0
-        x = np.asarray(sample, dtype=float).reshape(self.size).tolist()
+        kind = type(sample)
+        if kind is np.ndarray and sample.dtype == np.float64 and sample.shape == (self.size,):
+            x = sample.tolist()  # the common cases, as the conversion below gives them
+        elif (kind is list or kind is tuple) and len(sample) == self.size:
+            x = [float(v) for v in sample]
+        else:
+            x = np.asarray(sample, dtype=float).reshape(self.size).tolist()
         if self.angle_index:
             if self._last_raw is None:
                 self._unwrapped = list(x)
@@ -83,25 +100,28 @@ class TailBeatFilter:
                 self._unwrapped = un
             self._last_raw = x
             x = self._unwrapped
-        cols = self._cols
-        for col, v in zip(cols, x):
-            col.append(v)
-        filled = len(cols[0])
-        w = min(float(filled), self.window(freq_hz))
+        m = self.max_window
+        head = self._head - 1 if self._head > 0 else m - 1
+        self._head = head
+        buf = self._buf
+        buf[head] = x
+        buf[head + m] = x
+        filled = self._filled = min(self._filled + 1, m)
+        # self.window(freq_hz), inlined
+        if freq_hz <= 0.0 or not math.isfinite(freq_hz):
+            win = float(m - 1)
+        else:
+            win = float(min(m - 1, max(1.0, rate / freq_hz)))
+        w = min(float(filled), win)
         n = int(w)
         frac = w - n
-        # Newest first, one float at a time from 0.0: the same additions in the same order as
-        # summing the sample vectors, so the result is bit-identical to the vector sum (a
-        # running sum would differ in the last bits and cannot follow a moving window length).
-        out = []
-        tail = frac > 1e-12 and n < filled
-        for col in cols:
-            acc = 0.0
-            for v in islice(reversed(col), n):
-                acc += v
-            if tail:
-                acc += frac * col[-(n + 1)]
-            out.append(acc)
-        if not tail:
-            w = float(n)
-        return np.array(out) / w
+        # Newest first, one addition at a time (a cumulative sum is sequential, unlike a
+        # numpy sum's pairwise reduction): the same additions in the same order as summing
+        # the sample vectors from 0.0, so the result is bit-identical to the vector sum (a
+        # running sum would differ in the last bits and cannot follow a moving window
+        # length). The + 0.0 is the start value's: it only turns a sum of -0.0 into 0.0.
+        sums = _accumulate(buf[head : head + n], axis=0)[n - 1].tolist()
+        if frac > 1e-12 and n < filled:
+            return [(acc + 0.0 + frac * v) / w for acc, v in zip(sums, buf[head + n].tolist())]
+        w = float(n)
+        return [(acc + 0.0) / w for acc in sums]

@@ -50,10 +50,17 @@ def mean_fin_wrench(params: FishParams, freq_hz: float, bias: float) -> np.ndarr
     Fy = 1/2 K_t m_t L^2 delta_A w^2 J1(delta_A) sin(delta_0), Tz = -c_t Fy.
     Returns an array (3,) [N, N, N m].
     """
+    return np.array(mean_fin_wrench_values(params, freq_hz, bias))
+
+
+def mean_fin_wrench_values(
+    params: FishParams, freq_hz: float, bias: float
+) -> tuple[float, float, float]:
+    """:func:`mean_fin_wrench` as three floats (Fx [N], Fy [N], Tz [N m]), the per-step form."""
     w = TWO_PI * freq_hz
     amp = 0.5 * params.fin_gain * params.delta_a * w * w * float(j1(params.delta_a))
     fy = amp * math.sin(bias)
-    return np.array([amp * math.cos(bias), fy, -params.c_t * fy])
+    return (amp * math.cos(bias), fy, -params.c_t * fy)
 
 
 def taylor_fin_wrench(params: FishParams, freq_hz: float, bias: float) -> np.ndarray:

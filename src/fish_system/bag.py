@@ -228,6 +228,51 @@ class _ChunkAppender:
         if bio.tell() > _CHUNK_BYTES:
             st.close_chunk()
 
+    def append_step(self, ns: int, records: list[tuple[int, bytes]]) -> None:
+        """Append ``records`` (channel id, data), all at log time ``ns`` [ns], in order.
+
+        The same bytes and bookkeeping as :meth:`append` called record by record: the
+        writer's and the storage's times are updated once (one log time), a chunk's when its
+        first record of the step goes in (a chunk opened by the 1 MiB limit after the last
+        record keeps its initial times, as rosbags' writer leaves them).
+        """
+        if not records:
+            return
+        st = self._storage
+        w = self._writer
+        if ns < st.message_start_time:
+            st.message_start_time = ns
+        if ns > st.message_end_time:
+            st.message_end_time = ns
+        if ns < w.min_timestamp:
+            w.min_timestamp = ns
+        if ns > w.max_timestamp:
+            w.max_timestamp = ns
+        stats = st.channel_stats
+        counts = w.counts
+        head = _MESSAGE_HEAD.pack
+        chunk = None
+        for cid, data in records:
+            if chunk is None:
+                chunk = st.chunk
+                if ns < chunk.message_start_time:
+                    chunk.message_start_time = ns
+                if ns > chunk.message_end_time:
+                    chunk.message_end_time = ns
+                bio = chunk.bio
+                msgs = chunk.msgs
+                pos = bio.tell()
+            stats[cid] += 1
+            counts[cid] += 1
+            msgs[cid].append((ns, pos))
+            size = _MESSAGE_FIELDS + len(data)
+            bio.write(head(0x05, size, cid, 0, ns, ns))
+            bio.write(data)
+            pos += 9 + size  # opcode and record length, then the record
+            if pos > _CHUNK_BYTES:
+                st.close_chunk()
+                chunk = None
+
 
 class BagRecorder:
     """Writes the fish topics into a new rosbag2 bag (directory with metadata.yaml + .mcap).
@@ -297,6 +342,12 @@ class BagRecorder:
             self._writer = None
             raise
         self._appender = _ChunkAppender.of(self._writer)
+        # write_planar_step's per-topic route: (type, connection, the codec's pack_split)
+        self._routes: dict[str, tuple[str, Connection, Callable[..., bytes]]] = {
+            name: (spec.msg_type, conn, self._codecs[name].pack_split)
+            for name, (spec, conn) in self._topics.items()
+            if name in self._codecs
+        }
         self.message_count = 0
         # issue 13: (log time, bytes) of every message written, per topic, for data()
         self._kept: dict[str, list[tuple[int, bytes | memoryview]]] | None = (
@@ -505,14 +556,52 @@ class BagRecorder:
             KeyError: a spec is not recorded by this bag.
             NonFiniteError: a value of a row is not finite (the rows before it are written).
         """
+        if self._writer is None:
+            msg = f"bag {self.path} is closed"
+            raise RuntimeError(msg)
         ns = -1  # the stamp, converted (and checked) at the first row
-        for spec, a, b, c in rows:
-            conn, codec = self._target(spec, spec.msg_type)
-            if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
-                _refuse_non_finite(spec, COLUMNS[spec.msg_type][1:], (a, b, c))
-            if ns < 0:
-                ns = _stamp_ns(spec, t)
-            self._write(conn, ns, codec.pack(ns, a, b, c))
+        sec = nanosec = 0
+        routes = self._routes
+        isfinite = math.isfinite
+        done: list[tuple[Connection, bytes]] = []
+        try:
+            for spec, a, b, c in rows:
+                route = routes.get(spec.name)
+                if route is None or route[0] != spec.msg_type:
+                    conn, codec = self._target(spec, spec.msg_type)  # raises, naming the topic
+                    route = (spec.msg_type, conn, codec.pack_split)
+                if not (isfinite(a) and isfinite(b) and isfinite(c)):
+                    _refuse_non_finite(spec, COLUMNS[spec.msg_type][1:], (a, b, c))
+                if ns < 0:
+                    ns = _stamp_ns(spec, t)
+                    sec, nanosec = divmod(ns, NS_PER_S)
+                done.append((route[1], route[2](sec, nanosec, a, b, c)))
+        finally:  # the rows before a refused one are written
+            self._write_step(ns, done)
+
+    def _write_step(self, ns: int, done: list[tuple[Connection, bytes]]) -> None:
+        """:meth:`_write` of every (connection, data) of one step, all at log time ``ns``."""
+        if not done:
+            return
+        if self._appender is not None:
+            self._appender.append_step(ns, [(conn.id, data) for conn, data in done])
+        else:
+            assert self._writer is not None
+            for conn, data in done:
+                self._writer.write(conn, ns, data)
+        kept = self._kept
+        tap = self.tap
+        for conn, data in done:
+            if kept is not None:
+                kept[conn.topic].append((ns, data))
+            if tap is not None:  # hook (issue 15): the live view gets the same bytes
+                tap(conn.topic, ns, data)
+        self.message_count += len(done)
+        if (
+            self._flush_interval_s is not None
+            and time.monotonic() - self._last_flush >= self._flush_interval_s
+        ):
+            self.flush()
 
     def _write(self, conn: Connection, ns: int, data: bytes | memoryview) -> None:
         if self._writer is None:

@@ -86,6 +86,9 @@ class System:
     observer: ObserverBlock
     guidance: GuidanceBlock
     control: ControllerBlock
+    #: The run's parameters sections the blocks were built from (``run_parameters`` of the
+    #: scenario with this controller, lockstep): what the bag's parameters file holds.
+    sections: dict[str, dict[str, Any]] | None = None
 
     @property
     def dt(self) -> float:
@@ -145,6 +148,7 @@ def build_system(scenario: Scenario, controller: str | None = None) -> System:
         observer=build_observer(node_values(sections, "observer"), params),
         guidance=build_guidance(guidance, params, traj),
         control=build_controller(node_values(sections, "controller"), params, traj),
+        sections=sections,
     )
 
 

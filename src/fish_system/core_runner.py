@@ -63,8 +63,13 @@ def run_core(
     stop: tuple[float, int, str] | None = None  # (t, phase, message) of an early end
     with BagRecorder(out, keep_messages=True) as bag:
         bag.tap = tap  # hook (issue 15): the live view
-        # the bag keeps the parameters a graph run of this scenario would start its nodes with
-        write_params_file(out / BAG_PARAMS_FILE, run_parameters(scenario, lockstep=True))
+        # the bag keeps the parameters a graph run of this scenario would start its nodes with:
+        # those the loop's blocks were built from (run_parameters(scenario, lockstep=True))
+        sections = loop.system.sections
+        write_params_file(
+            out / BAG_PARAMS_FILE,
+            sections if sections is not None else run_parameters(scenario, lockstep=True),
+        )
         for k in range(n):
             rec = loop.step()
             write_step(bag, rec)

@@ -1,0 +1,30 @@
+"""Small vectors as Python floats, for the blocks' per-step code (issue 13, a faster core).
+
+A control step handles 2- and 3-vectors; as numpy arrays each operation costs about a
+microsecond of dispatch for a nanosecond of arithmetic. The per-step code therefore computes
+in Python floats, operation by operation as the array form would (IEEE double either way),
+so the values are the same to the last bit; arrays are made only where a block hands a
+vector out.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def floats(values: Any) -> list[float]:
+    """The numbers of a vector (numpy array, tuple or list) as a list of Python floats.
+
+    The values ``np.asarray(values, dtype=float).tolist()`` gives, without making an array
+    for the common kinds.
+    """
+    kind = type(values)
+    if kind is list or kind is tuple:
+        return [float(v) for v in values]
+    if kind is np.ndarray and values.dtype == np.float64:
+        out: list[float] = values.tolist()
+        return out
+    converted: list[float] = np.asarray(values, dtype=float).tolist()
+    return converted
