@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fish_controller.trajectories import RefSample, Trajectory
+from fish_plant.vec import Vector, floats
 
 #: Phase codes as published on /fish/reference/phase (vector.x).
 PHASE_ACQUIRING = 0
@@ -121,19 +122,21 @@ def reference_sample(trajectory: Trajectory, tau: float) -> RefSample:
     return RefSample(tau, s0.p + (tau - t0) * s0.dp, s0.dp.copy(), zero, zero.copy())
 
 
-def project_time(trajectory: Trajectory, tau: float, p: np.ndarray, iterations: int = 1) -> float:
+def project_time(trajectory: Trajectory, tau: float, p: Vector, iterations: int = 1) -> float:
     """The path time of the point nearest ``p`` [m], by Newton steps from ``tau`` [s].
 
     Each step solves (p - p_d(tau)) . p_d'(tau) = 0 to first order,
     tau <- tau + (p - p_d) . p_d' / |p_d'|^2, limited to +-2 s per step so that the projection
     stays on the local branch of a self-crossing path. Never beyond the trajectory's end.
     """
+    px, py = float(p[0]), float(p[1])
     for _ in range(iterations):
         s = reference_sample(trajectory, tau)
-        v2 = float(s.dp[0] ** 2 + s.dp[1] ** 2)
+        (x, y), (vx, vy) = floats(s.p), floats(s.dp)
+        v2 = vx**2 + vy**2
         if v2 <= 0.0:
             break
-        step = float((p[0] - s.p[0]) * s.dp[0] + (p[1] - s.p[1]) * s.dp[1]) / v2
+        step = ((px - x) * vx + (py - y) * vy) / v2
         step = min(max(step, -_MAX_NEWTON_STEP), _MAX_NEWTON_STEP)
         tau = min(tau + step, trajectory.t_end)
         if abs(step) < 1e-9:
@@ -141,7 +144,7 @@ def project_time(trajectory: Trajectory, tau: float, p: np.ndarray, iterations: 
     return tau
 
 
-def first_projection(trajectory: Trajectory, p: np.ndarray) -> float:
+def first_projection(trajectory: Trajectory, p: Vector) -> float:
     """The path time nearest ``p`` at the first step, searched from the path's start."""
     return project_time(trajectory, 0.0, p, _FIRST_ITERATIONS)
 

@@ -37,7 +37,7 @@ import numpy as np
 from fish_controller.fin_inverse import FinCommand, FinInverse, FinInverseResult
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
-from fish_plant.vec import floats
+from fish_plant.vec import Vector, floats
 
 
 @dataclass(frozen=True)
@@ -108,10 +108,10 @@ class InverseSlidingMode:
     def step(
         self,
         state: InverseSlidingModeState,
-        nu: np.ndarray,
+        nu: Vector,
         u_r: float,
         r_r: float,
-        d_hat: np.ndarray,
+        d_hat: Vector,
         dt: float,
     ) -> tuple[InverseSlidingModeState, InverseSlidingModeOutput]:
         """The virtual control tau and the fin command from nu, the references and d_hat.

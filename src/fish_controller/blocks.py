@@ -43,12 +43,12 @@ from fish_controller.guidance import (
     water_velocity_world,
 )
 from fish_controller.trajectories import RefSample, Trajectory
-from fish_plant.vec import floats
 from fish_controller.watch import WatchState, divergence_message, watch_step
 from fish_plant.agent_model import AgentModel, disturbance_crab_angle, lateral_force
 from fish_plant.beat import BeatAverage
 from fish_plant.filters import TailBeatFilter
 from fish_plant.params import FishParams
+from fish_plant.vec import floats
 
 
 # --- guidance --------------------------------------------------------------------------------
@@ -167,7 +167,7 @@ class GuidanceBlock:
             if isinstance(flt, TailBeatFilter)
             else floats(flt.step(nu, fin_prev[0]))
         )
-        eta = floats(eta)
+        e = floats(eta)
         # --- issue 10 hook: the crab a slowly varying lateral disturbance needs, from the
         # observer's estimate low-passed below the lateral loop's bandwidth (u_d / lookahead
         # ~ 0.2 1/s): a wave-frequency estimate fed forward makes the tracking worse
@@ -178,21 +178,21 @@ class GuidanceBlock:
             self.crab_feedforward += a_ff * (beta_d - self.crab_feedforward)
         # --- end of issue 10 hook ---
         if self.gains.heading_average:
-            psi_fb = self.feedback_heading(float(eta[2]), float(nu_avg[2]), fin_prev[0])
+            psi_fb = self.feedback_heading(e[2], nu_avg[2], fin_prev[0])
             # position: beat-averaged and advanced by half a window with the averaged
             # velocity (through the water, plus the current estimate), which puts the
             # average's half-beat delay back to first order
-            p_fb = eta[:2]
+            p_fb = e[:2]
             if self.gains.position_average:
                 pf = self.position_filter
-                p_avg = pf.step(np.array(eta[:2]), fin_prev[0])
+                p_avg = pf.step(np.array(e[:2]), fin_prev[0])
                 v_ground = water_velocity_world(psi_fb, nu_avg) + self._state.v_f_hat
                 p_fb = floats(p_avg + v_ground * pf.half_window)
             eta_g = [p_fb[0], p_fb[1], psi_fb]
         else:
-            eta_g = eta
+            eta_g = e
         acq = self.acquisition
-        p = eta[:2]
+        p = e[:2]
         if acq.phase == PHASE_ACQUIRING:
             tau = (
                 first_projection(self.trajectory, p)
@@ -213,7 +213,7 @@ class GuidanceBlock:
             self.dt,
             nu_raw=nu,
             crab_feedforward=self.crab_feedforward,
-            eta_raw=eta,
+            eta_raw=e,
         )
         message = ""
         if acq.phase == PHASE_ACQUIRING:

@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from fish_controller.trajectories import RefSample
-from fish_plant.vec import floats
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.params import FishParams
+from fish_plant.vec import Vector, floats
 
 
 @dataclass(frozen=True)
@@ -180,7 +179,7 @@ def steady_turn_sway(params: FishParams, u: float, r: float) -> float:
     return math.copysign(mag, b)
 
 
-def water_velocity_world(psi: float, nu: np.ndarray) -> np.ndarray:
+def water_velocity_world(psi: float, nu: Vector) -> np.ndarray:
     """J(psi) (u, v): the velocity through the water in the world frame (Eq 1)."""
     c, s = math.cos(psi), math.sin(psi)
     return np.array([c * float(nu[0]) - s * float(nu[1]), s * float(nu[0]) + c * float(nu[1])])
@@ -245,13 +244,13 @@ class Guidance:
     def step(
         self,
         state: GuidanceState,
-        eta: np.ndarray,
-        nu: np.ndarray,
+        eta: Vector,
+        nu: Vector,
         ref: RefSample,
         dt: float,
-        nu_raw: np.ndarray | None = None,
+        nu_raw: Vector | None = None,
         crab_feedforward: float = 0.0,
-        eta_raw: np.ndarray | None = None,
+        eta_raw: Vector | None = None,
     ) -> tuple[GuidanceState, GuidanceOutput]:
         """One guidance step (module docstring).
 

@@ -22,7 +22,7 @@ import numpy as np
 from fish_msgs_py.convert import all_finite_vector
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.agent_model import AgentModel
-from fish_plant.vec import floats
+from fish_plant.vec import Vector, floats
 
 
 @dataclass(frozen=True)
@@ -59,7 +59,7 @@ class DisturbanceObserver:
         return NdoState(z=np.zeros(3), last_nu=None)
 
     def step(
-        self, state: NdoState, nu: np.ndarray, tau_prev: np.ndarray, dt: float
+        self, state: NdoState, nu: Vector, tau_prev: Vector, dt: float
     ) -> tuple[NdoState, np.ndarray]:
         """One observer step; returns the new state and d_hat at this sample (Eq 9, 10)."""
         if self._m_diag is None:
@@ -90,11 +90,11 @@ class DisturbanceObserver:
         return NdoState(z=np.array(z), last_nu=np.array(n)), d_hat
 
     def _step_matrix(
-        self, state: NdoState, nu: np.ndarray, tau_prev: np.ndarray, dt: float
+        self, state: NdoState, nu_in: Vector, tau_in: Vector, dt: float
     ) -> tuple[NdoState, np.ndarray]:
         """:meth:`step` with a full (non-diagonal) M, in numpy."""
-        nu = np.asarray(nu, dtype=float)
-        tau_prev = np.asarray(tau_prev, dtype=float)
+        nu = np.asarray(nu_in, dtype=float)
+        tau_prev = np.asarray(tau_in, dtype=float)
         if not (all_finite_vector(nu) and all_finite_vector(tau_prev)):
             raise NonFiniteError(
                 f"NDO input not finite: nu={nu.tolist()}, tau={tau_prev.tolist()}"

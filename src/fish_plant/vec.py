@@ -9,9 +9,13 @@ vector out.
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, TypeAlias
 
 import numpy as np
+
+#: A small vector as the blocks take it: a float array, or a sequence of floats.
+Vector: TypeAlias = np.ndarray | Sequence[float]
 
 
 def floats(values: Any) -> list[float]:
