@@ -33,6 +33,7 @@ from __future__ import annotations
 import datetime as _dt
 import errno
 import math
+import re
 import shutil
 import struct
 import time
@@ -44,8 +45,10 @@ from types import TracebackType
 from typing import Any, Final
 
 import numpy as np
+import yaml
 from rosbags.interfaces import (
     Connection,
+    ConnectionExtRosbag2,
     Qos,
     QosDurability,
     QosHistory,
@@ -274,6 +277,131 @@ class _ChunkAppender:
                 chunk = None
 
 
+_PLAIN_LINE: Final = re.compile(r"( *)((?:- )*)([A-Za-z_][A-Za-z0-9_]*):(?: (\S+))?")
+_ITEM_LINE: Final = re.compile(r"( *)- (\S+)")
+#: ruamel's emitter's line width (``best_width``), which rosbags' YAML(typ='safe') keeps.
+_YAML_WIDTH: Final = 80
+
+
+def _safe_dump(data: Any) -> str:
+    """``ruamel.yaml.YAML(typ='safe')`` block-style dump of rosbags' metadata, through libyaml.
+
+    rosbags writes metadata.yaml and the MCAP metadata record with ruamel's pure-Python
+    emitter (about 15 ms per dump, a twentieth of a 30 s core run). PyYAML's C emitter gives
+    the same text for this data (sorted keys, block style, plain scalars) except that ruamel
+    puts a word that would end beyond column 80 on a line of its own, indented two more
+    than its key and leaving the space after the colon (``type_description_hash: ``): that
+    rule is applied here. Anything else (a value with a space, a long sequence item, no
+    libyaml) goes through ruamel itself, so the text is always ruamel's
+    (tests/unit/test_bag.py compares the two on the bags the project writes).
+    """
+    dumper = getattr(yaml, "CSafeDumper", None)
+    if dumper is None:
+        return _ruamel_dump(data)
+    text = yaml.dump(data, Dumper=dumper, default_flow_style=False, width=1_000_000)
+    out = []
+    for line in text.splitlines():
+        m = _PLAIN_LINE.fullmatch(line)
+        if m is None:
+            item = _ITEM_LINE.fullmatch(line)
+            if item is None or len(line) > _YAML_WIDTH:
+                return _ruamel_dump(data)
+            out.append(line)
+            continue
+        lead, dashes, value = m.group(1), m.group(2), m.group(4)
+        if value is not None and len(line) > _YAML_WIDTH:
+            if value[0] in "'\"":  # ruamel wraps quoted scalars by other rules
+                return _ruamel_dump(data)
+            key_col = len(lead) + len(dashes)  # the mapping's indent
+            head = line[: len(line) - len(value)]  # "key: ", the space kept as ruamel does
+            out.append(head)
+            out.append(" " * (key_col + 2) + value)
+            continue
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def _ruamel_dump(data: Any) -> str:
+    """Rosbags' own YAML dump (``YAML(typ='safe')``, block style)."""
+    from io import StringIO
+
+    from ruamel.yaml import YAML
+
+    dumper = YAML(typ="safe")
+    dumper.default_flow_style = False
+    stream = StringIO()
+    dumper.dump(data, stream)
+    return stream.getvalue()
+
+
+def _close_writer(writer: Writer) -> None:
+    """Rosbags' ``Writer.close`` of an uncompressed bag, with the YAML of :func:`_safe_dump`.
+
+    The same metadata dictionary, the same two dumps (metadata.yaml and the MCAP metadata
+    record) and the same file operations as rosbags' ``Writer.close``; a writer this does not
+    know (compression, another rosbags) is closed by rosbags itself. The bag is byte-identical
+    either way (tests/unit/test_bag.py).
+    """
+    from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
+
+    storage = writer.storage
+    if (
+        storage is None
+        or getattr(writer, "compression_mode", None) != CompressionMode.NONE
+        or not all(
+            hasattr(writer, a)
+            for a in ("version", "storage_plugin", "custom_data", "metapath", "connections")
+        )
+    ):
+        writer.close()
+        return
+    duration = max(0, writer.max_timestamp - writer.min_timestamp)
+    start = writer.min_timestamp
+    count = sum(writer.counts.values())
+    dump_qos = dump_qos_v9 if writer.version >= 9 else dump_qos_v8
+    name = storage.path.name
+    info: dict[str, Any] = {
+        "version": writer.version,
+        "storage_identifier": writer.storage_plugin.name.lower(),
+        "relative_file_paths": [name],
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": count,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": x.topic,
+                    "type": x.msgtype,
+                    "serialization_format": x.ext.serialization_format,
+                    "offered_qos_profiles": dump_qos(x.ext.offered_qos_profiles),
+                    "type_description_hash": x.digest,
+                },
+                "message_count": writer.counts[x.id],
+            }
+            for x in writer.connections
+            if isinstance(x.ext, ConnectionExtRosbag2)
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "files": [
+            {
+                "path": name,
+                "starting_time": {"nanoseconds_since_epoch": start},
+                "duration": {"nanoseconds": duration},
+                "message_count": count,
+            },
+        ],
+        "custom_data": writer.custom_data or None,
+        "ros_distro": "rosbags",
+    }
+    metadata_text = _safe_dump({"rosbag2_bagfile_information": info})
+    storage.close(writer.version, _safe_dump(info).strip())
+    writer.storage = None
+    tmp = writer.metapath.with_suffix(".yaml.tmp")
+    tmp.write_text(metadata_text, "utf8")
+    tmp.replace(writer.metapath)
+
+
 class BagRecorder:
     """Writes the fish topics into a new rosbag2 bag (directory with metadata.yaml + .mcap).
 
@@ -443,7 +571,7 @@ class BagRecorder:
         writer, self._writer = self._writer, None
         self._appender = None
         if writer is not None:
-            writer.close()
+            _close_writer(writer)
 
     @property
     def keeps_messages(self) -> bool:

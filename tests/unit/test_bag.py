@@ -562,3 +562,42 @@ def test_data_in_memory_equals_read_bag(tmp_path: Path) -> None:
             assert mem.topics[topic][name].tolist() == values.tolist(), (topic, name)
     with BagRecorder(tmp_path / "plain") as plain, pytest.raises(RuntimeError, match="keep"):
         plain.data()
+
+
+# --- the bag's close writes what rosbags' Writer.close writes (issue 13) ----------------------
+@pytest.mark.parametrize(
+    "name",
+    [
+        "bag",
+        "a_bag_directory_name_long_enough_that_its_mcap_file_name_passes_column_eighty_x",
+    ],
+)
+def test_close_is_byte_identical_to_rosbags_close(tmp_path: Path, name: str) -> None:
+    """metadata.yaml and the .mcap (its metadata record) of BagRecorder.close equal those of
+    rosbags' own Writer.close (ruamel's emitter): all topics, a subset, and no message."""
+    from fish_system import bag as bag_module
+
+    cases = {"all": tp.ALL_TOPICS, "two": (tp.POSE, tp.FIN), "empty": tp.ALL_TOPICS}
+    for case, topics in cases.items():
+        paths = {}
+        for how in ("fast", "rosbags"):
+            path = tmp_path / case / how / name
+            rec = BagRecorder(path, topics=topics)
+            if case != "empty":
+                for k in range(30):
+                    rec.write_planar_step(k / 100, [(s, 0.1 * k, -0.2, 0.3) for s in topics])
+            if how == "rosbags":
+                assert rec._writer is not None
+                writer, rec._writer = rec._writer, None
+                writer.close()
+            else:
+                rec.close()
+            paths[how] = path
+        fast, slow = paths["fast"], paths["rosbags"]
+        assert (fast / "metadata.yaml").read_text() == (slow / "metadata.yaml").read_text()
+        mcap = f"{name}.mcap"
+        assert (fast / mcap).read_bytes() == (slow / mcap).read_bytes(), case
+    # the libyaml path is the one taken for the project's bags (the ruamel fallback only for
+    # what it does not cover): a dump of a QoS-like structure with a long hash matches ruamel
+    data = {"k": [{"type_description_hash": "RIHS01_" + "ab" * 40, "depth": 10, "x": ""}]}
+    assert bag_module._safe_dump(data) == bag_module._ruamel_dump(data)
