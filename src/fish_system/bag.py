@@ -37,7 +37,7 @@ import re
 import shutil
 import struct
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -334,6 +334,58 @@ def _ruamel_dump(data: Any) -> str:
     return stream.getvalue()
 
 
+def _add_connection(
+    writer: Writer, topic: str, msgtype: str, qos: Sequence[Qos], **schema: Any
+) -> Connection:
+    """Rosbags' ``Writer.add_connection`` with the QoS YAML of :func:`_safe_dump`.
+
+    The same Connection, the same duplicate check and the same storage calls; only the QoS
+    profiles' YAML (a ruamel dump per topic, ~1 ms each) goes through libyaml. A writer or a
+    call this does not know (no message definition given, rosbags internals missing) goes
+    to rosbags itself. The bag is byte-identical either way (tests/unit/test_bag.py).
+    """
+    msgdef, rihs01 = schema.get("msgdef"), schema.get("rihs01")
+    storage = writer.storage
+    if (
+        msgdef is None
+        or rihs01 is None
+        or storage is None
+        or not all(hasattr(writer, a) for a in ("version", "added_types", "counts"))
+    ):
+        return writer.add_connection(topic, msgtype, offered_qos_profiles=list(qos), **schema)
+    from rosbags.interfaces import MessageDefinition, MessageDefinitionFormat
+    from rosbags.rosbag2.errors import WriterError
+    from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
+
+    idl = msgdef.startswith("=" * 80 + "\nIDL: ")
+    connection = Connection(
+        id=len(writer.connections) + 1,
+        topic=topic,
+        msgtype=msgtype,
+        msgdef=MessageDefinition(
+            MessageDefinitionFormat.IDL if idl else MessageDefinitionFormat.MSG, msgdef
+        ),
+        digest=rihs01,
+        msgcount=0,
+        ext=ConnectionExtRosbag2(serialization_format="cdr", offered_qos_profiles=list(qos)),
+        owner=writer,
+    )
+    for conn in writer.connections:
+        if conn.topic == topic and conn.msgtype == msgtype and conn.ext == connection.ext:
+            msg = f"Connection can only be added once: {connection!r}."
+            raise WriterError(msg)
+    dumped: Any = (dump_qos_v9 if writer.version >= 9 else dump_qos_v8)(list(qos))
+    if not isinstance(dumped, str):
+        dumped = _safe_dump(dumped).strip()
+    if msgtype not in writer.added_types:
+        storage.add_msgtype(connection)
+        writer.added_types.add(msgtype)
+    storage.add_connection(connection, dumped)
+    writer.connections.append(connection)
+    writer.counts[connection.id] = 0
+    return connection
+
+
 def _close_writer(writer: Writer) -> None:
     """Rosbags' ``Writer.close`` of an uncompressed bag, with the YAML of :func:`_safe_dump`.
 
@@ -458,10 +510,11 @@ class BagRecorder:
         self._topics: dict[str, tuple[TopicSpec, Connection]] = {}
         try:
             for spec in specs:
-                conn = self._writer.add_connection(
+                conn = _add_connection(
+                    self._writer,
                     spec.name,
                     spec.msg_type,
-                    offered_qos_profiles=[_qos_profile(spec.qos)],
+                    [_qos_profile(spec.qos)],
                     **_schema_of(spec.msg_type),
                 )
                 self._topics[spec.name] = (spec, conn)

@@ -453,13 +453,26 @@ def _mixed_bag(path: Path, *, fast: bool) -> BagRecorder:
     return bag
 
 
-def test_fast_appender_is_byte_identical_to_rosbags_writer(tmp_path: Path) -> None:
+def _rosbags_add_connection(writer: Any, topic: str, msgtype: str, qos: Any, **schema: Any) -> Any:
+    """rosbags' own ``Writer.add_connection`` (ruamel's QoS YAML), for the comparisons."""
+    return writer.add_connection(topic, msgtype, offered_qos_profiles=list(qos), **schema)
+
+
+def test_fast_appender_is_byte_identical_to_rosbags_writer(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The appender, the connections' QoS YAML and the close against rosbags' own calls."""
+    from fish_system import bag as bag_module
+
     fast, slow = tmp_path / "fast" / "bag", tmp_path / "slow" / "bag"  # the name is in the file
     probe = BagRecorder(tmp_path / "probe")
     assert probe._appender is not None  # the installed rosbags is supported: the path is used
     probe.close()
     _mixed_bag(fast, fast=True)
-    _mixed_bag(slow, fast=False)
+    with monkeypatch.context() as m:
+        m.setattr(bag_module, "_add_connection", _rosbags_add_connection)
+        m.setattr(bag_module, "_close_writer", lambda writer: writer.close())
+        _mixed_bag(slow, fast=False)
     blob = (fast / "bag.mcap").read_bytes()
     assert len(blob) > 3 * 2**20  # several chunks closed by the 1 MiB limit
     assert blob == (slow / "bag.mcap").read_bytes()
@@ -572,9 +585,12 @@ def test_data_in_memory_equals_read_bag(tmp_path: Path) -> None:
         "a_bag_directory_name_long_enough_that_its_mcap_file_name_passes_column_eighty_x",
     ],
 )
-def test_close_is_byte_identical_to_rosbags_close(tmp_path: Path, name: str) -> None:
-    """metadata.yaml and the .mcap (its metadata record) of BagRecorder.close equal those of
-    rosbags' own Writer.close (ruamel's emitter): all topics, a subset, and no message."""
+def test_close_is_byte_identical_to_rosbags_close(
+    tmp_path: Path, name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """metadata.yaml and the .mcap (its channels' QoS and its metadata record) of a
+    BagRecorder equal those of rosbags' own add_connection and Writer.close (ruamel's
+    emitter): all topics, a subset, and no message."""
     from fish_system import bag as bag_module
 
     cases = {"all": tp.ALL_TOPICS, "two": (tp.POSE, tp.FIN), "empty": tp.ALL_TOPICS}
@@ -582,7 +598,10 @@ def test_close_is_byte_identical_to_rosbags_close(tmp_path: Path, name: str) -> 
         paths = {}
         for how in ("fast", "rosbags"):
             path = tmp_path / case / how / name
-            rec = BagRecorder(path, topics=topics)
+            with monkeypatch.context() as m:
+                if how == "rosbags":
+                    m.setattr(bag_module, "_add_connection", _rosbags_add_connection)
+                rec = BagRecorder(path, topics=topics)
             if case != "empty":
                 for k in range(30):
                     rec.write_planar_step(k / 100, [(s, 0.1 * k, -0.2, 0.3) for s in topics])
