@@ -116,6 +116,8 @@ def reference_sample(trajectory: Trajectory, tau: float) -> RefSample:
     t0 = max(trajectory.t0, 0.0)
     if tau >= t0:
         s = trajectory.sample(min(tau, trajectory.t_end))
+        if type(tau) is float and type(s.t) is float and s.t == tau != 0.0:
+            return s  # the same fields (a sample is immutable, its arrays read-only)
         return RefSample(tau, s.p, s.dp, s.ddp, s.dddp)
     s0 = trajectory.sample(t0)
     zero = np.zeros(2)

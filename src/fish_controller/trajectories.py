@@ -396,11 +396,9 @@ class _TimeScaledCurve(Trajectory):
         last = self._last_sample
         if last is not None and last.t == t:
             return last
-        px, py, vx, vy, ax, ay, jx, jy = self._eval(self.tau(t), math)
-        arrays = (np.array((px, py)), np.array((vx, vy)), np.array((ax, ay)), np.array((jx, jy)))
-        for a in arrays:
-            a.flags.writeable = False
-        sample = RefSample(t, *arrays)
+        rows = np.array(self._eval(self.tau(t), math)).reshape(4, 2)  # p and 3 derivatives
+        rows.flags.writeable = False  # and so are the row views
+        sample = RefSample(t, rows[0], rows[1], rows[2], rows[3])
         self._last_sample = sample
         return sample
 

@@ -31,6 +31,7 @@ import numpy.typing as npt
 
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.params import FishParams
+from fish_plant.vec import floats
 
 TWO_PI = 2.0 * math.pi
 STATE_SIZE = 7
@@ -160,9 +161,12 @@ class ExactPlant:
         bias_cmd = min(max(bias_cmd, -p.bias_max), p.bias_max)
         if not (dt > 0.0 and math.isfinite(dt)):
             raise FishConfigError(f"plant step dt={dt} s must be > 0")
-        d = (float(d_body[0]), float(d_body[1]), float(d_body[2]))
-        cur = (float(current_world[0]), float(current_world[1]))
-        if not all(math.isfinite(q) for q in d + cur):
+        d0, d1, d2 = floats(d_body)
+        c0, c1 = floats(current_world)
+        d = (d0, d1, d2)
+        cur = (c0, c1)
+        isfinite = math.isfinite
+        if not (isfinite(d0) and isfinite(d1) and isfinite(d2) and isfinite(c0) and isfinite(c1)):
             raise NonFiniteError(f"disturbance {d} or current {cur} is not finite")
         n_sub = max(1, math.ceil(dt / p.plant_dt - 1e-9))
         h = dt / n_sub
@@ -179,8 +183,7 @@ class ExactPlant:
                 f"plant state became non-finite at t={state.t + dt:.3f} s ({exc})"
             ) from exc
         x[6] = math.fmod(x[6], TWO_PI)  # keep the phase bounded; sin/cos are unchanged
-        isfinite = math.isfinite
-        if not all(isfinite(q) for q in x):
+        if not all(map(isfinite, x)):
             raise NonFiniteError(f"plant state became non-finite at t={state.t + dt:.3f} s: {x}")
         return PlantState(t=state.t + dt, x=np.array(x), freq=freq, bias=bias)
 

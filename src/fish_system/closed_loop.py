@@ -200,22 +200,19 @@ class ClosedLoop:
         self._ref_pose_codec = PlanarCodec(REF_POSE)
         self._unwrap = YawUnwrap()
 
-    @staticmethod
-    def _received(codec: PlanarCodec, values: np.ndarray) -> np.ndarray:
-        """``values`` as a node decodes them from the message (yaw via the quaternion)."""
-        return np.array(codec.received(float(values[0]), float(values[1]), float(values[2])))
-
     def step(self) -> StepRecord:
         """One control step k: publish everything of step k, then advance the plant."""
         s = self.system
         t = self.k * self.dt
         eta, nu = s.plant.eta, s.plant.nu  # 1. state of step k
-        eta_rx = self._received(self._pose_codec, eta)  # as the nodes decode it
-        eta_rx[2] = self._unwrap(float(eta_rx[2]))
-        d_true, v_f_true = s.injector.step(t, float(eta_rx[2]))  # 2.
+        x, y, psi = self._pose_codec.received(*eta.tolist())  # as the nodes decode it
+        psi = self._unwrap(psi)
+        eta_rx = np.array((x, y, psi))
+        d_true, v_f_true = s.injector.step(t, psi)  # 2.
         d_hat = s.observer.step(t, nu, self.fin_prev)  # 3.
         gd = s.guidance.step(t, eta_rx, nu, self.fin_prev, d_hat)  # 4. (d_hat: issue 10 hook)
-        ref_rx = self._received(self._ref_pose_codec, gd.ref_pose)
+        ref_pose = gd.ref_pose
+        ref_rx = np.array(self._ref_pose_codec.received(*ref_pose.tolist()))
         t_ctl = time.perf_counter()
         inputs = ControlInputs(
             t, nu, gd.out.u_r, gd.out.r_r, d_hat, eta_rx, ref_rx, gd.t_ref, gd.out.v_f_hat
@@ -227,7 +224,7 @@ class ClosedLoop:
             t=t,
             eta=eta,
             nu=nu,
-            ref_eta=gd.ref_pose,
+            ref_eta=ref_pose,
             ref_twist=gd.ref_twist,
             tau=ctl.tau,
             fin=np.array([cmd.freq, cmd.bias, cmd.amplitude]),

@@ -12,6 +12,7 @@ import numpy as np
 
 from fish_controller.registry import REGISTRY  # issue 11 hook
 from fish_msgs_py import topics as T
+from fish_plant.vec import floats
 from fish_system.bag import BagRecorder
 from fish_system.closed_loop import ClosedLoop, StepRecord
 from fish_system.metrics import compute_metrics, fin_residual_rms, timing_metrics
@@ -21,15 +22,18 @@ from fish_system.ros_params import BAG_PARAMS_FILE, run_parameters, write_params
 
 def write_step(bag: BagRecorder, r: StepRecord) -> None:
     """The eleven topics of one control step, all stamped r.t."""
-    eta, nu, ref, fin = r.eta, r.nu, r.ref_eta, r.fin
-    tau, d_hat, v_f_hat, d_true, v_f_true = r.tau, r.d_hat, r.v_f_hat, r.d_true, r.v_f_true
+    # the values as Python floats (the same values as the arrays' elements, cheaper to check
+    # and to pack)
+    eta, nu, ref, fin = floats(r.eta), floats(r.nu), floats(r.ref_eta), floats(r.fin)
+    tau, d_hat, v_f_hat = floats(r.tau), floats(r.d_hat), floats(r.v_f_hat)
+    d_true, v_f_true, ref_twist = floats(r.d_true), floats(r.v_f_true), floats(r.ref_twist)
     bag.write_planar_step(
         r.t,
         (
             (T.POSE, eta[0], eta[1], eta[2]),
             (T.TWIST, nu[0], nu[1], nu[2]),
             (T.REF_POSE, ref[0], ref[1], ref[2]),
-            (T.REF_TWIST, r.ref_twist[0], 0.0, r.ref_twist[1]),
+            (T.REF_TWIST, ref_twist[0], 0.0, ref_twist[1]),
             (T.WRENCH, tau[0], tau[1], tau[2]),
             (T.FIN, fin[0], fin[1], fin[2]),
             (T.DIST_HAT, d_hat[0], d_hat[1], d_hat[2]),
