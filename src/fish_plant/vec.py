@@ -14,6 +14,8 @@ from typing import Any, TypeAlias
 
 import numpy as np
 
+_FLOAT64 = np.dtype(np.float64)  # the dtype of a float array (compared by identity first)
+
 #: A small vector as the blocks take it: a float array, or a sequence of floats.
 Vector: TypeAlias = np.ndarray | Sequence[float]
 
@@ -25,10 +27,10 @@ def floats(values: Any) -> list[float]:
     for the common kinds.
     """
     kind = type(values)
-    if kind is list or kind is tuple:
-        return [float(v) for v in values]
-    if kind is np.ndarray and values.dtype == np.float64:
+    if kind is np.ndarray and (values.dtype is _FLOAT64 or values.dtype == _FLOAT64):
         out: list[float] = values.tolist()
         return out
+    if kind is list or kind is tuple:
+        return [float(v) for v in values]
     converted: list[float] = np.asarray(values, dtype=float).tolist()
     return converted

@@ -37,9 +37,12 @@ import re
 import shutil
 import struct
 import time
+from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cache
+from io import BytesIO
+from itertools import chain
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Final
@@ -202,6 +205,7 @@ class _ChunkAppender:
                 hasattr(chunk, a)
                 for a in ("bio", "msgs", "message_start_time", "message_end_time")
             )
+            and all(hasattr(storage, a) for a in ("bio", "chunks", "compression", "compressor"))
         )
         return _ChunkAppender(writer, storage) if supported else None
 
@@ -229,7 +233,55 @@ class _ChunkAppender:
         bio.write(_MESSAGE_HEAD.pack(0x05, _MESSAGE_FIELDS + len(data), cid, 0, ns, ns))
         bio.write(data)
         if bio.tell() > _CHUNK_BYTES:
-            st.close_chunk()
+            self.close_chunk()
+
+    def close_chunk(self) -> None:
+        """Close the pending chunk as rosbags' ``McapWriter.close_chunk`` does.
+
+        The same Chunk and MessageIndex records and chunk index, the message indexes packed
+        by one ``struct`` call per channel (rosbags writes two 8-byte integers per message one
+        by one: a tenth of the loop's bag time).
+        """
+        from rosbags.rosbag2.storage_mcap import PendingChunk
+
+        st = self._storage
+        chunk = st.chunk
+        size = chunk.bio.tell()
+        compressed = st.compressor(chunk.bio.getvalue())
+        compression = st.compression.encode()
+        bio = st.bio
+        chunk_start = bio.tell()
+        head = struct.pack(
+            "<QQQII", chunk.message_start_time, chunk.message_end_time, size, 0, len(compression)
+        )
+        tail = struct.pack("<Q", len(compressed))
+        length = len(head) + len(compression) + len(tail) + len(compressed)
+        bio.write(b"\x06" + length.to_bytes(8, "little") + head + compression + tail)
+        bio.write(compressed)
+        chunk_end = bio.tell()
+        offsets: list[tuple[int, int]] = []
+        for cid, msgs in chunk.msgs.items():
+            offsets.append((cid, bio.tell()))
+            n = len(msgs)
+            body = struct.pack(f"<HI{2 * n}Q", cid, 16 * n, *chain.from_iterable(msgs))
+            bio.write(b"\x07" + len(body).to_bytes(8, "little") + body)
+        index = BytesIO()
+        index.write(
+            struct.pack(
+                "<QQQQI",
+                chunk.message_start_time,
+                chunk.message_end_time,
+                chunk_start,
+                chunk_end - chunk_start,
+                len(offsets) * 10,
+            )
+        )
+        for cid, offset in offsets:
+            index.write(struct.pack("<HQ", cid, offset))
+        index.write(struct.pack("<QI", bio.tell() - chunk_end, len(compression)))
+        index.write(compression + struct.pack("<QQ", len(compressed), size))
+        st.chunks.append(index)
+        st.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
 
     def append_step(self, ns: int, records: list[tuple[int, bytes]]) -> None:
         """Append ``records`` (channel id, data), all at log time ``ns`` [ns], in order.
@@ -273,7 +325,7 @@ class _ChunkAppender:
             bio.write(data)
             pos += 9 + size  # opcode and record length, then the record
             if pos > _CHUNK_BYTES:
-                st.close_chunk()
+                self.close_chunk()
                 chunk = None
 
 
@@ -615,7 +667,10 @@ class BagRecorder:
         if not storage.chunk.msgs:  # only schema/channel records or nothing: keep them pending
             storage.bio.flush()
             return False
-        storage.close_chunk()
+        if self._appender is not None:
+            self._appender.close_chunk()
+        else:
+            storage.close_chunk()
         storage.bio.flush()
         return True
 
@@ -744,7 +799,8 @@ class BagRecorder:
         sec = nanosec = 0
         routes = self._routes
         isfinite = math.isfinite
-        done: list[tuple[Connection, bytes]] = []
+        conns: list[Connection] = []
+        done: list[tuple[int, bytes]] = []  # (channel id, data) of each row, in order
         try:
             for spec, a, b, c in rows:
                 route = routes.get(spec.name)
@@ -756,27 +812,33 @@ class BagRecorder:
                 if ns < 0:
                     ns = _stamp_ns(spec, t)
                     sec, nanosec = divmod(ns, NS_PER_S)
-                done.append((route[1], route[2](sec, nanosec, a, b, c)))
+                conn = route[1]
+                conns.append(conn)
+                done.append((conn.id, route[2](sec, nanosec, a, b, c)))
         finally:  # the rows before a refused one are written
-            self._write_step(ns, done)
+            self._write_step(ns, conns, done)
 
-    def _write_step(self, ns: int, done: list[tuple[Connection, bytes]]) -> None:
-        """:meth:`_write` of every (connection, data) of one step, all at log time ``ns``."""
+    def _write_step(self, ns: int, conns: list[Connection], done: list[tuple[int, bytes]]) -> None:
+        """:meth:`_write` of every row of one step, all at log time ``ns``.
+
+        ``done`` holds (channel id, data) of each row, ``conns`` its connection.
+        """
         if not done:
             return
         if self._appender is not None:
-            self._appender.append_step(ns, [(conn.id, data) for conn, data in done])
+            self._appender.append_step(ns, done)
         else:
             assert self._writer is not None
-            for conn, data in done:
+            for conn, (_, data) in zip(conns, done):
                 self._writer.write(conn, ns, data)
         kept = self._kept
         tap = self.tap
-        for conn, data in done:
-            if kept is not None:
-                kept[conn.topic].append((ns, data))
-            if tap is not None:  # hook (issue 15): the live view gets the same bytes
-                tap(conn.topic, ns, data)
+        if kept is not None or tap is not None:
+            for conn, (_, data) in zip(conns, done):
+                if kept is not None:
+                    kept[conn.topic].append((ns, data))
+                if tap is not None:  # hook (issue 15): the live view gets the same bytes
+                    tap(conn.topic, ns, data)
         self.message_count += len(done)
         if (
             self._flush_interval_s is not None
