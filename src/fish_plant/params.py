@@ -16,7 +16,7 @@ import inspect
 import math
 import re
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, cached_property
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -117,22 +117,22 @@ class FishParams:
         object.__setattr__(self, "_k_t_effective", float(k_t))
 
     # --- derived quantities -------------------------------------------------------------
-    @property
+    @cached_property
     def m11(self) -> float:
         """Surge inertia incl. added mass [kg] (M of Eq 3)."""
         return self.mass + self.x_udot
 
-    @property
+    @cached_property
     def m22(self) -> float:
         """Sway inertia incl. added mass [kg] (M of Eq 3)."""
         return self.mass + self.y_vdot
 
-    @property
+    @cached_property
     def m33(self) -> float:
         """Yaw inertia incl. added inertia [kg m^2] (M of Eq 3)."""
         return self.izz + self.n_rdot
 
-    @property
+    @cached_property
     def m_t(self) -> float:
         """Virtual mass per unit length of the caudal fin [kg/m], m_t = rho pi d^2 / 4 (Eq 37)."""
         return 0.25 * self.rho * math.pi * self.fin_depth**2
@@ -142,7 +142,7 @@ class FishParams:
         """K_t of Eq 2 actually used (given, or calibrated to ``cruise_speed``)."""
         return self._k_t_effective
 
-    @property
+    @cached_property
     def fin_gain(self) -> float:
         """K_t m_t L^2 [kg m]: every Lighthill force of Eq 43 scales with it."""
         return self.thrust_efficiency * self.m_t * self.tail_length**2
