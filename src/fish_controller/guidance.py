@@ -114,10 +114,10 @@ class GuidanceState:
 
     v_f_hat: np.ndarray  # (2,)
     last_z1: np.ndarray | None = None  # (2,) m, z1 of the previous sample (Eq 35's z1')
-    last_p: np.ndarray | None = None  # (2,) m, position of the previous sample
-    last_water: np.ndarray | None = None  # (2,) J(psi) v at the previous sample
-    v_f_kin: np.ndarray | None = None  # (2,) m/s, the kinematic stage before the wave filter
-    v_f_rate: np.ndarray | None = None  # (2,) m/s^2, the wave filter's derivative state
+    last_p: Vector | None = None  # (2,) m, position of the previous sample
+    last_water: Vector | None = None  # (2,) J(psi) v at the previous sample
+    v_f_kin: Vector | None = None  # (2,) m/s, the kinematic stage before the wave filter
+    v_f_rate: Vector | None = None  # (2,) m/s^2, the wave filter's derivative state
 
 
 def wave_filter_step(
@@ -383,10 +383,10 @@ class Guidance:
             GuidanceState(
                 v_f_hat=v_new,
                 last_z1=z1,
-                last_p=np.array((pn0, pn1)),
-                last_water=np.array((wn0, wn1)),
-                v_f_kin=np.array((k0, k1)),
-                v_f_rate=np.array((q0, q1)),
+                last_p=(pn0, pn1),
+                last_water=(wn0, wn1),
+                v_f_kin=(k0, k1),
+                v_f_rate=(q0, q1),
             ),
             out,
         )
