@@ -575,6 +575,8 @@ class BagRecorder:
             self._writer = None
             raise
         self._appender = _ChunkAppender.of(self._writer)
+        # write_planar_values' per-specs-tuple plans (BagRecorder._plan), by the tuple's id
+        self._plans: dict[int, tuple[Any, ...]] = {}
         # write_planar_step's per-topic route: (type, connection, the codec's pack_split)
         self._routes: dict[str, tuple[str, Connection, Callable[..., bytes]]] = {
             name: (spec.msg_type, conn, self._codecs[name].pack_split)
@@ -817,6 +819,75 @@ class BagRecorder:
                 done.append((conn.id, route[2](sec, nanosec, a, b, c)))
         finally:  # the rows before a refused one are written
             self._write_step(ns, conns, done)
+
+    def write_planar_values(
+        self, t: float, specs: tuple[TopicSpec, ...], values: Sequence[float]
+    ) -> None:
+        """:meth:`write_planar_step` with the rows flattened, one step of the core loop.
+
+        Row i is ``specs[i]`` with ``values[3 i : 3 i + 3]``. The same messages, checks and
+        errors; the per-topic work (connection, codec, kept list) is looked up once per
+        ``specs`` tuple and the values are checked in one pass.
+
+        Raises:
+            ValueError: ``values`` does not hold three numbers per spec.
+            KeyError, TypeError, NonFiniteError: as :meth:`write_planar_step`.
+        """
+        if len(values) != 3 * len(specs):
+            msg = f"{len(values)} values for {len(specs)} topics (3 per topic expected)"
+            raise ValueError(msg)
+        plan = self._plans.get(id(specs))
+        if plan is None or plan[0] is not specs:
+            plan = self._plan(specs)
+        if self._writer is None or not specs or not all(map(math.isfinite, values)):
+            it = iter(values)  # the row-by-row writer names the refused value (and the topic)
+            self.write_planar_step(
+                t, [(spec, a, b, c) for spec, a, b, c in zip(specs, it, it, it)]
+            )
+            return
+        ns = _stamp_ns(specs[0], t)
+        sec, nanosec = divmod(ns, NS_PER_S)
+        it = iter(values)
+        done = [
+            (cid, pack(sec, nanosec, a, b, c))
+            for (cid, pack, _), a, b, c in zip(plan[1], it, it, it)
+        ]
+        conns = plan[2]
+        if self._appender is not None:
+            self._appender.append_step(ns, done)
+        else:
+            for conn, (_, data) in zip(conns, done):
+                self._writer.write(conn, ns, data)
+        tap = self.tap
+        if self._kept is not None:
+            for (_, _, kept), (_, data) in zip(plan[1], done):
+                kept.append((ns, data))
+        if tap is not None:  # hook (issue 15): the live view gets the same bytes
+            for conn, (_, data) in zip(conns, done):
+                tap(conn.topic, ns, data)
+        self.message_count += len(done)
+        if (
+            self._flush_interval_s is not None
+            and time.monotonic() - self._last_flush >= self._flush_interval_s
+        ):
+            self.flush()
+
+    def _plan(self, specs: tuple[TopicSpec, ...]) -> tuple[Any, ...]:
+        """(specs, [(channel id, pack_split, kept list)], [connection]) of a specs tuple.
+
+        Raises:
+            KeyError, TypeError: a spec is not recorded by this bag, or not with its type.
+        """
+        entries = []
+        conns = []
+        for spec in specs:
+            conn, codec = self._target(spec, spec.msg_type)
+            kept = self._kept[conn.topic] if self._kept is not None else []
+            entries.append((conn.id, codec.pack_split, kept))
+            conns.append(conn)
+        plan = (specs, entries, conns)
+        self._plans[id(specs)] = plan  # the tuple itself is kept in the plan: its id stays its
+        return plan
 
     def _write_step(self, ns: int, conns: list[Connection], done: list[tuple[int, bytes]]) -> None:
         """:meth:`_write` of every row of one step, all at log time ``ns``.

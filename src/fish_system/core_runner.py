@@ -19,29 +19,49 @@ from fish_system.metrics import compute_metrics, fin_residual_rms, timing_metric
 from fish_system.model_check import model_watch_metrics  # issue 11 hook
 from fish_system.ros_params import BAG_PARAMS_FILE, run_parameters, write_params_file
 
+#: The eleven topics of a control step, in the order write_step gives their values.
+STEP_TOPICS = (
+    T.POSE,
+    T.TWIST,
+    T.REF_POSE,
+    T.REF_TWIST,
+    T.WRENCH,
+    T.FIN,
+    T.DIST_HAT,
+    T.CURRENT_HAT,
+    T.DIST_TRUE,
+    T.CURRENT_TRUE,
+    T.REF_PHASE,
+)
+
 
 def write_step(bag: BagRecorder, r: StepRecord) -> None:
-    """The eleven topics of one control step, all stamped r.t."""
+    """The eleven topics of one control step (:data:`STEP_TOPICS`), all stamped r.t."""
     # the values as Python floats (the same values as the arrays' elements, cheaper to check
-    # and to pack)
-    eta, nu, ref, fin = floats(r.eta), floats(r.nu), floats(r.ref_eta), floats(r.fin)
-    tau, d_hat, v_f_hat = floats(r.tau), floats(r.d_hat), floats(r.v_f_hat)
-    d_true, v_f_true, ref_twist = floats(r.d_true), floats(r.v_f_true), floats(r.ref_twist)
-    bag.write_planar_step(
+    # and to pack), three per topic
+    ref_twist, v_f_hat, v_f_true = floats(r.ref_twist), floats(r.v_f_hat), floats(r.v_f_true)
+    bag.write_planar_values(
         r.t,
-        (
-            (T.POSE, eta[0], eta[1], eta[2]),
-            (T.TWIST, nu[0], nu[1], nu[2]),
-            (T.REF_POSE, ref[0], ref[1], ref[2]),
-            (T.REF_TWIST, ref_twist[0], 0.0, ref_twist[1]),
-            (T.WRENCH, tau[0], tau[1], tau[2]),
-            (T.FIN, fin[0], fin[1], fin[2]),
-            (T.DIST_HAT, d_hat[0], d_hat[1], d_hat[2]),
-            (T.CURRENT_HAT, v_f_hat[0], v_f_hat[1], 0.0),
-            (T.DIST_TRUE, d_true[0], d_true[1], d_true[2]),
-            (T.CURRENT_TRUE, v_f_true[0], v_f_true[1], 0.0),
-            (T.REF_PHASE, r.phase[0], r.phase[1], r.phase[2]),
-        ),
+        STEP_TOPICS,
+        [
+            *floats(r.eta),
+            *floats(r.nu),
+            *floats(r.ref_eta),
+            ref_twist[0],
+            0.0,
+            ref_twist[1],
+            *floats(r.tau),
+            *floats(r.fin),
+            *floats(r.d_hat),
+            v_f_hat[0],
+            v_f_hat[1],
+            0.0,
+            *floats(r.d_true),
+            v_f_true[0],
+            v_f_true[1],
+            0.0,
+            *floats(r.phase),
+        ],
     )
 
 

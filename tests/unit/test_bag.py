@@ -493,6 +493,37 @@ def test_write_planar_step_equals_the_typed_writers(tmp_path: Path) -> None:
     assert (typed / "bag.mcap").read_bytes() == (step / "bag.mcap").read_bytes()
 
 
+def test_write_planar_values_equals_write_planar_step(tmp_path: Path) -> None:
+    """The flattened writer stores the same bytes (and keeps the same messages) as the
+    row writer, refuses the same non-finite value after writing the rows before it, and
+    checks its value count."""
+    specs = tuple(tp.ALL_TOPICS)
+    rng = np.random.default_rng(8)
+    steps = [rng.uniform(-3.0, 3.0, 3 * len(specs)).tolist() for _ in range(25)]
+    bad = [*steps[0][:7], math.inf, *steps[0][8:]]  # row 2 (REF_POSE) refused
+    for how in ("rows", "values"):
+        with BagRecorder(tmp_path / how / "bag", keep_messages=True) as bag:
+            for k, vals in enumerate(steps):
+                if how == "rows":
+                    it = iter(vals)
+                    bag.write_planar_step(k / 100, list(zip(specs, it, it, it)))
+                else:
+                    bag.write_planar_values(k / 100, specs, vals)
+            with pytest.raises(NonFiniteError, match=tp.REF_POSE.name):
+                if how == "rows":
+                    it = iter(bad)
+                    bag.write_planar_step(0.25, list(zip(specs, it, it, it)))
+                else:
+                    bag.write_planar_values(0.25, specs, bad)
+            if how == "values":
+                with pytest.raises(ValueError, match="3 per topic"):
+                    bag.write_planar_values(0.26, specs, steps[0][:-1])
+        assert bag.message_count == 25 * len(specs) + 2
+    rows, values = tmp_path / "rows" / "bag", tmp_path / "values" / "bag"
+    assert (rows / "bag.mcap").read_bytes() == (values / "bag.mcap").read_bytes()
+    assert (rows / "metadata.yaml").read_text() == (values / "metadata.yaml").read_text()
+
+
 def test_shipped_schemas_equal_the_typestore() -> None:
     """bag_schemas.json is what rosbags' Jazzy typestore generates (regenerate: python -m
     fish_system.bag_schemas), for every message type of the contract."""
