@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +21,26 @@ from fish_system.closed_loop import ClosedLoop, StepRecord
 from fish_system.metrics import compute_metrics, fin_residual_rms, timing_metrics
 from fish_system.model_check import model_watch_metrics  # issue 11 hook
 from fish_system.ros_params import BAG_PARAMS_FILE, run_parameters, write_params_file
+
+
+@contextmanager
+def cyclic_gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off for a block, as it was again after (also on error).
+
+    The core loop allocates and frees a few hundred small objects per step and makes next to
+    no reference cycles (20 to 80 objects of cyclic garbage in 3000 steps of ``sine`` and
+    ``offshore``, counted by ``gc.collect()`` after a paused loop; reference counting frees
+    everything else). The collector's passes over the run's growing list of kept messages
+    cost about 2 % of the loop. Values are not affected.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
 
 #: The eleven topics of a control step, in the order write_step gives their values.
 STEP_TOPICS = (
@@ -85,7 +108,7 @@ def run_core(
     compute_times = np.empty(n)
     solve_times: list[float] = []
     stop: tuple[float, int, str] | None = None  # (t, phase, message) of an early end
-    with BagRecorder(out, keep_messages=True) as bag:
+    with BagRecorder(out, keep_messages=True) as bag, cyclic_gc_paused():
         bag.tap = tap  # hook (issue 15): the live view
         # the bag keeps the parameters a graph run of this scenario would start its nodes with:
         # those the loop's blocks were built from (run_parameters(scenario, lockstep=True))

@@ -122,3 +122,26 @@ def test_asmc_never_uses_the_observer(asmc_run: dict) -> None:
     """The ablation publishes d_hat = 0: its observer error is the disturbance itself."""
     obs = asmc_run["observer"]["fx"]
     assert obs["rms_error_over_amplitude"] == pytest.approx(1 / math.sqrt(2), rel=0.05)
+
+
+def test_cyclic_gc_paused_restores_the_collector() -> None:
+    """The core runner's loop runs with the cyclic collector off; it is on again after, also
+    when the block raises, and stays off if it was off."""
+    import gc
+
+    from fish_system.core_runner import cyclic_gc_paused
+
+    assert gc.isenabled()
+    with cyclic_gc_paused():
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    with pytest.raises(RuntimeError), cyclic_gc_paused():
+        raise RuntimeError("inside")
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with cyclic_gc_paused():
+            pass
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
