@@ -16,6 +16,7 @@ import numpy as np
 
 from fish_msgs_py.errors import FishConfigError
 
+_FLOAT64 = np.dtype(np.float64)
 #: The sequential cumulative sum (np.cumsum's ufunc, without its dispatch: a third the cost)
 _accumulate = np.add.accumulate
 
@@ -74,7 +75,8 @@ class TailBeatFilter:
         ``sample`` is an array, list or tuple of ``size`` numbers.
         """
         rate = self.rate
-        if math.isfinite(freq_hz):
+        isfinite = math.isfinite
+        if isfinite(freq_hz):
             if self._freq is None:
                 self._freq = float(freq_hz)
             else:
@@ -82,7 +84,11 @@ class TailBeatFilter:
                 self._freq += a * (float(freq_hz) - self._freq)
         freq_hz = self._freq if self._freq is not None else 0.0
         kind = type(sample)
-        if kind is np.ndarray and sample.dtype == np.float64 and sample.shape == (self.size,):
+        if (
+            kind is np.ndarray
+            and (sample.dtype is _FLOAT64 or sample.dtype == _FLOAT64)
+            and sample.shape == (self.size,)
+        ):
             x = sample.tolist()  # the common cases, as the conversion below gives them
         elif (kind is list or kind is tuple) and len(sample) == self.size:
             x = [float(v) for v in sample]
@@ -106,13 +112,15 @@ class TailBeatFilter:
         buf = self._buf
         buf[head] = x
         buf[head + m] = x
-        filled = self._filled = min(self._filled + 1, m)
-        # self.window(freq_hz), inlined
-        if freq_hz <= 0.0 or not math.isfinite(freq_hz):
+        filled = self._filled = self._filled + 1 if self._filled < m else m
+        # self.window(freq_hz), inlined (the min and max as comparisons, the same values)
+        if freq_hz <= 0.0 or not isfinite(freq_hz):
             win = float(m - 1)
         else:
-            win = float(min(m - 1, max(1.0, rate / freq_hz)))
-        w = min(float(filled), win)
+            q = rate / freq_hz
+            q = q if q > 1.0 else 1.0
+            win = q if q < m - 1 else float(m - 1)
+        w = win if win < filled else float(filled)
         n = int(w)
         frac = w - n
         # Newest first, one addition at a time (a cumulative sum is sequential, unlike a
@@ -120,7 +128,7 @@ class TailBeatFilter:
         # the sample vectors from 0.0, so the result is bit-identical to the vector sum (a
         # running sum would differ in the last bits and cannot follow a moving window
         # length). The + 0.0 is the start value's: it only turns a sum of -0.0 into 0.0.
-        sums = _accumulate(buf[head : head + n], axis=0)[n - 1].tolist()
+        sums = _accumulate(buf[head : head + n])[n - 1].tolist()  # along axis 0
         if frac > 1e-12 and n < filled:
             return [(acc + 0.0 + frac * v) / w for acc, v in zip(sums, buf[head + n].tolist())]
         w = float(n)

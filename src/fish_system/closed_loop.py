@@ -35,6 +35,7 @@ from fish_observer.block import ObserverBlock
 from fish_plant.blocks import InjectorBlock, PlantBlock
 from fish_plant.envelope import manoeuvring_envelope
 from fish_plant.params import FishParams
+from fish_plant.vec import floats
 from fish_system.ros_params import (
     build_controller,
     build_guidance,
@@ -204,18 +205,21 @@ class ClosedLoop:
         """One control step k: publish everything of step k, then advance the plant."""
         s = self.system
         t = self.k * self.dt
-        eta, nu = s.plant.eta, s.plant.nu  # 1. state of step k
+        state = s.plant.state
+        eta, nu = state.eta, state.nu  # 1. state of step k (copies)
         x, y, psi = self._pose_codec.received(*eta.tolist())  # as the nodes decode it
         psi = self._unwrap(psi)
         eta_rx = np.array((x, y, psi))
         d_true, v_f_true = s.injector.step(t, psi)  # 2.
         d_hat = s.observer.step(t, nu, self.fin_prev)  # 3.
         gd = s.guidance.step(t, eta_rx, nu, self.fin_prev, d_hat)  # 4. (d_hat: issue 10 hook)
-        ref_pose = gd.ref_pose
-        ref_rx = np.array(self._ref_pose_codec.received(*ref_pose.tolist()))
+        out = gd.out
+        x_d, y_d = floats(gd.ref.p)
+        ref_pose = np.array((x_d, y_d, out.psi_d))  # gd.ref_pose
+        ref_rx = np.array(self._ref_pose_codec.received(x_d, y_d, out.psi_d))
         t_ctl = time.perf_counter()
         inputs = ControlInputs(
-            t, nu, gd.out.u_r, gd.out.r_r, d_hat, eta_rx, ref_rx, gd.t_ref, gd.out.v_f_hat
+            t, nu, out.u_r, out.r_r, d_hat, eta_rx, ref_rx, gd.t_ref, out.v_f_hat
         )
         ctl = s.control.step(inputs)  # 5.
         compute_time = time.perf_counter() - t_ctl
@@ -225,11 +229,11 @@ class ClosedLoop:
             eta=eta,
             nu=nu,
             ref_eta=ref_pose,
-            ref_twist=gd.ref_twist,
+            ref_twist=np.array((out.u_r, out.r_r)),  # gd.ref_twist
             tau=ctl.tau,
             fin=np.array([cmd.freq, cmd.bias, cmd.amplitude]),
             d_hat=d_hat,
-            v_f_hat=gd.out.v_f_hat.copy(),
+            v_f_hat=out.v_f_hat.copy(),
             d_true=d_true,
             v_f_true=v_f_true,
             residual=ctl.fin.residual,
