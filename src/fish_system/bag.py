@@ -348,7 +348,7 @@ def _safe_dump(data: Any) -> str:
     (tests/unit/test_bag.py compares the two on the bags the project writes).
     """
     dumper = getattr(yaml, "CSafeDumper", None)
-    if dumper is None:
+    if dumper is None or not _plain_words(data):
         return _ruamel_dump(data)
     text = yaml.dump(data, Dumper=dumper, default_flow_style=False, width=1_000_000)
     out = []
@@ -371,6 +371,24 @@ def _safe_dump(data: Any) -> str:
             continue
         out.append(line)
     return "\n".join(out) + "\n"
+
+
+_WORD: Final = re.compile(r"[A-Za-z0-9_/][A-Za-z0-9_./-]*")
+
+
+def _plain_words(data: Any) -> bool:
+    """True if every string in ``data`` is '' or a plain ASCII word (letters, digits, _ . / -).
+
+    Topic names, types, hashes, QoS names and file names of the project's bags are; a bag
+    directory named otherwise (a space, a quote, a non-ASCII letter) is dumped by ruamel.
+    """
+    if isinstance(data, str):
+        return not data or _WORD.fullmatch(data) is not None
+    if isinstance(data, dict):
+        return all(_plain_words(k) and _plain_words(v) for k, v in data.items())
+    if isinstance(data, list):
+        return all(_plain_words(v) for v in data)
+    return data is None or isinstance(data, (bool, int))
 
 
 def _ruamel_dump(data: Any) -> str:

@@ -614,6 +614,7 @@ def test_data_in_memory_equals_read_bag(tmp_path: Path) -> None:
     [
         "bag",
         "a_bag_directory_name_long_enough_that_its_mcap_file_name_passes_column_eighty_x",
+        "b\u00e4g #1: 'x'",  # not a plain word: the ruamel path
     ],
 )
 def test_close_is_byte_identical_to_rosbags_close(
