@@ -224,8 +224,14 @@ class ExactPlant:
         h6 = h / 6.0
         px, py, psi, u, v, r, phi = x
         for _ in range(n_sub):
-            freq += min(max(freq_cmd - freq, -df_max), df_max)
-            bias += min(max(bias_cmd - bias, -db_max), db_max)
+            # the servo's slew, min(max(cmd - now, -limit), limit) as comparisons (the same
+            # values: max(a, b) is b if b > a else a, min(a, b) is b if b < a else a)
+            step = freq_cmd - freq
+            step = -df_max if -df_max > step else step
+            freq += df_max if df_max < step else step
+            step = bias_cmd - bias
+            step = -db_max if -db_max > step else step
+            bias += db_max if db_max < step else step
             w = TWO_PI * freq
             k_dd = neg_da * w * w  # delta'' = -delta_A w^2 sin(phi), Eq 36
             # stage 1 at (psi, u, v, r, phi)
