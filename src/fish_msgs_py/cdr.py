@@ -34,7 +34,7 @@ import struct
 from collections.abc import Sequence
 from typing import Final
 
-from fish_msgs_py.convert import NS_PER_S
+from fish_msgs_py.convert import NS_PER_S, quaternion_to_yaw, yaw_to_quaternion
 from fish_msgs_py.layouts import CLOCK_LAYOUT, Field, MessageLayout, layout_of
 from fish_msgs_py.topics import TopicSpec
 
@@ -196,6 +196,13 @@ class PlanarCodec:
         self._direct = all(encode is None for encode in layout.encoders)  # fields = a, b, c
         self._encoders = layout.encoders
         self._decoders = layout.decoders
+        # a pose: a, b as they are, c a yaw as its quaternion (the fields' order): the
+        # generic coders' work without their tuples (the same calls on the same values)
+        self._yaw_c = (
+            layout.encoders == (None, None, yaw_to_quaternion)
+            and [v.encoding for v in layout.planar] == ["float", "float", "yaw"]
+            and [len(v.paths) for v in layout.planar] == [1, 1, 4]
+        )
 
     def pack(self, ns: int, a: float, b: float, c: float) -> bytes:
         """CDR bytes of the message with stamp ``ns`` [ns] and planar values a, b, c.
@@ -215,6 +222,9 @@ class PlanarCodec:
         frame = self._frame
         if self._direct:
             return self._pack(_ENCAPSULATION_LE, sec, nanosec, len(frame), frame, a, b, c)
+        if self._yaw_c:
+            q = yaw_to_quaternion(c)
+            return self._pack(_ENCAPSULATION_LE, sec, nanosec, len(frame), frame, a, b, *q)
         ea, eb, ec = self._encoders
         return self._pack(
             _ENCAPSULATION_LE,
@@ -238,6 +248,8 @@ class PlanarCodec:
         """
         if self._direct:
             return float(a), float(b), float(c)
+        if self._yaw_c:
+            return float(a), float(b), quaternion_to_yaw(*yaw_to_quaternion(c))
         ea, eb, ec = self._encoders
         v = (
             *((float(a),) if ea is None else ea(a)),
