@@ -48,6 +48,7 @@ from fish_plant.agent_model import AgentModel, disturbance_crab_angle, lateral_f
 from fish_plant.beat import BeatAverage
 from fish_plant.filters import TailBeatFilter
 from fish_plant.params import FishParams
+from fish_plant.vec import floats
 
 
 # --- guidance --------------------------------------------------------------------------------
@@ -131,10 +132,11 @@ class GuidanceBlock:
         a beat).
         """
         hf = self.heading_filter
-        avg = float(hf.step(np.array([psi]), freq)[0])
         if isinstance(hf, BeatAverage):
+            avg = float(hf.step(np.array([psi]), freq)[0])
             half = hf.half_window
         else:
+            avg = hf.step_values((psi,), freq)[0]
             f_win = hf._freq if hf._freq is not None else freq
             half = 0.5 * hf.window(f_win) / self.rate
         return avg + r_avg * half
@@ -159,8 +161,13 @@ class GuidanceBlock:
         # the position ripples by < 1 mm over a beat: guidance takes the raw position (an
         # average would lag it by half a beat, 10-20 mm at the reference speed); the heading
         # and the velocity are beat-averaged (their ripple is as large as steering needs)
-        nu_avg = self.filter.step(nu, fin_prev[0])
-        eta = np.asarray(eta, dtype=float)
+        flt = self.filter
+        nu_avg = (  # (3,) floats
+            flt.step_values(nu, fin_prev[0])
+            if isinstance(flt, TailBeatFilter)
+            else floats(flt.step(nu, fin_prev[0]))
+        )
+        e = floats(eta)
         # --- issue 10 hook: the crab a slowly varying lateral disturbance needs, from the
         # observer's estimate low-passed below the lateral loop's bandwidth (u_d / lookahead
         # ~ 0.2 1/s): a wave-frequency estimate fed forward makes the tracking worse
@@ -171,21 +178,21 @@ class GuidanceBlock:
             self.crab_feedforward += a_ff * (beta_d - self.crab_feedforward)
         # --- end of issue 10 hook ---
         if self.gains.heading_average:
-            psi_fb = self.feedback_heading(float(eta[2]), float(nu_avg[2]), fin_prev[0])
+            psi_fb = self.feedback_heading(e[2], nu_avg[2], fin_prev[0])
             # position: beat-averaged and advanced by half a window with the averaged
             # velocity (through the water, plus the current estimate), which puts the
             # average's half-beat delay back to first order
-            p_fb = eta[:2]
+            p_fb = e[:2]
             if self.gains.position_average:
                 pf = self.position_filter
-                p_avg = pf.step(eta[:2], fin_prev[0])
+                p_avg = pf.step(np.array(e[:2]), fin_prev[0])
                 v_ground = water_velocity_world(psi_fb, nu_avg) + self._state.v_f_hat
-                p_fb = p_avg + v_ground * pf.half_window
-            eta_g = np.array([p_fb[0], p_fb[1], psi_fb])
+                p_fb = floats(p_avg + v_ground * pf.half_window)
+            eta_g = [p_fb[0], p_fb[1], psi_fb]
         else:
-            eta_g = eta
+            eta_g = e
         acq = self.acquisition
-        p = eta[:2]
+        p = e[:2]
         if acq.phase == PHASE_ACQUIRING:
             tau = (
                 first_projection(self.trajectory, p)
@@ -206,7 +213,7 @@ class GuidanceBlock:
             self.dt,
             nu_raw=nu,
             crab_feedforward=self.crab_feedforward,
-            eta_raw=eta,
+            eta_raw=e,
         )
         message = ""
         if acq.phase == PHASE_ACQUIRING:
@@ -335,9 +342,15 @@ class InverseSlidingModeBlock:
 
     def step(self, inputs: ControlInputs) -> ControlStep:
         """The wrench tau and fin command at inputs.t (eta and ref_pose are not read)."""
-        nu_avg = self.filter.step(inputs.nu, self._last.freq)
-        d_hat = np.asarray(inputs.d_hat, dtype=float)
+        flt = self.filter
+        nu_avg = (
+            flt.step_values(inputs.nu, self._last.freq)
+            if isinstance(flt, TailBeatFilter)
+            else flt.step(inputs.nu, self._last.freq)
+        )
+        d_hat = inputs.d_hat
         if not self.use_observer:  # not compensated, but refused if not finite like any input
+            d_hat = np.asarray(d_hat, dtype=float)
             d_hat = np.where(np.isfinite(d_hat), 0.0, d_hat)
         self._state, out = self.law.step(
             self._state, nu_avg, inputs.u_r, inputs.r_r, d_hat, self.dt

@@ -33,19 +33,25 @@ from __future__ import annotations
 import datetime as _dt
 import errno
 import math
+import re
 import shutil
 import struct
 import time
-from collections.abc import Callable, Iterable
+from collections import defaultdict
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cache
+from io import BytesIO
+from itertools import chain
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Final
 
 import numpy as np
+import yaml
 from rosbags.interfaces import (
     Connection,
+    ConnectionExtRosbag2,
     Qos,
     QosDurability,
     QosHistory,
@@ -199,6 +205,7 @@ class _ChunkAppender:
                 hasattr(chunk, a)
                 for a in ("bio", "msgs", "message_start_time", "message_end_time")
             )
+            and all(hasattr(storage, a) for a in ("bio", "chunks", "compression", "compressor"))
         )
         return _ChunkAppender(writer, storage) if supported else None
 
@@ -226,7 +233,295 @@ class _ChunkAppender:
         bio.write(_MESSAGE_HEAD.pack(0x05, _MESSAGE_FIELDS + len(data), cid, 0, ns, ns))
         bio.write(data)
         if bio.tell() > _CHUNK_BYTES:
-            st.close_chunk()
+            self.close_chunk()
+
+    def close_chunk(self) -> None:
+        """Close the pending chunk as rosbags' ``McapWriter.close_chunk`` does.
+
+        The same Chunk and MessageIndex records and chunk index, the message indexes packed
+        by one ``struct`` call per channel (rosbags writes two 8-byte integers per message one
+        by one: a tenth of the loop's bag time).
+        """
+        from rosbags.rosbag2.storage_mcap import PendingChunk
+
+        st = self._storage
+        chunk = st.chunk
+        size = chunk.bio.tell()
+        compressed = st.compressor(chunk.bio.getvalue())
+        compression = st.compression.encode()
+        bio = st.bio
+        chunk_start = bio.tell()
+        head = struct.pack(
+            "<QQQII", chunk.message_start_time, chunk.message_end_time, size, 0, len(compression)
+        )
+        tail = struct.pack("<Q", len(compressed))
+        length = len(head) + len(compression) + len(tail) + len(compressed)
+        bio.write(b"\x06" + length.to_bytes(8, "little") + head + compression + tail)
+        bio.write(compressed)
+        chunk_end = bio.tell()
+        offsets: list[tuple[int, int]] = []
+        for cid, msgs in chunk.msgs.items():
+            offsets.append((cid, bio.tell()))
+            n = len(msgs)
+            body = struct.pack(f"<HI{2 * n}Q", cid, 16 * n, *chain.from_iterable(msgs))
+            bio.write(b"\x07" + len(body).to_bytes(8, "little") + body)
+        index = BytesIO()
+        index.write(
+            struct.pack(
+                "<QQQQI",
+                chunk.message_start_time,
+                chunk.message_end_time,
+                chunk_start,
+                chunk_end - chunk_start,
+                len(offsets) * 10,
+            )
+        )
+        for cid, offset in offsets:
+            index.write(struct.pack("<HQ", cid, offset))
+        index.write(struct.pack("<QI", bio.tell() - chunk_end, len(compression)))
+        index.write(compression + struct.pack("<QQ", len(compressed), size))
+        st.chunks.append(index)
+        st.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+
+    def append_step(self, ns: int, records: list[tuple[int, bytes]]) -> None:
+        """Append ``records`` (channel id, data), all at log time ``ns`` [ns], in order.
+
+        The same bytes and bookkeeping as :meth:`append` called record by record: the
+        writer's and the storage's times are updated once (one log time), a chunk's when its
+        first record of the step goes in (a chunk opened by the 1 MiB limit after the last
+        record keeps its initial times, as rosbags' writer leaves them).
+        """
+        if not records:
+            return
+        st = self._storage
+        w = self._writer
+        if ns < st.message_start_time:
+            st.message_start_time = ns
+        if ns > st.message_end_time:
+            st.message_end_time = ns
+        if ns < w.min_timestamp:
+            w.min_timestamp = ns
+        if ns > w.max_timestamp:
+            w.max_timestamp = ns
+        stats = st.channel_stats
+        counts = w.counts
+        head = _MESSAGE_HEAD.pack
+        chunk = None
+        for cid, data in records:
+            if chunk is None:
+                chunk = st.chunk
+                if ns < chunk.message_start_time:
+                    chunk.message_start_time = ns
+                if ns > chunk.message_end_time:
+                    chunk.message_end_time = ns
+                bio = chunk.bio
+                msgs = chunk.msgs
+                pos = bio.tell()
+            stats[cid] += 1
+            counts[cid] += 1
+            msgs[cid].append((ns, pos))
+            size = _MESSAGE_FIELDS + len(data)
+            bio.write(head(0x05, size, cid, 0, ns, ns))
+            bio.write(data)
+            pos += 9 + size  # opcode and record length, then the record
+            if pos > _CHUNK_BYTES:
+                self.close_chunk()
+                chunk = None
+
+
+_PLAIN_LINE: Final = re.compile(r"( *)((?:- )*)([A-Za-z_][A-Za-z0-9_]*):(?: (\S+))?")
+_ITEM_LINE: Final = re.compile(r"( *)- (\S+)")
+#: ruamel's emitter's line width (``best_width``), which rosbags' YAML(typ='safe') keeps.
+_YAML_WIDTH: Final = 80
+
+
+def _safe_dump(data: Any) -> str:
+    """``ruamel.yaml.YAML(typ='safe')`` block-style dump of rosbags' metadata, through libyaml.
+
+    rosbags writes metadata.yaml and the MCAP metadata record with ruamel's pure-Python
+    emitter (about 15 ms per dump, a twentieth of a 30 s core run). PyYAML's C emitter gives
+    the same text for this data (sorted keys, block style, plain scalars) except that ruamel
+    puts a word that would end beyond column 80 on a line of its own, indented two more
+    than its key and leaving the space after the colon (``type_description_hash: ``): that
+    rule is applied here. Anything else (a value with a space, a long sequence item, no
+    libyaml) goes through ruamel itself, so the text is always ruamel's
+    (tests/unit/test_bag.py compares the two on the bags the project writes).
+    """
+    dumper = getattr(yaml, "CSafeDumper", None)
+    if dumper is None or not _plain_words(data):
+        return _ruamel_dump(data)
+    text = yaml.dump(data, Dumper=dumper, default_flow_style=False, width=1_000_000)
+    out = []
+    for line in text.splitlines():
+        m = _PLAIN_LINE.fullmatch(line)
+        if m is None:
+            item = _ITEM_LINE.fullmatch(line)
+            if item is None or len(line) > _YAML_WIDTH:
+                return _ruamel_dump(data)
+            out.append(line)
+            continue
+        lead, dashes, value = m.group(1), m.group(2), m.group(4)
+        if value is not None and len(line) > _YAML_WIDTH:
+            if value[0] in "'\"":  # ruamel wraps quoted scalars by other rules
+                return _ruamel_dump(data)
+            key_col = len(lead) + len(dashes)  # the mapping's indent
+            head = line[: len(line) - len(value)]  # "key: ", the space kept as ruamel does
+            out.append(head)
+            out.append(" " * (key_col + 2) + value)
+            continue
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+_WORD: Final = re.compile(r"[A-Za-z0-9_/][A-Za-z0-9_./-]*")
+
+
+def _plain_words(data: Any) -> bool:
+    """True if every string in ``data`` is '' or a plain ASCII word (letters, digits, _ . / -).
+
+    Topic names, types, hashes, QoS names and file names of the project's bags are; a bag
+    directory named otherwise (a space, a quote, a non-ASCII letter) is dumped by ruamel.
+    """
+    if isinstance(data, str):
+        return not data or _WORD.fullmatch(data) is not None
+    if isinstance(data, dict):
+        return all(_plain_words(k) and _plain_words(v) for k, v in data.items())
+    if isinstance(data, list):
+        return all(_plain_words(v) for v in data)
+    return data is None or isinstance(data, (bool, int))
+
+
+def _ruamel_dump(data: Any) -> str:
+    """Rosbags' own YAML dump (``YAML(typ='safe')``, block style)."""
+    from io import StringIO
+
+    from ruamel.yaml import YAML
+
+    dumper = YAML(typ="safe")
+    dumper.default_flow_style = False
+    stream = StringIO()
+    dumper.dump(data, stream)
+    return stream.getvalue()
+
+
+def _add_connection(
+    writer: Writer, topic: str, msgtype: str, qos: Sequence[Qos], **schema: Any
+) -> Connection:
+    """Rosbags' ``Writer.add_connection`` with the QoS YAML of :func:`_safe_dump`.
+
+    The same Connection, the same duplicate check and the same storage calls; only the QoS
+    profiles' YAML (a ruamel dump per topic, ~1 ms each) goes through libyaml. A writer or a
+    call this does not know (no message definition given, rosbags internals missing) goes
+    to rosbags itself. The bag is byte-identical either way (tests/unit/test_bag.py).
+    """
+    msgdef, rihs01 = schema.get("msgdef"), schema.get("rihs01")
+    storage = writer.storage
+    if (
+        msgdef is None
+        or rihs01 is None
+        or storage is None
+        or not all(hasattr(writer, a) for a in ("version", "added_types", "counts"))
+    ):
+        return writer.add_connection(topic, msgtype, offered_qos_profiles=list(qos), **schema)
+    from rosbags.interfaces import MessageDefinition, MessageDefinitionFormat
+    from rosbags.rosbag2.errors import WriterError
+    from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
+
+    idl = msgdef.startswith("=" * 80 + "\nIDL: ")
+    connection = Connection(
+        id=len(writer.connections) + 1,
+        topic=topic,
+        msgtype=msgtype,
+        msgdef=MessageDefinition(
+            MessageDefinitionFormat.IDL if idl else MessageDefinitionFormat.MSG, msgdef
+        ),
+        digest=rihs01,
+        msgcount=0,
+        ext=ConnectionExtRosbag2(serialization_format="cdr", offered_qos_profiles=list(qos)),
+        owner=writer,
+    )
+    for conn in writer.connections:
+        if conn.topic == topic and conn.msgtype == msgtype and conn.ext == connection.ext:
+            msg = f"Connection can only be added once: {connection!r}."
+            raise WriterError(msg)
+    dumped: Any = (dump_qos_v9 if writer.version >= 9 else dump_qos_v8)(list(qos))
+    if not isinstance(dumped, str):
+        dumped = _safe_dump(dumped).strip()
+    if msgtype not in writer.added_types:
+        storage.add_msgtype(connection)
+        writer.added_types.add(msgtype)
+    storage.add_connection(connection, dumped)
+    writer.connections.append(connection)
+    writer.counts[connection.id] = 0
+    return connection
+
+
+def _close_writer(writer: Writer) -> None:
+    """Rosbags' ``Writer.close`` of an uncompressed bag, with the YAML of :func:`_safe_dump`.
+
+    The same metadata dictionary, the same two dumps (metadata.yaml and the MCAP metadata
+    record) and the same file operations as rosbags' ``Writer.close``; a writer this does not
+    know (compression, another rosbags) is closed by rosbags itself. The bag is byte-identical
+    either way (tests/unit/test_bag.py).
+    """
+    from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
+
+    storage = writer.storage
+    if (
+        storage is None
+        or getattr(writer, "compression_mode", None) != CompressionMode.NONE
+        or not all(
+            hasattr(writer, a)
+            for a in ("version", "storage_plugin", "custom_data", "metapath", "connections")
+        )
+    ):
+        writer.close()
+        return
+    duration = max(0, writer.max_timestamp - writer.min_timestamp)
+    start = writer.min_timestamp
+    count = sum(writer.counts.values())
+    dump_qos = dump_qos_v9 if writer.version >= 9 else dump_qos_v8
+    name = storage.path.name
+    info: dict[str, Any] = {
+        "version": writer.version,
+        "storage_identifier": writer.storage_plugin.name.lower(),
+        "relative_file_paths": [name],
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": count,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": x.topic,
+                    "type": x.msgtype,
+                    "serialization_format": x.ext.serialization_format,
+                    "offered_qos_profiles": dump_qos(x.ext.offered_qos_profiles),
+                    "type_description_hash": x.digest,
+                },
+                "message_count": writer.counts[x.id],
+            }
+            for x in writer.connections
+            if isinstance(x.ext, ConnectionExtRosbag2)
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "files": [
+            {
+                "path": name,
+                "starting_time": {"nanoseconds_since_epoch": start},
+                "duration": {"nanoseconds": duration},
+                "message_count": count,
+            },
+        ],
+        "custom_data": writer.custom_data or None,
+        "ros_distro": "rosbags",
+    }
+    metadata_text = _safe_dump({"rosbag2_bagfile_information": info})
+    storage.close(writer.version, _safe_dump(info).strip())
+    writer.storage = None
+    tmp = writer.metapath.with_suffix(".yaml.tmp")
+    tmp.write_text(metadata_text, "utf8")
+    tmp.replace(writer.metapath)
 
 
 class BagRecorder:
@@ -285,10 +580,11 @@ class BagRecorder:
         self._topics: dict[str, tuple[TopicSpec, Connection]] = {}
         try:
             for spec in specs:
-                conn = self._writer.add_connection(
+                conn = _add_connection(
+                    self._writer,
                     spec.name,
                     spec.msg_type,
-                    offered_qos_profiles=[_qos_profile(spec.qos)],
+                    [_qos_profile(spec.qos)],
                     **_schema_of(spec.msg_type),
                 )
                 self._topics[spec.name] = (spec, conn)
@@ -297,6 +593,14 @@ class BagRecorder:
             self._writer = None
             raise
         self._appender = _ChunkAppender.of(self._writer)
+        # write_planar_values' per-specs-tuple plans (BagRecorder._plan), by the tuple's id
+        self._plans: dict[int, tuple[Any, ...]] = {}
+        # write_planar_step's per-topic route: (type, connection, the codec's pack_split)
+        self._routes: dict[str, tuple[str, Connection, Callable[..., bytes]]] = {
+            name: (spec.msg_type, conn, self._codecs[name].pack_split)
+            for name, (spec, conn) in self._topics.items()
+            if name in self._codecs
+        }
         self.message_count = 0
         # issue 13: (log time, bytes) of every message written, per topic, for data()
         self._kept: dict[str, list[tuple[int, bytes | memoryview]]] | None = (
@@ -383,7 +687,10 @@ class BagRecorder:
         if not storage.chunk.msgs:  # only schema/channel records or nothing: keep them pending
             storage.bio.flush()
             return False
-        storage.close_chunk()
+        if self._appender is not None:
+            self._appender.close_chunk()
+        else:
+            storage.close_chunk()
         storage.bio.flush()
         return True
 
@@ -392,7 +699,7 @@ class BagRecorder:
         writer, self._writer = self._writer, None
         self._appender = None
         if writer is not None:
-            writer.close()
+            _close_writer(writer)
 
     @property
     def keeps_messages(self) -> bool:
@@ -505,14 +812,128 @@ class BagRecorder:
             KeyError: a spec is not recorded by this bag.
             NonFiniteError: a value of a row is not finite (the rows before it are written).
         """
+        if self._writer is None:
+            msg = f"bag {self.path} is closed"
+            raise RuntimeError(msg)
         ns = -1  # the stamp, converted (and checked) at the first row
-        for spec, a, b, c in rows:
+        sec = nanosec = 0
+        routes = self._routes
+        isfinite = math.isfinite
+        conns: list[Connection] = []
+        done: list[tuple[int, bytes]] = []  # (channel id, data) of each row, in order
+        try:
+            for spec, a, b, c in rows:
+                route = routes.get(spec.name)
+                if route is None or route[0] != spec.msg_type:
+                    conn, codec = self._target(spec, spec.msg_type)  # raises, naming the topic
+                    route = (spec.msg_type, conn, codec.pack_split)
+                if not (isfinite(a) and isfinite(b) and isfinite(c)):
+                    _refuse_non_finite(spec, COLUMNS[spec.msg_type][1:], (a, b, c))
+                if ns < 0:
+                    ns = _stamp_ns(spec, t)
+                    sec, nanosec = divmod(ns, NS_PER_S)
+                conn = route[1]
+                conns.append(conn)
+                done.append((conn.id, route[2](sec, nanosec, a, b, c)))
+        finally:  # the rows before a refused one are written
+            self._write_step(ns, conns, done)
+
+    def write_planar_values(
+        self, t: float, specs: tuple[TopicSpec, ...], values: Sequence[float]
+    ) -> None:
+        """:meth:`write_planar_step` with the rows flattened, one step of the core loop.
+
+        Row i is ``specs[i]`` with ``values[3 i : 3 i + 3]``. The same messages, checks and
+        errors; the per-topic work (connection, codec, kept list) is looked up once per
+        ``specs`` tuple and the values are checked in one pass.
+
+        Raises:
+            ValueError: ``values`` does not hold three numbers per spec.
+            KeyError, TypeError, NonFiniteError: as :meth:`write_planar_step`.
+        """
+        if len(values) != 3 * len(specs):
+            msg = f"{len(values)} values for {len(specs)} topics (3 per topic expected)"
+            raise ValueError(msg)
+        plan = self._plans.get(id(specs))
+        if plan is None or plan[0] is not specs:
+            plan = self._plan(specs)
+        if self._writer is None or not specs or not all(map(math.isfinite, values)):
+            it = iter(values)  # the row-by-row writer names the refused value (and the topic)
+            self.write_planar_step(
+                t, [(spec, a, b, c) for spec, a, b, c in zip(specs, it, it, it)]
+            )
+            return
+        ns = _stamp_ns(specs[0], t)
+        sec, nanosec = divmod(ns, NS_PER_S)
+        it = iter(values)
+        done = [
+            (cid, pack(sec, nanosec, a, b, c))
+            for (cid, pack, _), a, b, c in zip(plan[1], it, it, it)
+        ]
+        conns = plan[2]
+        if self._appender is not None:
+            self._appender.append_step(ns, done)
+        else:
+            for conn, (_, data) in zip(conns, done):
+                self._writer.write(conn, ns, data)
+        tap = self.tap
+        if self._kept is not None:
+            for (_, _, kept), (_, data) in zip(plan[1], done):
+                kept.append((ns, data))
+        if tap is not None:  # hook (issue 15): the live view gets the same bytes
+            for conn, (_, data) in zip(conns, done):
+                tap(conn.topic, ns, data)
+        self.message_count += len(done)
+        if (
+            self._flush_interval_s is not None
+            and time.monotonic() - self._last_flush >= self._flush_interval_s
+        ):
+            self.flush()
+
+    def _plan(self, specs: tuple[TopicSpec, ...]) -> tuple[Any, ...]:
+        """(specs, [(channel id, pack_split, kept list)], [connection]) of a specs tuple.
+
+        Raises:
+            KeyError, TypeError: a spec is not recorded by this bag, or not with its type.
+        """
+        entries = []
+        conns = []
+        for spec in specs:
             conn, codec = self._target(spec, spec.msg_type)
-            if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
-                _refuse_non_finite(spec, COLUMNS[spec.msg_type][1:], (a, b, c))
-            if ns < 0:
-                ns = _stamp_ns(spec, t)
-            self._write(conn, ns, codec.pack(ns, a, b, c))
+            kept = self._kept[conn.topic] if self._kept is not None else []
+            entries.append((conn.id, codec.pack_split, kept))
+            conns.append(conn)
+        plan = (specs, entries, conns)
+        self._plans[id(specs)] = plan  # the tuple itself is kept in the plan: its id stays its
+        return plan
+
+    def _write_step(self, ns: int, conns: list[Connection], done: list[tuple[int, bytes]]) -> None:
+        """:meth:`_write` of every row of one step, all at log time ``ns``.
+
+        ``done`` holds (channel id, data) of each row, ``conns`` its connection.
+        """
+        if not done:
+            return
+        if self._appender is not None:
+            self._appender.append_step(ns, done)
+        else:
+            assert self._writer is not None
+            for conn, (_, data) in zip(conns, done):
+                self._writer.write(conn, ns, data)
+        kept = self._kept
+        tap = self.tap
+        if kept is not None or tap is not None:
+            for conn, (_, data) in zip(conns, done):
+                if kept is not None:
+                    kept[conn.topic].append((ns, data))
+                if tap is not None:  # hook (issue 15): the live view gets the same bytes
+                    tap(conn.topic, ns, data)
+        self.message_count += len(done)
+        if (
+            self._flush_interval_s is not None
+            and time.monotonic() - self._last_flush >= self._flush_interval_s
+        ):
+            self.flush()
 
     def _write(self, conn: Connection, ns: int, data: bytes | memoryview) -> None:
         if self._writer is None:

@@ -35,6 +35,7 @@ from fish_observer.block import ObserverBlock
 from fish_plant.blocks import InjectorBlock, PlantBlock
 from fish_plant.envelope import manoeuvring_envelope
 from fish_plant.params import FishParams
+from fish_plant.vec import floats
 from fish_system.ros_params import (
     build_controller,
     build_guidance,
@@ -86,6 +87,9 @@ class System:
     observer: ObserverBlock
     guidance: GuidanceBlock
     control: ControllerBlock
+    #: The run's parameters sections the blocks were built from (``run_parameters`` of the
+    #: scenario with this controller, lockstep): what the bag's parameters file holds.
+    sections: dict[str, dict[str, Any]] | None = None
 
     @property
     def dt(self) -> float:
@@ -145,6 +149,7 @@ def build_system(scenario: Scenario, controller: str | None = None) -> System:
         observer=build_observer(node_values(sections, "observer"), params),
         guidance=build_guidance(guidance, params, traj),
         control=build_controller(node_values(sections, "controller"), params, traj),
+        sections=sections,
     )
 
 
@@ -196,25 +201,25 @@ class ClosedLoop:
         self._ref_pose_codec = PlanarCodec(REF_POSE)
         self._unwrap = YawUnwrap()
 
-    @staticmethod
-    def _received(codec: PlanarCodec, values: np.ndarray) -> np.ndarray:
-        """``values`` as a node decodes them from the message (yaw via the quaternion)."""
-        return np.array(codec.received(float(values[0]), float(values[1]), float(values[2])))
-
     def step(self) -> StepRecord:
         """One control step k: publish everything of step k, then advance the plant."""
         s = self.system
         t = self.k * self.dt
-        eta, nu = s.plant.eta, s.plant.nu  # 1. state of step k
-        eta_rx = self._received(self._pose_codec, eta)  # as the nodes decode it
-        eta_rx[2] = self._unwrap(float(eta_rx[2]))
-        d_true, v_f_true = s.injector.step(t, float(eta_rx[2]))  # 2.
+        state = s.plant.state
+        eta, nu = state.eta, state.nu  # 1. state of step k (copies)
+        x, y, psi = self._pose_codec.received(*eta.tolist())  # as the nodes decode it
+        psi = self._unwrap(psi)
+        eta_rx = np.array((x, y, psi))
+        d_true, v_f_true = s.injector.step(t, psi)  # 2.
         d_hat = s.observer.step(t, nu, self.fin_prev)  # 3.
         gd = s.guidance.step(t, eta_rx, nu, self.fin_prev, d_hat)  # 4. (d_hat: issue 10 hook)
-        ref_rx = self._received(self._ref_pose_codec, gd.ref_pose)
+        out = gd.out
+        x_d, y_d = floats(gd.ref.p)
+        ref_pose = np.array((x_d, y_d, out.psi_d))  # gd.ref_pose
+        ref_rx = np.array(self._ref_pose_codec.received(x_d, y_d, out.psi_d))
         t_ctl = time.perf_counter()
         inputs = ControlInputs(
-            t, nu, gd.out.u_r, gd.out.r_r, d_hat, eta_rx, ref_rx, gd.t_ref, gd.out.v_f_hat
+            t, nu, out.u_r, out.r_r, d_hat, eta_rx, ref_rx, gd.t_ref, out.v_f_hat
         )
         ctl = s.control.step(inputs)  # 5.
         compute_time = time.perf_counter() - t_ctl
@@ -223,12 +228,12 @@ class ClosedLoop:
             t=t,
             eta=eta,
             nu=nu,
-            ref_eta=gd.ref_pose,
-            ref_twist=gd.ref_twist,
+            ref_eta=ref_pose,
+            ref_twist=np.array((out.u_r, out.r_r)),  # gd.ref_twist
             tau=ctl.tau,
             fin=np.array([cmd.freq, cmd.bias, cmd.amplitude]),
             d_hat=d_hat,
-            v_f_hat=gd.out.v_f_hat.copy(),
+            v_f_hat=out.v_f_hat.copy(),
             d_true=d_true,
             v_f_true=v_f_true,
             residual=ctl.fin.residual,

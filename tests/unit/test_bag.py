@@ -453,13 +453,26 @@ def _mixed_bag(path: Path, *, fast: bool) -> BagRecorder:
     return bag
 
 
-def test_fast_appender_is_byte_identical_to_rosbags_writer(tmp_path: Path) -> None:
+def _rosbags_add_connection(writer: Any, topic: str, msgtype: str, qos: Any, **schema: Any) -> Any:
+    """rosbags' own ``Writer.add_connection`` (ruamel's QoS YAML), for the comparisons."""
+    return writer.add_connection(topic, msgtype, offered_qos_profiles=list(qos), **schema)
+
+
+def test_fast_appender_is_byte_identical_to_rosbags_writer(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The appender, the connections' QoS YAML and the close against rosbags' own calls."""
+    from fish_system import bag as bag_module
+
     fast, slow = tmp_path / "fast" / "bag", tmp_path / "slow" / "bag"  # the name is in the file
     probe = BagRecorder(tmp_path / "probe")
     assert probe._appender is not None  # the installed rosbags is supported: the path is used
     probe.close()
     _mixed_bag(fast, fast=True)
-    _mixed_bag(slow, fast=False)
+    with monkeypatch.context() as m:
+        m.setattr(bag_module, "_add_connection", _rosbags_add_connection)
+        m.setattr(bag_module, "_close_writer", lambda writer: writer.close())
+        _mixed_bag(slow, fast=False)
     blob = (fast / "bag.mcap").read_bytes()
     assert len(blob) > 3 * 2**20  # several chunks closed by the 1 MiB limit
     assert blob == (slow / "bag.mcap").read_bytes()
@@ -478,6 +491,37 @@ def test_write_planar_step_equals_the_typed_writers(tmp_path: Path) -> None:
         with pytest.raises(NonFiniteError, match=tp.WRENCH.name):
             bag.write_planar_step(0.2, [(tp.WRENCH, 1.0, math.nan, 0.0)])
     assert (typed / "bag.mcap").read_bytes() == (step / "bag.mcap").read_bytes()
+
+
+def test_write_planar_values_equals_write_planar_step(tmp_path: Path) -> None:
+    """The flattened writer stores the same bytes (and keeps the same messages) as the
+    row writer, refuses the same non-finite value after writing the rows before it, and
+    checks its value count."""
+    specs = tuple(tp.ALL_TOPICS)
+    rng = np.random.default_rng(8)
+    steps = [rng.uniform(-3.0, 3.0, 3 * len(specs)).tolist() for _ in range(25)]
+    bad = [*steps[0][:7], math.inf, *steps[0][8:]]  # row 2 (REF_POSE) refused
+    for how in ("rows", "values"):
+        with BagRecorder(tmp_path / how / "bag", keep_messages=True) as bag:
+            for k, vals in enumerate(steps):
+                if how == "rows":
+                    it = iter(vals)
+                    bag.write_planar_step(k / 100, list(zip(specs, it, it, it)))
+                else:
+                    bag.write_planar_values(k / 100, specs, vals)
+            with pytest.raises(NonFiniteError, match=tp.REF_POSE.name):
+                if how == "rows":
+                    it = iter(bad)
+                    bag.write_planar_step(0.25, list(zip(specs, it, it, it)))
+                else:
+                    bag.write_planar_values(0.25, specs, bad)
+            if how == "values":
+                with pytest.raises(ValueError, match="3 per topic"):
+                    bag.write_planar_values(0.26, specs, steps[0][:-1])
+        assert bag.message_count == 25 * len(specs) + 2
+    rows, values = tmp_path / "rows" / "bag", tmp_path / "values" / "bag"
+    assert (rows / "bag.mcap").read_bytes() == (values / "bag.mcap").read_bytes()
+    assert (rows / "metadata.yaml").read_text() == (values / "metadata.yaml").read_text()
 
 
 def test_shipped_schemas_equal_the_typestore() -> None:
@@ -562,3 +606,49 @@ def test_data_in_memory_equals_read_bag(tmp_path: Path) -> None:
             assert mem.topics[topic][name].tolist() == values.tolist(), (topic, name)
     with BagRecorder(tmp_path / "plain") as plain, pytest.raises(RuntimeError, match="keep"):
         plain.data()
+
+
+# --- the bag's close writes what rosbags' Writer.close writes (issue 13) ----------------------
+@pytest.mark.parametrize(
+    "name",
+    [
+        "bag",
+        "a_bag_directory_name_long_enough_that_its_mcap_file_name_passes_column_eighty_x",
+        "b\u00e4g #1: 'x'",  # not a plain word: the ruamel path
+    ],
+)
+def test_close_is_byte_identical_to_rosbags_close(
+    tmp_path: Path, name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """metadata.yaml and the .mcap (its channels' QoS and its metadata record) of a
+    BagRecorder equal those of rosbags' own add_connection and Writer.close (ruamel's
+    emitter): all topics, a subset, and no message."""
+    from fish_system import bag as bag_module
+
+    cases = {"all": tp.ALL_TOPICS, "two": (tp.POSE, tp.FIN), "empty": tp.ALL_TOPICS}
+    for case, topics in cases.items():
+        paths = {}
+        for how in ("fast", "rosbags"):
+            path = tmp_path / case / how / name
+            with monkeypatch.context() as m:
+                if how == "rosbags":
+                    m.setattr(bag_module, "_add_connection", _rosbags_add_connection)
+                rec = BagRecorder(path, topics=topics)
+            if case != "empty":
+                for k in range(30):
+                    rec.write_planar_step(k / 100, [(s, 0.1 * k, -0.2, 0.3) for s in topics])
+            if how == "rosbags":
+                assert rec._writer is not None
+                writer, rec._writer = rec._writer, None
+                writer.close()
+            else:
+                rec.close()
+            paths[how] = path
+        fast, slow = paths["fast"], paths["rosbags"]
+        assert (fast / "metadata.yaml").read_text() == (slow / "metadata.yaml").read_text()
+        mcap = f"{name}.mcap"
+        assert (fast / mcap).read_bytes() == (slow / mcap).read_bytes(), case
+    # the libyaml path is the one taken for the project's bags (the ruamel fallback only for
+    # what it does not cover): a dump of a QoS-like structure with a long hash matches ruamel
+    data = {"k": [{"type_description_hash": "RIHS01_" + "ab" * 40, "depth": 10, "x": ""}]}
+    assert bag_module._safe_dump(data) == bag_module._ruamel_dump(data)
