@@ -62,6 +62,8 @@ class FoxgloveProbe:
         self._thread: threading.Thread | None = None
         self._conn: Any = None
         self.error: BaseException | None = None
+        #: the server closed the connection in order (not an error: e.g. LiveView.close)
+        self.closed_by_server = False
 
     def start(self, timeout: float = 10.0) -> FoxgloveProbe:
         """Connect (retrying until ``timeout`` [s]) and start receiving in a thread."""
@@ -87,11 +89,15 @@ class FoxgloveProbe:
         return self
 
     def _run(self) -> None:
+        from websockets.exceptions import ConnectionClosedOK  # the test extra, as in start()
+
         rec = self.received
         try:
             with self._conn as conn:  # closes the connection when the loop ends
                 self._loop(conn, rec)
-        except Exception as exc:  # noqa: BLE001 - closed by the server, reported to the caller
+        except ConnectionClosedOK:  # the server's orderly close (its end of the stream)
+            self.closed_by_server = True
+        except Exception as exc:  # noqa: BLE001 - an abnormal end, reported to the caller
             if not self._stop.is_set():
                 self.error = exc
 

@@ -597,11 +597,12 @@ class FinDriver(Listener):
 def test_bridge_keeps_the_runs_cmd_timeout_on_the_host(
     tmp_path: Path, key_file: Path, fish_env: dict[str, str], domain_id: int
 ) -> None:
-    """Rule P on the host: the run's safety.cmd_timeout (0.2 s here) stops the fish, not only
-    the firmware's own 0.5 s, which the bridge does not change (issue 12 gap: the parameter
-    was declared and ignored)."""
+    """Rule P on the host: the run's safety.cmd_timeout (0.3 s here) stops the fish before the
+    firmware's own (1 s here), which the bridge does not change (issue 12 gap: the parameter
+    was declared and ignored). The margins leave the stand-in controller, a Python thread on
+    a loaded machine, up to 0.3 s of lag before its commands count as too old."""
     stats_e, stats_br = tmp_path / "e.json", tmp_path / "br.json"
-    emu, path = start_emulator(key_file, "--stats", str(stats_e))
+    emu, path = start_emulator(key_file, "--stats", str(stats_e), "--cmd-timeout", "1.0")
     driver = FinDriver(domain_id)
     bridge = subprocess.Popen(
         [
@@ -616,7 +617,7 @@ def test_bridge_keeps_the_runs_cmd_timeout_on_the_host(
             str(stats_br),
             "--ros-args",
             "-p",
-            "safety.cmd_timeout:=0.2",
+            "safety.cmd_timeout:=0.3",
         ],
         env=fish_env,
         stdout=subprocess.DEVNULL,
@@ -653,7 +654,7 @@ def test_bridge_keeps_the_runs_cmd_timeout_on_the_host(
     br = json.loads(stats_br.read_text())
     host = [x for x in br["events"] if x["kind"] == "host_failsafe"]
     assert host, (br["events"][-6:], lines[-5:])
-    assert "cmd_timeout 0.2 s" in host[0]["reason"]
+    assert "cmd_timeout 0.3 s" in host[0]["reason"] and "no valid command" in host[0]["reason"]
     fish = [(x["kind"], x["t_mono"] - last) for x in e["events"] if x["t_mono"] > last]
     disarm = [t for kind, t in fish if kind == "disarm"]
     firmware = [t for kind, t in fish if kind == "failsafe"]
@@ -661,7 +662,7 @@ def test_bridge_keeps_the_runs_cmd_timeout_on_the_host(
         f"FIGURE last command -> bridge host failsafe {host[0]['t_mono'] - last:.3f} s, fish "
         f"disarmed {disarm[:1]} s (firmware failsafe {firmware[:1]})"
     )
-    assert 0.15 <= host[0]["t_mono"] - last <= 0.3, host
-    assert disarm and disarm[0] <= 0.35, fish  # the fish stopped before its own 0.5 s
+    assert 0.25 <= host[0]["t_mono"] - last <= 0.45, host
+    assert disarm and disarm[0] <= 0.6, fish  # the fish stopped well before its own 1 s
     assert not [t for t in firmware if t < disarm[0]], fish
     assert any("host failsafe" in x or "neutral fin command" in x for x in lines), lines[-5:]
