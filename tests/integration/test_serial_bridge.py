@@ -227,7 +227,8 @@ def test_bridge_end_to_end_through_the_graph(
     assert np.isin(np.round(fin["t"] * 1e9), np.round(pose["t"] * 1e9)).mean() > 0.99
     assert assert_only_genuine_states(out, tmp_path / "states.csv") == len(pose["t"])
     assert bridge["link_rx"]["rejected"] == 0 and bridge["reboots"] == 0
-    assert emu["cmd_accepted"] >= 0.9 * emu["armed_ticks"]  # the fish followed the graph
+    counters = {k: v for k, v in emu.items() if isinstance(v, int)}  # for a failure's message
+    assert emu["cmd_accepted"] >= 0.9 * emu["armed_ticks"], counters  # it followed the graph
     assert emu["latency_ms"]["p50"] >= (50 + 36) * BYTE_S * 1e3
     kinds = [e["kind"] for e in emu["events"]]
     assert kinds[0] == "arm" and kinds[-1] == "disarm"  # armed with the graph, disarmed at stop
