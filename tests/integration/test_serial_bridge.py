@@ -59,6 +59,35 @@ def start_emulator(key_file: Path, *args: str) -> tuple[subprocess.Popen[str], s
     return proc, path
 
 
+def start_bridge(
+    port: str | Path,
+    key_file: Path,
+    stats: Path,
+    env: dict[str, str],
+    *ros_args: str,
+    stderr: bool = True,
+) -> subprocess.Popen[str]:
+    """``fish-serial-bridge`` on ``port`` as its own process (stderr piped, or discarded)."""
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fish_nodes.serial_bridge_node",
+            "--port",
+            str(port),
+            "--key-file",
+            str(key_file),
+            "--stats",
+            str(stats),
+            *(("--ros-args", *ros_args) if ros_args else ()),
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE if stderr else subprocess.DEVNULL,
+        text=True,
+    )
+
+
 def stop(proc: subprocess.Popen[Any], timeout: float = 10.0) -> int:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
@@ -363,6 +392,18 @@ class Listener:
         while self.running:
             self.executor.spin_once(timeout_sec=0.02)
 
+    def arm_bridge(self) -> None:
+        """Call the bridge's ``/fish/plant/arm`` (std_srvs/Trigger) and wait for the answer."""
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, "/fish/plant/arm")
+        assert client.wait_for_service(timeout_sec=30)
+        future = client.call_async(Trigger.Request())
+        t_end = time.monotonic() + 10
+        while not future.done() and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert future.done()
+
     def close(self) -> None:
         self.running = False
         self.thread.join(timeout=2)
@@ -377,23 +418,7 @@ def test_bridge_reconnects_after_a_replug_and_disarms_on_shutdown(
     port = tmp_path / "ttyFISH"
     stats_b, stats_br = tmp_path / "b.json", tmp_path / "br.json"
     emu_a, _ = start_emulator(key_file, "--link", str(port))
-    bridge = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "fish_nodes.serial_bridge_node",
-            "--port",
-            str(port),
-            "--key-file",
-            str(key_file),
-            "--stats",
-            str(stats_br),
-        ],
-        env=fish_env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    bridge = start_bridge(port, key_file, stats_br, fish_env)
     lines: list[str] = []
     threading.Thread(
         target=lambda: lines.extend(iter(bridge.stderr.readline, "")), daemon=True
@@ -450,32 +475,9 @@ def test_reboot_and_long_stall_reported_and_recovered_without_a_restart(
         key_file, "--stats", str(stats_e), "--fault", "stall@1.5:1", "--fault", "reboot@4"
     )
     listener = Listener(domain_id)
-    bridge = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "fish_nodes.serial_bridge_node",
-            "--port",
-            path,
-            "--key-file",
-            str(key_file),
-            "--stats",
-            str(stats_br),
-        ],
-        env=fish_env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    bridge = start_bridge(path, key_file, stats_br, fish_env, stderr=False)
     try:
-        from std_srvs.srv import Trigger
-
-        client = listener.node.create_client(Trigger, "/fish/plant/arm")
-        assert client.wait_for_service(timeout_sec=30)
-        future = client.call_async(Trigger.Request())
-        t_end = time.monotonic() + 10
-        while not future.done() and time.monotonic() < t_end:
-            time.sleep(0.05)
-        assert future.done()
+        listener.arm_bridge()
         time.sleep(7.0)
         assert stop(bridge) == 0
     finally:
@@ -605,40 +607,13 @@ def test_bridge_keeps_the_runs_cmd_timeout_on_the_host(
     stats_e, stats_br = tmp_path / "e.json", tmp_path / "br.json"
     emu, path = start_emulator(key_file, "--stats", str(stats_e), "--cmd-timeout", "1.0")
     driver = FinDriver(domain_id)
-    bridge = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "fish_nodes.serial_bridge_node",
-            "--port",
-            path,
-            "--key-file",
-            str(key_file),
-            "--stats",
-            str(stats_br),
-            "--ros-args",
-            "-p",
-            "safety.cmd_timeout:=0.3",
-        ],
-        env=fish_env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    bridge = start_bridge(path, key_file, stats_br, fish_env, "-p", "safety.cmd_timeout:=0.3")
     lines: list[str] = []
     threading.Thread(
         target=lambda: lines.extend(iter(bridge.stderr.readline, "")), daemon=True
     ).start()  # type: ignore[union-attr]
     try:
-        from std_srvs.srv import Trigger
-
-        client = driver.node.create_client(Trigger, "/fish/plant/arm")
-        assert client.wait_for_service(timeout_sec=30)
-        future = client.call_async(Trigger.Request())
-        t_end = time.monotonic() + 10
-        while not future.done() and time.monotonic() < t_end:
-            time.sleep(0.05)
-        assert future.done()
+        driver.arm_bridge()
         time.sleep(2.0)  # the fish swims on the driver's commands
         driver.sending = False  # the controller stops answering
         time.sleep(1.5)
