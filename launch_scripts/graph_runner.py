@@ -43,6 +43,7 @@ from typing import Any
 from fish_controller.registry import REGISTRY
 from fish_msgs_py import graph
 from fish_msgs_py.cdr import PlanarCodec
+from fish_msgs_py.dds import dds_env
 from fish_msgs_py.errors import FishConfigError
 from fish_msgs_py.topics import ALL_TOPICS, ARM, CLOCK, END_OF_RUN, FIN, SAFETY_STOP
 from fish_system.bag import read_bag
@@ -122,8 +123,12 @@ def pick_domain_id(rng: random.Random | None = None) -> int:
 
 
 def graph_env(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
-    """Environment of the run's processes: own domain, discovery limited to this host."""
+    """Environment of the run's processes: own domain, discovery limited to this host.
+
+    Also the graph's Fast DDS profile (:mod:`fish_msgs_py.dds`) unless the user names one.
+    """
     env = dict(os.environ if base is None else base)
+    dds_env(env)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_STATIC_PEERS", None)
@@ -317,6 +322,7 @@ class _Run:
         )
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         os.environ["ROS_DOMAIN_ID"] = str(self.domain_id)
+        dds_env(os.environ)  # the recorder's participant too (read when the first one starts)
         self.context = rclpy.Context()
         init_args = None if self.opt.verbose else ["--ros-args", "--log-level", "warn"]
         rclpy.init(
