@@ -595,6 +595,7 @@ class CurvatureTrajectory(Trajectory):
     """
 
     _DS = 0.002  # m, integration grid
+    _last_sample: RefSample | None = None  # the last :meth:`sample` (read-only arrays)
 
     def __init__(
         self,
@@ -633,6 +634,10 @@ class CurvatureTrajectory(Trajectory):
         self._h = float(s_grid[1] - s_grid[0])
         self._theta, self._kap = theta, kap
         self._px, self._py = px, py
+        # the same tables as Python floats, for the scalar :meth:`sample` (issue 13)
+        self._lists = tuple(a.tolist() for a in (s_grid, theta, kap, px, py))
+        self._cos_sin = (np.cos(theta).tolist(), np.sin(theta).tolist())
+        self._ks_list, self._kk_list = self._ks.tolist(), self._kk.tolist()
         self.t0 = 0.0
         self.t_end = math.inf
 
@@ -698,10 +703,77 @@ class CurvatureTrajectory(Trajectory):
             _vec(v3 * (-dkap * sn - kap * kap * c), v3 * (dkap * c - kap * kap * sn), n),
         )
 
+    def _kappa_scalar(self, s: float) -> tuple[float, float]:
+        """:meth:`kappa_array` of one arc length, operation for operation (bit-identical)."""
+        ks, kk = self._ks_list, self._kk_list
+        i = min(max(bisect.bisect_right(ks, s) - 1, 0), len(ks) - 2)
+        span = ks[i + 1] - ks[i]
+        x = min(max((s - ks[i]) / span, 0.0), 1.0)
+        dk = kk[i + 1] - kk[i]
+        kap = kk[i] + dk * smootherstep(x)
+        y = 1.0 - x  # numpy's y ** 2 is y * y (np.square)
+        dkap = dk * 30.0 * x * x * (y * y) / span if 0.0 < x < 1.0 else 0.0
+        return kap, dkap
+
     def sample(self, t: float) -> RefSample:
-        """Position and derivatives at time ``t`` >= 0 [s]."""
-        p, dp, ddp, dddp = self.sample_array([t])
-        return RefSample(float(t), p[0], dp[0], ddp[0], dddp[0])
+        """Position and derivatives at time ``t`` >= 0 [s].
+
+        One time in Python floats: the operations of :meth:`sample_array` / :meth:`_state` in
+        the same order, so the values are bit-identical to it (``u**3`` through numpy's own
+        ``power``, which is not libm's; ``u**2`` is numpy's square, ``u * u``); about 10x faster
+        than the one-element array form, which cost a third of a campaign run on these paths
+        (issue 13). The last sample is kept (read-only arrays) and returned for the same ``t``.
+        """
+        t = float(t)
+        last = self._last_sample
+        if last is not None and last.t == t:
+            return last
+        if not (math.isfinite(t) and t >= 0.0):
+            raise FishConfigError(f"trajectory '{self.name}' sampled before t=0 s or at NaN")
+        v = self.path_speed
+        s = v * t
+        inside = min(s, self.length)
+        sg, thg, kg, pxg, pyg = self._lists
+        cg, sng = self._cos_sin
+        h = self._h
+        j = min(max(int(inside / h), 0), len(sg) - 2)
+        u = (inside - sg[j]) / h
+        u2 = u * u
+        u3 = float(np.power(u, 3.0))
+        h00 = 2 * u3 - 3 * u2 + 1
+        h10 = u3 - 2 * u2 + u
+        h01 = -2 * u3 + 3 * u2
+        h11 = u3 - u2
+        theta = h00 * thg[j] + h10 * h * kg[j] + h01 * thg[j + 1] + h11 * h * kg[j + 1]
+        px = h00 * pxg[j] + h10 * h * cg[j] + h01 * pxg[j + 1] + h11 * h * cg[j + 1]
+        py = h00 * pyg[j] + h10 * h * sng[j] + h01 * pyg[j + 1] + h11 * h * sng[j + 1]
+        kap, dkap = self._kappa_scalar(inside)
+        beyond = s - inside
+        if beyond > 0.0:  # constant-curvature continuation past the last knot
+            kl = self._kk_list[-1]
+            th_e = theta
+            if abs(kl) > 1e-12:
+                theta = th_e + kl * beyond
+                px = px + (math.sin(theta) - math.sin(th_e)) / kl
+                py = py - (math.cos(theta) - math.cos(th_e)) / kl
+            else:
+                px = px + beyond * math.cos(th_e)
+                py = py + beyond * math.sin(th_e)
+            kap, dkap = kl, 0.0
+        c, sn = math.cos(theta), math.sin(theta)
+        v2, v3 = v * v, v * v * v
+        rows = np.array(
+            (
+                (px, py),
+                (v * c, v * sn),
+                (-v2 * kap * sn, v2 * kap * c),
+                (v3 * (-dkap * sn - kap * kap * c), v3 * (dkap * c - kap * kap * sn)),
+            )
+        )
+        rows.flags.writeable = False  # and so are the row views
+        sample = RefSample(t, rows[0], rows[1], rows[2], rows[3])
+        self._last_sample = sample
+        return sample
 
 
 def _turn_knots(

@@ -53,6 +53,7 @@ import copy
 import csv
 import functools
 import hashlib
+import heapq
 import html
 import importlib.util
 import json
@@ -105,7 +106,7 @@ AXES_KEYS = ("scenarios", "paths", "controllers", "variants", "disturbances", "s
 PATHS_KEYS = ("family", "fallback", "count", "seed", "base")
 DISTURBANCE_KEYS = ("classes", "strengths")
 RANDOMIZE_KEYS = ("wave_phase", "current_rotation_deg", "initial_offset")
-KEEP_KEYS = ("bags", "sample", "worst")
+KEEP_KEYS = ("bags", "sample", "worst", "max_bags")
 KEEP_BAGS = ("failures", "all", "none")
 SUCCESS_KEYS = ("rms_fraction_of_body",)
 
@@ -220,8 +221,12 @@ class Campaign:
 
     @property
     def keep(self) -> dict[str, Any]:
-        """What to keep: bags (failures | all | none), a sample of N bags, worst N re-run."""
-        k = {"bags": "failures", "sample": 0, "worst": 5}
+        """What to keep: bags (failures | all | none), a sample of N bags, worst N re-run.
+
+        ``max_bags`` (default: no limit) caps the failures' bags: the worst ``max_bags`` are
+        kept (:class:`BagBudget`); a sampled bag is never dropped.
+        """
+        k = {"bags": "failures", "sample": 0, "worst": 5, "max_bags": None}
         k.update(self.data.get("keep") or {})
         return k
 
@@ -266,6 +271,9 @@ def campaign_from_dict(data: Mapping[str, Any], path: Path | None = None) -> Cam
     keep = _keys(f"{where}: keep", top.get("keep"), KEEP_KEYS)
     if keep.get("bags", "failures") not in KEEP_BAGS:
         raise CampaignError(f"{where}: keep.bags={keep['bags']!r} must be one of {KEEP_BAGS}")
+    mb = keep.get("max_bags")
+    if mb is not None and (isinstance(mb, bool) or not isinstance(mb, int) or mb < 0):
+        raise CampaignError(f"{where}: keep.max_bags={mb!r} must be an integer >= 0 or null")
     success = _keys(f"{where}: success", top.get("success"), SUCCESS_KEYS)
     frac = success.get("rms_fraction_of_body", DEFAULT_RMS_FRACTION)
     if not isinstance(frac, (int, float)) or not 0.0 < float(frac) <= 1.0:
@@ -824,6 +832,7 @@ def execute(
             dest.parent.mkdir(parents=True, exist_ok=True)
             shutil.move(str(bag), str(dest))
             row["bag"] = f"bags/{spec.key}"
+            row["bag_kept"] = "sample" if spec.keep_bag else "failure"
         except OSError as exc:  # e.g. no shared file system with the client
             row["bag_note"] = f"bag not kept: {exc}"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -875,6 +884,58 @@ class Store:
         tmp = self.runs / f".{row['key']}.tmp"
         tmp.write_text(json.dumps(row, default=str))
         tmp.replace(self.runs / f"{row['key']}.json")
+
+
+def badness(row: Mapping[str, Any]) -> tuple[int, float]:
+    """Sort key of a run, worst last: a run that raised, then the largest tracking RMS."""
+    rms = row.get(RMS)
+    return (0 if row.get("ok") else 1, float(rms) if isinstance(rms, float) else math.inf)
+
+
+class BagBudget:
+    """At most ``max_bags`` failure bags in ``store``: the worst ones (``keep.max_bags``).
+
+    A campaign that fails often would otherwise keep a bag per failure (the robustness
+    campaign: about 70 % of 9600 runs at ~11 MB each, more than the disk). Every finished row
+    is offered; once over the limit, the least bad kept failure loses its bag, and its row
+    says so (``bag_note``). Sampled bags (``keep.sample``) do not count and are never dropped.
+    Resumes from the rows already in the store.
+    """
+
+    def __init__(self, store: Store, max_bags: int | None) -> None:
+        self.store, self.max_bags = store, max_bags
+        self.kept: list[tuple[tuple[int, float], str]] = []
+        if max_bags is not None:
+            for row in store.done().values():
+                self._add(row)
+            self._trim()
+
+    def _add(self, row: Mapping[str, Any]) -> None:
+        if row.get("bag") and row.get("bag_kept") == "failure":
+            heapq.heappush(self.kept, (badness(row), str(row["key"])))
+
+    def offer(self, row: Mapping[str, Any]) -> None:
+        """Count ``row``'s bag (if it kept one for its failure) and trim to the limit."""
+        if self.max_bags is None:
+            return
+        self._add(row)
+        self._trim()
+
+    def _trim(self) -> None:
+        assert self.max_bags is not None
+        while len(self.kept) > self.max_bags:
+            _, key = heapq.heappop(self.kept)  # the least bad
+            path = self.store.runs / f"{key}.json"
+            try:
+                row = json.loads(path.read_text())
+            except (OSError, json.JSONDecodeError):
+                continue
+            shutil.rmtree(self.store.out / "bags" / key, ignore_errors=True)
+            row["bag"] = None
+            row["bag_note"] = (
+                f"bag dropped: keep.max_bags = {self.max_bags} keeps the worst failures' bags"
+            )
+            self.store.save(row)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -960,12 +1021,14 @@ def run_specs(
     runner: Runner | None = None,
     stream: Any = None,
     keep_failures: bool = True,
+    max_bags: int | None = None,
 ) -> list[dict[str, Any]]:
     """Run every spec not yet in ``store``; return the rows of all specs (in spec order).
 
     ``workers=0`` runs them in this process one after another (no Dask); otherwise on the
     cluster at ``scheduler`` or a :func:`local_cluster`. A task whose worker dies is
-    submitted once more; a second loss becomes a :func:`lost_row`.
+    submitted once more; a second loss becomes a :func:`lost_row`. ``max_bags``: at most
+    that many failure bags are kept, the worst (:class:`BagBudget`).
     """
     stream = stream or sys.stderr
     done = store.done()
@@ -985,14 +1048,18 @@ def run_specs(
             file=stream,
         )
     progress = Progress(len(todo), stream)
+    budget = BagBudget(store, max_bags)
     out = str(store.out)
     if todo and workers == 0 and scheduler is None:
         for s in todo:
             row = execute(s, out, rms_fraction, runner, keep_failures)
             store.save(row)
+            budget.offer(row)
             progress.update(row)
     elif todo:
-        _run_dask(todo, store, scheduler, workers, rms_fraction, runner, progress, keep_failures)
+        _run_dask(
+            todo, store, scheduler, workers, rms_fraction, runner, progress, keep_failures, budget
+        )
     rows = store.done()
     return [rows[s.key] for s in specs if s.key in rows]
 
@@ -1006,6 +1073,7 @@ def _run_dask(
     runner: Runner | None,
     progress: Progress,
     keep_failures: bool,
+    budget: BagBudget,
 ) -> None:
     from distributed import Client, as_completed
 
@@ -1044,6 +1112,7 @@ def _run_dask(
                 row = lost_row(spec, exc, traceback.format_exc(limit=8))
             fut.release()
             store.save(row)
+            budget.offer(row)
             progress.update(row)
     finally:
         client.close()
@@ -1133,12 +1202,7 @@ def varying_axes(rows: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def worst_runs(rows: Sequence[dict[str, Any]], n: int) -> list[dict[str, Any]]:
-    """The ``n`` worst: failed runs first, then the largest tracking RMS."""
-
-    def badness(r: Mapping[str, Any]) -> tuple[int, float]:
-        rms = r.get(RMS)
-        return (0 if r.get("ok") else 1, float(rms) if isinstance(rms, float) else math.inf)
-
+    """The ``n`` worst: failed runs first, then the largest tracking RMS (:func:`badness`)."""
     return sorted(rows, key=badness, reverse=True)[:n]
 
 
@@ -1422,6 +1486,7 @@ def run_campaign(
         runner=runner,
         stream=stream,
         keep_failures=keep_failures,
+        max_bags=camp.keep.get("max_bags"),
     )
     wall = time.perf_counter() - t0
     # the worst runs get their bags (the core engine is deterministic: a re-run is the run)

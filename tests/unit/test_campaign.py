@@ -255,3 +255,39 @@ def test_a_seed_turns_the_whole_current_and_phases_every_wave(tmp_path: Path) ->
     assert math.atan2(cur["velocity"][1], cur["velocity"][0]) == pytest.approx(
         math.atan2(-0.02, 0.0) + a, abs=1e-9
     )
+
+
+def _bag_runner(scenario: Scenario, out: Path) -> dict[str, Any]:
+    """Every run fails the threshold with an RMS that grows with the seed, and writes a bag."""
+    out.mkdir(parents=True)
+    (out / "x.mcap").write_bytes(b"bag")
+    return {"tracking_rms_m": 0.1 * (1 + scenario.seed), "missing": []}
+
+
+def test_max_bags_keeps_the_worst_failures_bags_and_resumes(tmp_path: Path) -> None:
+    axes = {"scenarios": ["sine"], "controllers": ["dob_asmc"], "seeds": 6}
+    keep = {"bags": "failures", "worst": 0, "max_bags": 2}
+    camp = C.load_campaign(_write(tmp_path, axes=axes, keep=keep, randomize={}))
+    out = tmp_path / "out"
+    rows = C.run_campaign(camp, out, workers=0, runner=_bag_runner).rows
+    kept = sorted(r["seed"] for r in rows if r["bag"])
+    assert kept == [4, 5]  # the two largest RMS
+    assert sorted(p.name for p in (out / "bags").iterdir()) == sorted(
+        r["key"] for r in rows if r["bag"]
+    )
+    dropped = [r for r in rows if not r["bag"]]
+    assert len(dropped) == 4 and all("keep.max_bags = 2" in r["bag_note"] for r in dropped)
+    # a resumed campaign counts the bags already kept: a worse new run replaces the least bad
+    (out / "runs" / f"{next(r['key'] for r in rows if r['seed'] == 0)}.json").unlink()
+
+    def worst(scenario: Scenario, o: Path) -> dict[str, Any]:
+        return {**_bag_runner(scenario, o), "tracking_rms_m": 9.0}
+
+    again = C.run_campaign(camp, out, workers=0, runner=worst).rows
+    assert sorted(r["seed"] for r in again if r["bag"]) == [0, 5]
+    assert len(list((out / "bags").iterdir())) == 2
+
+
+def test_max_bags_must_be_a_count(tmp_path: Path) -> None:
+    with pytest.raises(C.CampaignError, match=r"keep.max_bags=-1 must be an integer >= 0"):
+        C.load_campaign(_write(tmp_path, keep={"max_bags": -1}))

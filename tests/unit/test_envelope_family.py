@@ -15,7 +15,7 @@ from fish_controller.feasibility import (
 )
 from fish_controller.path_family import family
 from fish_controller.trajectories import CurvatureTrajectory, make_trajectory
-from fish_msgs_py.errors import InfeasibleTrajectoryError
+from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
 from fish_plant.envelope import ManoeuvringEnvelope, manoeuvring_envelope
 from fish_plant.params import FishParams
 from fish_plant.plant import ExactPlant
@@ -109,6 +109,33 @@ def test_family_derivatives_are_consistent(spec: dict) -> None:
     i = int(round(42.42 / h))
     np.testing.assert_allclose(one.p, tr.sample_array([42.42])[0][0])
     assert np.hypot(*(one.p - p[i])) < 0.01
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        {"type": "racetrack", "straight": 4.0, "radius": 2.5, "speed": 0.08},
+        {"type": "random", "seed": 4, "max_curvature": 0.3, "speed": 0.06},
+        {"type": "random", "seed": 11, "max_curvature": 0.5, "speed": 0.09},
+    ],
+)
+def test_scalar_sample_is_bit_identical_to_the_array_form(spec: dict) -> None:
+    """The scalar CurvatureTrajectory.sample (issue 13) equals sample_array bit for bit:
+    random times, every knot, and past the path's end (the constant-curvature tail)."""
+    tr = make_trajectory(spec)
+    assert isinstance(tr, CurvatureTrajectory)
+    end = tr.length / tr.path_speed
+    rng = np.random.default_rng(7)
+    ts = [*rng.uniform(0.0, 1.3 * end, 2000), *(np.asarray(tr._ks) / tr.path_speed), end, 0.0]
+    for t in ts:
+        tr._last_sample = None
+        one = tr.sample(float(t))
+        arrays = tr.sample_array([t])
+        for got, want in zip((one.p, one.dp, one.ddp, one.dddp), arrays, strict=True):
+            assert np.array_equal(got, want[0]), (t, got, want[0])
+    assert tr.sample(float(ts[0])) is tr.sample(float(ts[0]))  # the last sample, kept
+    with pytest.raises(FishConfigError, match="before t=0 s or at NaN"):
+        tr.sample(-1.0)
 
 
 def test_racetrack_turns_by_pi_per_half_circle() -> None:

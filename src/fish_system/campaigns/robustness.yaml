@@ -17,5 +17,5 @@ axes:
 randomize:
   wave_phase: false
   current_rotation_deg: 180.0   # the current from any direction (one draw per path and seed)
-keep: {bags: failures, sample: 0, worst: 5}
+keep: {bags: failures, sample: 0, worst: 5, max_bags: 200}  # ~11 MB a bag: the worst 200 failures
 success: {rms_fraction_of_body: 0.03}
