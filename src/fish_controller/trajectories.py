@@ -36,13 +36,17 @@ from __future__ import annotations
 
 import bisect
 import csv
+import functools
+import hashlib
 import math
 import numbers
+import os
 import tempfile
 import timeit
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
+from fish_plant.cache import cache_dir
 
 FloatArray = NDArray[np.float64]
 #: (p, dp, ddp, dddp), each of shape (n, 2), as returned by :meth:`Trajectory.sample_array`.
@@ -235,6 +240,8 @@ class _TimeScaledCurve(Trajectory):
             min_dc: lower bound of |c'(tau)| over all tau [m/rad] (sets the grid spacing).
         """
         n = self.name
+        # the curve's own shape (set by the subclass before this call): the tau table's key
+        self._shape = tuple(sorted((k, v) for k, v in vars(self).items() if not k.startswith("_")))
         self.path_speed = _real(n, "speed", speed, "m/s", positive=True)
         self.tau0 = _real(n, "tau0", tau0, "rad")
         self.origin = _point(n, "origin", origin)
@@ -292,21 +299,8 @@ class _TimeScaledCurve(Trajectory):
                 f"trajectory '{self.name}' sampled at t={t_needed} s needs {n_new - n_old} "
                 f"further tau-table nodes at once, limit {_MAX_NODES}"
             )
-        from scipy.integrate import solve_ivp  # lazily: scipy.integrate costs ~0.2 s to import
-
-        t_nodes = np.arange(n_old, n_new + 1) * h
-        sol = solve_ivp(
-            self._tau_rate,
-            (float(t_nodes[0]), float(t_nodes[-1])),
-            [float(self._tau_nodes[-1])],
-            method="DOP853",
-            t_eval=t_nodes,
-            rtol=_ODE_TOL,
-            atol=_ODE_TOL,
-        )
-        if not sol.success:  # pragma: no cover - DOP853 on a smooth bounded rhs
-            raise FishConfigError(f"trajectory '{self.name}': tau(t) integration failed")
-        tau = sol.y[0]
+        t_nodes: FloatArray = np.arange(n_old, n_new + 1, dtype=np.float64) * h
+        tau = self._solve_tau(t_nodes) if n_old else self._first_chunk(t_nodes)
         tau[0] = self._tau_nodes[-1]  # exact continuity with the previous chunk
         _c, d1, d2, d3 = self._curve(tau, np)
         g, gp, _gpp = self._scaling(d1, d2, d3, np)
@@ -326,6 +320,61 @@ class _TimeScaledCurve(Trajectory):
         self._coef_list.extend(map(tuple, coef.tolist()))
         self._tau_nodes = np.concatenate([self._tau_nodes, tau[1:]])
         self._n = n_new
+
+    def _solve_tau(self, t_nodes: FloatArray) -> FloatArray:
+        """Tau at ``t_nodes`` from the table's last node: tau' = V / |c'(tau)| by DOP853."""
+        from scipy.integrate import solve_ivp  # lazily: scipy.integrate costs ~0.5 s to import
+
+        sol = solve_ivp(
+            self._tau_rate,
+            (float(t_nodes[0]), float(t_nodes[-1])),
+            [float(self._tau_nodes[-1])],
+            method="DOP853",
+            t_eval=t_nodes,
+            rtol=_ODE_TOL,
+            atol=_ODE_TOL,
+        )
+        if not sol.success:  # pragma: no cover - DOP853 on a smooth bounded rhs
+            raise FishConfigError(f"trajectory '{self.name}': tau(t) integration failed")
+        return np.asarray(sol.y[0], dtype=float)
+
+    def _first_chunk(self, t_nodes: FloatArray) -> FloatArray:
+        """:meth:`_solve_tau` of the first chunk, through a disk cache (issue 13).
+
+        Every process of a run builds the same reference: fish-run's check, the guidance, the
+        controller, the plant's start pose. The integration is quick, but importing
+        scipy.integrate for it cost ~0.5 s of CPU in each, a fifth of the graph's start-up on
+        two cores. The first build stores the solver's output (``.npy``: exact floats) under a
+        key of the curve's shape, speed, start, grid, the source of this module and scipy's
+        version; the others load it. A damaged or unwritable cache only means solving again.
+        """
+        key = repr(
+            (
+                type(self).__name__,
+                self._shape,
+                self.path_speed,
+                self.tau0,
+                self._h,
+                len(t_nodes),
+                _module_fingerprint(),
+            )
+        )
+        path = cache_dir() / f"tau-{hashlib.sha256(key.encode()).hexdigest()[:20]}.npy"
+        try:
+            tau = np.load(path, allow_pickle=False)
+            if tau.shape == t_nodes.shape and tau.dtype == np.float64:
+                return np.array(tau)
+        except (OSError, ValueError):
+            pass
+        tau = self._solve_tau(t_nodes)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npy")
+            np.save(tmp, tau, allow_pickle=False)
+            tmp.replace(path)
+        except OSError:
+            pass
+        return tau
 
     def tau(self, t: float) -> float:
         """Curve parameter tau [rad] at time t of the constant-speed parametrisation."""
@@ -566,6 +615,17 @@ class FigureEightTrajectory(_TimeScaledCurve):
             (-a * s1, -2.0 * b * s2),
             (-a * c1, -4.0 * b * c2),
         )
+
+
+@functools.cache
+def _module_fingerprint() -> str:
+    """This module's source and scipy's version (the tau table cache's code key)."""
+    try:
+        scipy_version = metadata.version("scipy")
+    except metadata.PackageNotFoundError:  # pragma: no cover - scipy is a dependency
+        scipy_version = "?"
+    text = Path(__file__).read_bytes() + scipy_version.encode()
+    return hashlib.sha256(text).hexdigest()[:12]
 
 
 def smootherstep(x: Any) -> Any:

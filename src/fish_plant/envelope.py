@@ -12,7 +12,8 @@ frequency, one more short run at f_max and one at f = 0 give the acceleration an
 deceleration the fin can produce at that speed. The boundary of the reachable (u, r) set is
 the full-bias curve over frequency plus the f_max curve over bias; :meth:`ManoeuvringEnvelope.
 max_yaw_rate` interpolates it. About 15 s of computing, so the result is cached on disk per
-parameter set (a fingerprint of every FishParams field) in ``$XDG_CACHE_HOME/robofish`` (or
+parameter set and plant code (a fingerprint of every FishParams field and of fish_plant's
+source) in ``$XDG_CACHE_HOME/robofish`` (or
 ``~/.cache/robofish``; ``FISH_CACHE_DIR`` overrides it), and in the process.
 """
 
@@ -23,12 +24,12 @@ import functools
 import hashlib
 import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from fish_plant.cache import cache_dir, read_json, write_text
 from fish_plant.params import FishParams
 from fish_plant.plant import ExactPlant
 
@@ -67,7 +68,26 @@ def _steady(plant: ExactPlant, bias: float, seconds: float = 40.0) -> tuple[floa
 
 @functools.lru_cache(maxsize=8)
 def fish_envelope(params: FishParams) -> Envelope:
-    """Cruise speed and tightest turn of the exact plant (about 0.3 s of computing)."""
+    """Cruise speed and tightest turn of the exact plant: from the disk cache, else computed.
+
+    The computation (80 s of exact-plant swimming, ~0.5 s of CPU) ran in fish-run's precheck
+    and again in the guidance node: a tenth of a processes run's start-up (issue 13). The
+    cache file is keyed by the parameters and the plant's code (:func:`cache_key`); its floats
+    are stored by ``repr``, so a cached envelope equals the computed one exactly.
+    """
+    path = cache_dir() / f"fish-envelope-{cache_key(params)}.json"
+    cached = read_json(path)
+    try:
+        return Envelope(**{k: float(v) for k, v in cached.items()})
+    except (AttributeError, TypeError, ValueError):
+        pass  # absent, stale or damaged: computed again
+    env = compute_fish_envelope(params)
+    write_text(path, json.dumps(dataclasses.asdict(env)))
+    return env
+
+
+def compute_fish_envelope(params: FishParams) -> Envelope:
+    """:func:`fish_envelope` without the cache."""
     plant = ExactPlant(params)
     cruise, _ = _steady(plant, 0.0)
     turn_speed, rate = _steady(plant, params.bias_max)
@@ -189,12 +209,18 @@ def params_fingerprint(params: FishParams) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def cache_dir() -> Path:
-    """Where the envelope cache lives: FISH_CACHE_DIR, else the user's cache dir/robofish."""
-    if os.environ.get("FISH_CACHE_DIR"):
-        return Path(os.environ["FISH_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "robofish"
+@functools.cache
+def code_fingerprint() -> str:
+    """A short hash of this package's source (fish_plant/*.py): the plant the caches ran."""
+    h = hashlib.sha256()
+    for f in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def cache_key(params: FishParams) -> str:
+    """Key of a cached envelope: the parameters' and the plant code's fingerprints."""
+    return f"{params_fingerprint(params)}-{code_fingerprint()}"
 
 
 def _steady_point(plant: ExactPlant, freq: float, bias: float) -> tuple[float, float, float]:
@@ -254,7 +280,7 @@ def compute_manoeuvring_envelope(params: FishParams) -> ManoeuvringEnvelope:
 def manoeuvring_envelope(params: FishParams) -> ManoeuvringEnvelope:
     """The envelope of ``params``: from the disk cache if it is there, else computed and cached."""
     fp = params_fingerprint(params)
-    path = cache_dir() / f"envelope-{fp}.json"
+    path = cache_dir() / f"envelope-{cache_key(params)}.json"
     if path.is_file():
         try:
             env = ManoeuvringEnvelope.from_json(path.read_text())
@@ -263,11 +289,5 @@ def manoeuvring_envelope(params: FishParams) -> ManoeuvringEnvelope:
         except (ValueError, KeyError, OSError):
             pass  # a stale or damaged cache is recomputed
     env = compute_manoeuvring_envelope(params)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(env.to_json())
-        tmp.replace(path)
-    except OSError:
-        pass  # a read-only home still gets the envelope, only not cached
+    write_text(path, env.to_json())
     return env

@@ -13,30 +13,56 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import json
 import math
 import re
 from dataclasses import dataclass, field
 from functools import cache, cached_property
-from importlib import resources
+from importlib import metadata, resources
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from fish_msgs_py.errors import FishConfigError
+from fish_plant.cache import cache_dir, read_json, write_text
 
 
 @cache
 def j1(x: float) -> float:
     """J1(x), the Bessel function of the first kind of order one (``scipy.special.j1``).
 
-    Imported on first use and cached per argument: scipy.special takes about 0.2 s to import
-    (a node process that never evaluates the fin map does not pay it), and the fin map
-    evaluates J1(delta_A) of one amplitude every control step.
+    Cached per argument in the process and on disk (:mod:`fish_plant.cache`, keyed by
+    scipy's version): importing scipy.special costs ~0.25 s of CPU, and every process of a
+    graph run needs J1 of the fin amplitude (K_t's calibration builds every FishParams). The
+    disk entry holds scipy's own value (``float.hex``), so the result is scipy's bit for bit;
+    only the first process to need an argument imports scipy.
     """
+    x = float(x)
+    path = cache_dir() / f"j1-scipy-{_scipy_version()}.json"
+    table = read_json(path)
+    if not isinstance(table, dict):
+        table = {}
+    hit = table.get(x.hex())
+    if isinstance(hit, str):
+        try:
+            return float.fromhex(hit)
+        except ValueError:
+            pass  # damaged: computed again
     from scipy.special import j1 as scipy_j1
 
-    return float(scipy_j1(x))
+    value = float(scipy_j1(x))
+    table[x.hex()] = value.hex()
+    write_text(path, json.dumps(table, sort_keys=True))
+    return value
+
+
+@cache
+def _scipy_version() -> str:
+    try:
+        return metadata.version("scipy")
+    except metadata.PackageNotFoundError:  # pragma: no cover - scipy is a dependency
+        return "unknown"
 
 
 #: Default parameter file shipped with the package.

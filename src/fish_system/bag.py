@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import errno
+import functools
 import math
 import re
 import shutil
@@ -966,8 +967,56 @@ class BagRecorder:
 
 
 # --- reading ---------------------------------------------------------------------------------
+@functools.cache
+def _is_utf8(raw: bytes) -> bool:
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
+def _all_floats_codec(msg_type: str) -> StampedCodec | None:
+    """A codec returning every float64 field of ``msg_type`` (None: not header + floats)."""
+    try:
+        return StampedCodec(msg_type, "", skip=())
+    except ValueError:
+        return None
+
+
 def _check_cdr(store: Typestore, spec: TopicSpec, cdr: bytes | memoryview) -> None:
-    """Deserialize ``cdr`` as ``spec.msg_type`` and refuse non-finite floats."""
+    """Deserialize ``cdr`` as ``spec.msg_type`` and refuse non-finite floats.
+
+    Header-and-float64 types take a fast path (issue 13: rosbags' deserializer was a fifth of
+    the recorder's CPU in a graph run, ~30 000 messages): the nodes' codec locates the fields
+    (length and encapsulation checked), the frame_id must be NUL-terminated UTF-8 and the
+    message end within the CDR padding; a message that passes all that is what rosbags
+    decodes, so only the finite check remains. Anything else goes through rosbags, whose
+    verdict stands.
+    """
+    codec = _all_floats_codec(spec.msg_type)
+    if codec is not None:
+        buf = bytes(cdr)
+        try:
+            order, _ns, off = codec._locate(buf)
+        except ValueError:
+            order = ""
+        if order:
+            (length,) = struct.unpack_from(order + "I", buf, 12)
+            name = buf[16 : 16 + length]
+            end = off + 8 * codec.n_floats
+            if (
+                buf[0] == 0
+                and buf[1] in (0, 1)  # CDR_BE / CDR_LE, what rosbags reads
+                and length >= 1
+                and name[-1:] == b"\x00"
+                and b"\x00" not in name[:-1]
+                and _is_utf8(name[:-1])
+                and end <= len(buf) <= end + 3
+            ):
+                values = codec._floats[order].unpack_from(buf, off)
+                _refuse_non_finite(spec, codec.layout.floats, values)
+                return
     try:
         msg = store.deserialize_cdr(cdr, spec.msg_type)
     except Exception as exc:  # rosbags SerdeError and friends

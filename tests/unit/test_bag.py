@@ -652,3 +652,50 @@ def test_close_is_byte_identical_to_rosbags_close(
     # what it does not cover): a dump of a QoS-like structure with a long hash matches ruamel
     data = {"k": [{"type_description_hash": "RIHS01_" + "ab" * 40, "depth": 10, "x": ""}]}
     assert bag_module._safe_dump(data) == bag_module._ruamel_dump(data)
+
+
+def _rosbags_verdict(spec: tp.TopicSpec, raw: bytes) -> str:
+    """What the recorder's check said before its fast path: rosbags decodes, then finite."""
+    try:
+        msg = typestore().deserialize_cdr(raw, spec.msg_type)
+    except Exception:  # noqa: BLE001 - any refusal of rosbags
+        return "undecodable"
+    from fish_msgs_py.layouts import get_fields, layout_of
+
+    floats = get_fields(msg, layout_of(spec.msg_type).floats)
+    return "ok" if all(math.isfinite(v) for v in floats) else "non-finite"
+
+
+def test_raw_check_fast_path_agrees_with_rosbags_on_mutated_messages(tmp_path: Path) -> None:
+    """The recorder's fast check of raw CDR (issue 13) never accepts what rosbags refuses:
+    valid messages, bit flips, truncations, extensions, NaN payloads, other frame ids."""
+    from fish_system.bag import _check_cdr
+
+    rng = np.random.default_rng(5)
+    samples = [
+        (tp.POSE, _cdr(tp.POSE_STAMPED, 1, 2, "world", 1.0, 2.0, 0.3)),
+        (tp.TWIST, _cdr(tp.TWIST_STAMPED, 1, 2, "base_link", 0.1, -0.2, 0.03)),
+        (tp.WRENCH, _cdr(tp.WRENCH_STAMPED, 3, 4, "b", 1.0, math.nan, 0.0)),
+        (tp.FIN, _cdr(tp.VECTOR3_STAMPED, 5, 6, "", 2.0, 0.1, 0.0)),
+    ]
+    seen: dict[str, int] = {}
+    for spec, good in samples:
+        cases = [good, good[:-1], good + b"\x00" * 3, good + b"\x00" * 9, good[:12]]
+        for _ in range(400):
+            b = bytearray(good)
+            for i in rng.integers(0, len(b), size=int(rng.integers(1, 3))):
+                b[i] = int(rng.integers(0, 256))
+            cases.append(bytes(b))
+        for raw in cases:
+            want = _rosbags_verdict(spec, raw)
+            try:
+                _check_cdr(typestore(), spec, raw)
+                got = "ok"
+            except NonFiniteError:
+                got = "non-finite"
+            except ValueError:
+                got = "undecodable"
+            assert got == want, (spec.name, raw.hex(), got, want)
+            seen[got] = seen.get(got, 0) + 1
+    assert seen.get("ok", 0) > 100 and seen.get("non-finite", 0) > 10
+    assert seen.get("undecodable", 0) > 10

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +18,14 @@ from fish_controller.feasibility import (
 from fish_controller.path_family import family
 from fish_controller.trajectories import CurvatureTrajectory, make_trajectory
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
-from fish_plant.envelope import ManoeuvringEnvelope, manoeuvring_envelope
+from fish_plant.envelope import (
+    ManoeuvringEnvelope,
+    cache_key,
+    code_fingerprint,
+    compute_fish_envelope,
+    fish_envelope,
+    manoeuvring_envelope,
+)
 from fish_plant.params import FishParams
 from fish_plant.plant import ExactPlant
 from fish_system.closed_loop import build_system, retime_scenario
@@ -65,6 +74,27 @@ def test_envelope_cache_round_trip(env: ManoeuvringEnvelope) -> None:
     again = ManoeuvringEnvelope.from_json(env.to_json())
     np.testing.assert_array_equal(again.u, env.u)
     assert again.fingerprint == env.fingerprint
+
+
+def test_fish_envelope_disk_cache_equals_the_computation(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """fish_envelope's cache (issue 13): keyed by parameters and plant code, exact floats;
+    a damaged file is computed again and rewritten."""
+    monkeypatch.setenv("FISH_CACHE_DIR", str(tmp_path))
+    params = FishParams(mass=3.9)  # not the nominal fish: nothing cached in this process
+    fresh = compute_fish_envelope(params)
+    fish_envelope.cache_clear()
+    assert fish_envelope(params) == fresh
+    (path,) = tmp_path.glob("fish-envelope-*.json")
+    assert path.name == f"fish-envelope-{cache_key(params)}.json"
+    assert code_fingerprint() in path.name
+    fish_envelope.cache_clear()
+    assert fish_envelope(params) == fresh  # from the file
+    path.write_text("{not json")
+    fish_envelope.cache_clear()
+    assert fish_envelope(params) == fresh and json.loads(path.read_text())
+    fish_envelope.cache_clear()
 
 
 def test_refusal_names_time_demand_and_limit(env: ManoeuvringEnvelope) -> None:

@@ -169,3 +169,36 @@ def test_explicit_k_t_is_used() -> None:
     assert_allclose(
         FishParams(k_t=-1.0).thrust_efficiency, FishParams().thrust_efficiency, rtol=1e-15
     )
+
+
+def test_j1_is_scipys_value_and_a_cached_one_needs_no_scipy(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """J1 through the disk cache (issue 13): scipy's own value bit for bit, and a process
+    that finds it cached does not import scipy.special (~0.25 s of CPU in every node)."""
+    import subprocess
+    import sys
+
+    from scipy.special import j1 as scipy_j1
+
+    from fish_plant.params import j1
+
+    monkeypatch.setenv("FISH_CACHE_DIR", str(tmp_path))
+    for x in (0.123456789, 0.7853981633974483, 2.5):
+        j1.cache_clear()
+        assert j1(x) == float(scipy_j1(x))  # computed (and stored)
+        j1.cache_clear()
+        assert j1(x) == float(scipy_j1(x))  # from the file
+    code = (
+        "import sys; from fish_plant.params import j1; v = j1(2.5); "
+        "print(v.hex(), 'scipy.special' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert out == [float(scipy_j1(2.5)).hex(), "False"]
+    (path,) = tmp_path.glob("j1-scipy-*.json")
+    path.write_text("{damaged")
+    j1.cache_clear()
+    assert j1(2.5) == float(scipy_j1(2.5))
+    j1.cache_clear()

@@ -453,3 +453,32 @@ def test_check_feasible_duration_beyond_csv(csv_traj: CsvTrajectory) -> None:
 def test_check_feasible_rejects_bad_limit() -> None:
     with pytest.raises(FishConfigError, match=r"max_curvature must be .* > 0 1/m, got -1.0"):
         check_feasible(SineTrajectory(), duration=10.0, max_curvature=-1.0, max_speed=0.15)
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        {"type": "sine", "amplitude": 1.3, "speed": 0.07},
+        {"type": "spiral", "r0": 1.2, "k": 0.9, "speed": 0.08},
+    ],
+)
+def test_tau_table_cache_gives_the_solved_table(
+    spec: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first tau-table chunk comes from a disk cache once solved (issue 13): the same
+    floats as solving, one file per curve, a damaged file solved again."""
+    monkeypatch.setenv("FISH_CACHE_DIR", str(tmp_path))
+    first = make_trajectory(dict(spec))
+    (path,) = tmp_path.glob("tau-*.npy")
+    again = make_trajectory(dict(spec))
+    np.testing.assert_array_equal(again._tau_nodes, first._tau_nodes)
+    np.testing.assert_array_equal(again._coef, first._coef)
+    other = make_trajectory({**spec, "speed": spec["speed"] + 0.01})
+    assert len(list(tmp_path.glob("tau-*.npy"))) == 2
+    assert not np.array_equal(other._tau_nodes[:10], first._tau_nodes[:10])
+    path.write_bytes(b"damaged")
+    third = make_trajectory(dict(spec))
+    np.testing.assert_array_equal(third._tau_nodes, first._tau_nodes)
+    ts = np.linspace(0.0, 900.0, 77)  # past the first chunk too (extended by the solver)
+    for a, b in zip(third.sample_array(ts), first.sample_array(ts), strict=True):
+        np.testing.assert_array_equal(a, b)
