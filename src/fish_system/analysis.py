@@ -67,6 +67,7 @@ from fish_system.metrics import (
     format_summary,
     forward_velocity_error,
     observer_figures,
+    reference_clock,
     tracking_error,
     tracking_error_figures,
     trajectory_figures,
@@ -374,6 +375,7 @@ def _fig_tracking_error(data: BagData, fp: FishParams) -> _Drawn:
     if e is None:
         need = [s.name for s in (T.POSE, T.REF_POSE) if not data.has(s.name)]
         return _Drawn(None, missing=[f"Fig. 8 tracking error: needs {', '.join(need)}"])
+    t_clock = reference_clock(data)
     fig, (a0, a1) = _new_figure(7.0, 5.2, rows=2)
     pct = 100.0 * SETTLED_ERROR / fp.length
     a0.plot(e.t, e.norm, "C0", lw=1.0, label="|e| = |p - p_d|")
@@ -384,7 +386,10 @@ def _fig_tracking_error(data: BagData, fp: FishParams) -> _Drawn:
         lw=1.0,
         label=f"{SETTLED_ERROR:g} m = {pct:.1f} % of the {fp.length:g} m body",
     )
-    a0.axvline(TRACKING_FROM, color="0.5", ls=":", lw=1.0)
+    if t_clock is not None:  # the scored windows count from the reference clock's start
+        if t_clock > 0.0:
+            a0.axvline(t_clock, color="0.3", ls="-.", lw=1.0, label="reference clock starts")
+        a0.axvline(t_clock + TRACKING_FROM, color="0.5", ls=":", lw=1.0)
     a0.set_ylabel("tracking error [m]")
     a0.set_ylim(bottom=0.0)
     a0.legend(fontsize=8, loc="best")
@@ -394,7 +399,7 @@ def _fig_tracking_error(data: BagData, fp: FishParams) -> _Drawn:
     a1.set_ylabel("error in path frame [m]")
     a1.legend(fontsize=8, loc="best")
     _finish(fig, [a0, a1], _SPEC["tracking_error"].title)
-    return _Drawn(fig, tracking_error_figures(e, fp.length))
+    return _Drawn(fig, tracking_error_figures(e, fp.length, t_clock))
 
 
 @dataclass(frozen=True)

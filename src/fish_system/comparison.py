@@ -60,6 +60,7 @@ from fish_system.metrics import (
     STEADY_FROM,
     after_switch_from,
     reduction_pct,
+    reference_clock,
     tracking_error,
 )
 from fish_system.scenario import Scenario, load_scenario, scenario_from_dict
@@ -617,9 +618,11 @@ def draw_comparison(
     for i, (label, data) in enumerate(runs.items()):
         t, e = error_series(data)
         ax_e.plot(t, 1e3 * e, color=f"C{i % 10}", lw=1.0, label=label)
+        t_clock = reference_clock(data)  # each run's scored window starts at its own clock
+        if t_clock is not None:
+            ax_e.axvline(t_clock + STEADY_FROM, color=f"C{i % 10}", ls="--", lw=0.8, alpha=0.6)
     if switch_time is not None:
         ax_e.axvline(switch_time, color="0.4", ls=":", lw=1.0)
-    ax_e.axvline(STEADY_FROM, color="0.8", ls="--", lw=0.8)
     ax_e.set_yscale("log")
     ax_e.set_xlabel("t [s]")
     ax_e.set_ylabel("|p - p_d| [mm]")

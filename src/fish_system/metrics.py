@@ -418,34 +418,56 @@ def tracking_scores(e: TrackingError, t_clock: float | None = 0.0) -> dict[str, 
     return out
 
 
-def tracking_error_figures(e: TrackingError, body_length: float) -> dict[str, Any]:
-    """What Fig. 8 (tracking error) measures.
+def tracking_error_figures(
+    e: TrackingError, body_length: float, t_clock: float | None = 0.0
+) -> dict[str, Any]:
+    """What Fig. 8 (tracking error) measures, on the run metrics' time base.
 
     Args:
         e: the series (fish-analyze's: :func:`tracking_error` with ``interpolate=True``).
         body_length: the fish's length l [m] (Table 1), to state the limit relative to it.
+        t_clock: when the reference clock started [s] (:func:`reference_clock`; 0 for a
+            paper start, None if the acquisition never finished).
 
     Returns:
-        The limit, RMS / max / fraction below the limit over ``t >= TRACKING_FROM``, the
-        settling time, along-track / cross-track / heading RMS over ``t >= STEADY_FROM``.
+        The limit; RMS / max / fraction below the limit over ``t >= t_clock + TRACKING_FROM``;
+        the settling time counted from the clock's start, as the run metrics count it (it
+        counted from t = 0 before, so an acquisition start's 20 s of approach were in it);
+        along-track / cross-track / heading RMS over ``t >= t_clock + STEADY_FROM``. With no
+        clock every windowed figure is None and ``note`` says why.
     """
-    after = e.t >= TRACKING_FROM
-    steady = e.t >= STEADY_FROM
-    return {
+    out: dict[str, Any] = {
         "limit_m": SETTLED_ERROR,
         "limit_fraction_of_body": SETTLED_ERROR / body_length,
-        f"rms_after_{TRACKING_FROM:g}s_m": rms(e.norm[after]),
-        f"max_after_{TRACKING_FROM:g}s_m": peak(e.norm[after]),
-        f"fraction_below_limit_after_{TRACKING_FROM:g}s": (
-            float(np.mean(e.norm[after] <= SETTLED_ERROR)) if np.any(after) else None
-        ),
-        "settling_time_s": settling_time(e.t, e.norm),
-        "along_track_rms_m": rms(e.along[steady]),
-        "cross_track_rms_m": rms(e.cross[steady]),
-        "heading_error_rms_rad": rms(e.heading[steady]),
-        "window_from_s": STEADY_FROM,
+        "clock_s": t_clock,
+        "window_from_s": None if t_clock is None else t_clock + STEADY_FROM,
         "interpolated_reference": e.interpolated,
     }
+    keys = (
+        f"rms_after_{TRACKING_FROM:g}s_m",
+        f"max_after_{TRACKING_FROM:g}s_m",
+        f"fraction_below_limit_after_{TRACKING_FROM:g}s",
+        "settling_time_s",
+        "along_track_rms_m",
+        "cross_track_rms_m",
+        "heading_error_rms_rad",
+    )
+    if t_clock is None:
+        return {**out, **dict.fromkeys(keys), "note": "the reference clock never started"}
+    after = e.t >= t_clock + TRACKING_FROM
+    steady = e.t >= t_clock + STEADY_FROM
+    run = e.t >= t_clock
+    settled = settling_time(e.t[run], e.norm[run])
+    values = (
+        rms(e.norm[after]),
+        peak(e.norm[after]),
+        float(np.mean(e.norm[after] <= SETTLED_ERROR)) if np.any(after) else None,
+        None if settled is None else settled - t_clock,
+        rms(e.along[steady]),
+        rms(e.cross[steady]),
+        rms(e.heading[steady]),
+    )
+    return {**out, **dict(zip(keys, values, strict=True))}
 
 
 def trajectory_figures(data: BagData, last_s: float) -> dict[str, Any]:

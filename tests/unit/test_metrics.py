@@ -217,3 +217,22 @@ def test_core_run_one_value_everywhere(tmp_path: Path) -> None:
         if key != "missing":
             assert analysis[key] == run[key], key
     _agree(run, analysis, C.table_row(m))
+
+
+def test_fig8_figures_count_from_the_reference_clock() -> None:
+    """Fig. 8's windows and settling time start at the reference clock, as the run metrics
+    do: an acquisition start's approach is neither in the RMS nor in the settling time."""
+    t = np.arange(0.0, 40.0, 0.01)
+    norm = np.where(t < 20.0, 0.05, 0.005)  # the approach, then settled from t = 20 s
+    zeros = np.zeros_like(t)
+    e = M.TrackingError(t, norm, zeros, norm, zeros, norm, zeros, False)
+    fig = M.tracking_error_figures(e, 0.45, 15.0)
+    assert fig["settling_time_s"] == pytest.approx(5.0)  # 20 s - the clock's 15 s
+    after = t >= 15.0 + M.TRACKING_FROM
+    assert fig["rms_after_2s_m"] == pytest.approx(float(np.sqrt(np.mean(norm[after] ** 2))))
+    assert fig["window_from_s"] == 15.0 + M.STEADY_FROM
+    paper = M.tracking_error_figures(e, 0.45)  # a paper start: the clock at 0
+    assert paper["settling_time_s"] == pytest.approx(20.0)
+    never = M.tracking_error_figures(e, 0.45, None)
+    assert never["settling_time_s"] is None and never["rms_after_2s_m"] is None
+    assert never["note"] == "the reference clock never started"
