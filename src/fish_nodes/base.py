@@ -518,6 +518,7 @@ class FishNode(Node):
         refusals = self.refusals or {}
         values = {r: int(refusals.get(r, 0)) for r in REASONS}
         values["bad_inputs"] = self.bad_inputs
+        values.update(self.diagnostic_values())
         if self.fault is not None:
             level, message = DiagnosticStatus.ERROR, f"failsafe: {self.fault}"
         elif self.bad_inputs:
@@ -546,6 +547,10 @@ class FishNode(Node):
             pub.publish(msg)
         except Exception:  # noqa: BLE001 - the context may be shutting down
             pass
+
+    def diagnostic_values(self) -> dict[str, Any]:
+        """Counters a node adds to its own status's values (default none)."""
+        return {}
 
     def extra_statuses(self) -> list[DiagnosticStatus]:
         """Statuses a node adds to its diagnostics (a watch that fired); default none."""

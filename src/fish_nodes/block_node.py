@@ -174,6 +174,21 @@ class BlockNode(FishNode):
             except ValueError:
                 callback(msg)  # let the inlet count what does not decode
 
+    def diagnostic_values(self) -> dict[str, Any]:
+        """The state watchdog's own timing (real time, failsafe nodes), for a latch's review.
+
+        ``watchdog_deferrals``: verdicts deferred once because the check itself came late
+        (docs/safety.md, rule C); ``watchdog_worst_check_gap_s``: the longest gap between two
+        of its checks, i.e. how long this node's executor was not running.
+        """
+        dog = getattr(self, "watchdog", None)
+        if dog is None:
+            return {}
+        return {
+            "watchdog_deferrals": dog.deferrals,
+            "watchdog_worst_check_gap_s": f"{dog.worst_check_gap:.4f}",
+        }
+
     # --- the failsafe (real time) -----------------------------------------------------------
     def _check_watchdog(self) -> None:
         if self.watchdog is not None:

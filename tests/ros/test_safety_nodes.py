@@ -175,6 +175,10 @@ def test_controller_goes_neutral_when_states_stop_then_rearms(
         name = ctl.get_fully_qualified_name()
         _spin(ex, lambda: name in peer.diag and peer.diag[name].level == b"\x02", timeout=2.0)
         assert "failsafe" in peer.diag[name].message
+        values = {kv.key: kv.value for kv in peer.diag[name].values}
+        assert ctl.watchdog is not None
+        assert int(values["watchdog_deferrals"]) == ctl.watchdog.deferrals
+        assert float(values["watchdog_worst_check_gap_s"]) > 0.0  # its checks ran, with gaps
         # latched: fresh states keep the neutral command
         n0 = len(peer.fins)
         _stream(ex, peer, 10, epoch, lambda k: (40 + k) * 10_000_000)
