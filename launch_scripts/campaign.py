@@ -31,6 +31,7 @@ from fish_system.campaign import (
     list_campaigns,
     load_campaign,
     run_campaign,
+    summarize_recorded,
 )
 from fish_system.scenario import Scenario
 
@@ -79,6 +80,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="also write DOCS/campaign_NAME.md and its figures (e.g. docs/results)",
     )
     p.add_argument(
+        "--summary-only",
+        action="store_true",
+        help="run nothing: summarise the runs recorded in --out so far (a partial campaign)",
+    )
+    p.add_argument(
         "--workers",
         type=int,
         default=None,
@@ -107,15 +113,21 @@ def main(argv: list[str] | None = None) -> int:
         camp = load_campaign(args.campaign)
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         out = args.out or Path("bags") / f"{stamp}_campaign_{camp.name}"
-        res = run_campaign(
-            camp,
-            out,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            limit=args.limit,
-            sample=args.sample,
-            engine=args.engine,
-            runner=ENGINES[args.engine],
+        if args.summary_only and args.out is None:
+            raise FishConfigError("--summary-only needs the --out DIR of the campaign")
+        res = (
+            summarize_recorded(camp, out, engine=args.engine, limit=args.limit, sample=args.sample)
+            if args.summary_only
+            else run_campaign(
+                camp,
+                out,
+                scheduler=args.scheduler,
+                workers=args.workers,
+                limit=args.limit,
+                sample=args.sample,
+                engine=args.engine,
+                runner=ENGINES[args.engine],
+            )
         )
         if args.docs is not None:
             print(f"summary for the docs: {export_summary(camp, out, args.docs)}")

@@ -1517,6 +1517,52 @@ def run_campaign(
     return CampaignResult(rows=rows, paths=paths, notes=exp.notes, wall_s=wall)
 
 
+def summarize_recorded(
+    camp: Campaign,
+    out: Path,
+    *,
+    engine: str = "core",
+    limit: int | None = None,
+    sample: int | None = None,
+    stream: Any = None,
+) -> CampaignResult:
+    """The summary of the runs recorded so far in ``out``, running none (``--summary-only``).
+
+    For a campaign still running, or stopped and not yet resumed: the table and the summary
+    of every grid point that has a row, whichever source recorded it (the info names each
+    source fingerprint and its count, and says how many grid points are still missing).
+    """
+    stream = stream or sys.stderr
+    t0 = time.perf_counter()
+    exp = expand(camp, engine=engine, limit=limit, sample=sample)
+    done = Store(out).done()
+    rows = [done[s.key] for s in exp.specs if s.key in done]
+    if not rows:
+        raise CampaignError(f"{out}: no recorded runs of campaign {camp.name} to summarise")
+    sources: dict[str, int] = {}
+    for r in rows:
+        sources[str(r.get("source"))] = sources.get(str(r.get("source")), 0) + 1
+    missing = len(exp.specs) - len(rows)
+    print(
+        f"campaign {camp.name}: {len(rows)} of {len(exp.specs)} runs recorded, {missing} "
+        "still to run (summary only)",
+        file=stream,
+    )
+    info = {
+        "engine": engine,
+        "software version": software_version(),
+        "grid points": exp.grid_size,
+        "recorded runs": f"{len(rows)} of {len(exp.specs)} (partial: {missing} still to run)"
+        if missing
+        else f"{len(rows)} of {len(exp.specs)}",
+        "recorded by source": ", ".join(f"{k} ({n})" for k, n in sorted(sources.items())),
+        **{f"note {i + 1}": n for i, n in enumerate(exp.notes)},
+    }
+    reports = reports_for(worst_runs(rows, int(camp.keep.get("worst", 5))), out)
+    paths = summarize(camp, rows, out, info, reports)
+    return CampaignResult(rows=rows, paths=paths, notes=exp.notes, wall_s=time.perf_counter() - t0)
+
+
 def export_summary(camp: Campaign, out: Path, dest: Path) -> Path:
     """The summary of campaign output ``out`` as ``dest/campaign_<name>.md`` plus its figures.
 

@@ -215,6 +215,11 @@ def test_command_line_list_and_bad_input(
     assert "bogus" in capsys.readouterr().err
     assert cli.main(["no_such_campaign"]) == 2
     assert cli.main([]) == 2
+    capsys.readouterr()
+    assert cli.main(["paper", "--summary-only"]) == 2
+    assert "--summary-only needs the --out DIR" in capsys.readouterr().err
+    assert cli.main(["paper", "--summary-only", "--out", str(tmp_path / "none")]) == 2
+    assert "no recorded runs of campaign paper" in capsys.readouterr().err
 
 
 def test_a_seed_turns_the_whole_current_and_phases_every_wave(tmp_path: Path) -> None:
@@ -291,3 +296,24 @@ def test_max_bags_keeps_the_worst_failures_bags_and_resumes(tmp_path: Path) -> N
 def test_max_bags_must_be_a_count(tmp_path: Path) -> None:
     with pytest.raises(C.CampaignError, match=r"keep.max_bags=-1 must be an integer >= 0"):
         C.load_campaign(_write(tmp_path, keep={"max_bags": -1}))
+
+
+def test_summary_only_reports_the_recorded_runs_of_a_partial_campaign(tmp_path: Path) -> None:
+    camp = C.load_campaign(_write(tmp_path))
+    out = tmp_path / "out"
+    full = C.run_campaign(camp, out, workers=0, runner=_fake_runner).rows
+    for r in full[:5]:  # as if the campaign had been stopped before these ran
+        (out / "runs" / f"{r['key']}.json").unlink()
+    part = C.summarize_recorded(camp, out)
+    assert sorted(r["key"] for r in part.rows) == sorted(r["key"] for r in full[5:])
+    summary = json.loads((out / "summary.json").read_text())
+    assert (
+        summary["info"]["recorded runs"]
+        == f"{len(full) - 5} of {len(full)} (partial: 5 still to run)"
+    )
+    assert C.source_fingerprint() in summary["info"]["recorded by source"]
+    with (out / "results.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == len(full) - 5
+    empty = tmp_path / "empty"
+    with pytest.raises(C.CampaignError, match="no recorded runs"):
+        C.summarize_recorded(camp, empty)
