@@ -967,7 +967,6 @@ class BagRecorder:
 
 
 # --- reading ---------------------------------------------------------------------------------
-@functools.cache
 def _is_utf8(raw: bytes) -> bool:
     try:
         raw.decode("utf-8")
@@ -976,6 +975,7 @@ def _is_utf8(raw: bytes) -> bool:
     return True
 
 
+@functools.cache
 def _all_floats_codec(msg_type: str) -> StampedCodec | None:
     """A codec returning every float64 field of ``msg_type`` (None: not header + floats)."""
     try:
