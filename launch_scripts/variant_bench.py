@@ -2,7 +2,7 @@
 
   python -m launch_scripts.variant_bench [--variants A B ...] [--controllers dob_asmc dob_mpc]
       [--sides nominal identified] [--paths sine spiral cloverleaf] [--duration 60]
-      [--work DIR] [--out ROWS.jsonl]
+      [--work DIR] [--out ROWS.jsonl] [--retime]
 
 One line per flight (fish_system.variant_bench); the identified parameters of each variant are
 written to WORK/identified/<variant>.yaml first (core engine, the shipped programme).
@@ -30,6 +30,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", type=Path, default=Path("/tmp/fish_variant_bench"))
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--start", choices=("acquire", "paper"), default=None)
+    p.add_argument(
+        "--retime",
+        action="store_true",
+        help="fly a path outside the envelope slower (fish-run --retime), not refuse it",
+    )
     args = p.parse_args(argv)
     variants = {v.name: v for v in list_variants()}
     names = args.variants or list(variants)
@@ -57,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
                         args.duration,
                         args.work,
                         args.start,
+                        args.retime,
                     )
                     rows.append(row)
                     print(format_rows([row]).splitlines()[1], flush=True)

@@ -22,6 +22,7 @@ from fish_msgs_py import topics as T
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
 from fish_plant.params import FishParams, load_fish_params
 from fish_system.bag import read_bag
+from fish_system.closed_loop import retime_scenario
 from fish_system.core_runner import run_core
 from fish_system.identify import fit_agent_model, run_core_excitation, weighed_base
 from fish_system.identify import write_params_file as write_identified
@@ -52,6 +53,7 @@ class BenchRow:
     watch_fired_s: float | None = None
     watch_message: str = ""
     watch_peak: list[float] | None = None  # peak e_x, e_psi, saturation (model_watch)
+    retime_factor: float | None = None  # --retime: the path flown this many times slower
 
 
 def bias_swings_per_minute(t: np.ndarray, bias: np.ndarray, bias_max: float, t0: float) -> float:
@@ -88,10 +90,14 @@ def fly(
     duration: float,
     work: Path,
     start: str | None = None,
+    retime: bool = False,
 ) -> BenchRow:
     """One flight of ``path`` (a shipped scenario) in the core engine; the bag is removed.
 
-    ``start`` replaces the scenario's start mode (issue 9: "acquire" or "paper").
+    ``start`` replaces the scenario's start mode (issue 9: "acquire" or "paper"). ``retime``:
+    a path outside the controller side's envelope is flown slower, as ``fish-run --retime``
+    does (the first stretch the feasibility check accepts; ``retime_factor``), instead of
+    being refused: a slow or weak fish flies the shipped shapes at the speed it has.
     """
     row = BenchRow(variant, deviation, controller, side, path)
     scenario = load_scenario(path).with_overrides(
@@ -108,6 +114,8 @@ def fly(
     if out.exists():
         shutil.rmtree(out)
     try:
+        if retime:
+            scenario, row.retime_factor = retime_scenario(scenario)
         m = run_core(scenario, out, progress=False)
     except (InfeasibleTrajectoryError, FishConfigError) as exc:
         row.refused = str(exc)
@@ -152,6 +160,8 @@ def format_rows(rows: list[BenchRow]) -> str:
 
     for r in rows:
         note = r.refused[:70] or r.stopped[:70]
+        if r.retime_factor is not None:
+            note = f"retimed x{r.retime_factor:g} " + note
         peak = "/".join(f"{x:.2f}" for x in r.watch_peak) if r.watch_peak else "-"
         out.append(
             f"{r.variant:<13} {r.deviation:4.1f} {r.controller:<9} {r.side:<10} {r.path:<10} "

@@ -128,3 +128,18 @@ def test_core_metrics_report_the_bias_swings(tmp_path: Path) -> None:
     assert chatter["peak"]["bias_swings_in_window"] >= 3, chatter
     quiet = run_core(spiral, tmp_path / "nominal", progress=False)["model_watch"]
     assert quiet["peak"]["bias_swings_in_window"] <= 1, quiet
+
+
+def test_variant_bench_retime_flies_a_refused_path_slower(tmp_path: Path) -> None:
+    """variant_bench --retime (issue 11): a path outside a weak fish's own envelope is flown
+    slower instead of refused, and the row says by how much."""
+    from fish_plant.variants import list_variants
+    from fish_system.variant_bench import fly
+
+    v = {x.name: x for x in list_variants()}["fin_x0.5"]
+    args = (v.name, v.path, v.max_deviation(), "dob_asmc", "identified", v.path, "sine", 20.0)
+    refused = fly(*args, tmp_path)
+    assert refused.refused and refused.retime_factor is None
+    flown = fly(*args, tmp_path, retime=True)
+    assert not flown.refused and flown.retime_factor is not None and flown.retime_factor > 1.0
+    assert flown.final_mm is not None and math.isfinite(flown.final_mm)
