@@ -9,7 +9,9 @@ docs/campaigns.md. Without ``--scheduler`` a LocalCluster with one single-thread
 process per core runs the campaign; ``--workers 0`` runs it in this process, one run after
 another. Started again with the same ``--out``, a campaign resumes where it stopped.
 
-Exit codes: 0 every run recorded (failed runs included: they are rows); 2 bad input.
+Exit codes: 0 every run recorded (failed runs included: they are rows); 2 bad input;
+130 / 143 stopped by SIGINT / SIGTERM (the runs finished so far are kept: the same command
+resumes; the local cluster's workers are closed).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -59,6 +62,19 @@ def inprocess_runner(scenario: Scenario, out: Path) -> dict[str, Any]:
 
 
 ENGINES = {"core": None, "inprocess": inprocess_runner}
+
+
+class _Stopped(BaseException):
+    """SIGINT / SIGTERM during a campaign: unwinds through the cluster's cleanup."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+        self.name = signal.Signals(signum).name
+
+
+def _stop(signum: int, _frame: Any) -> None:
+    raise _Stopped(signum)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,6 +125,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.limit is not None and args.limit < 1:
         print(f"fish-campaign: error: --limit {args.limit} must be >= 1", file=sys.stderr)
         return 2
+    previous = signal.signal(signal.SIGTERM, _stop)
+    # SIGINT keeps an ignored disposition (a background job) and is ours otherwise
+    previous_int = (
+        None
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        else signal.signal(signal.SIGINT, _stop)
+    )
+    out = args.out
     try:
         camp = load_campaign(args.campaign)
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -134,6 +158,17 @@ def main(argv: list[str] | None = None) -> int:
     except FishConfigError as exc:
         print(f"fish-campaign: error: {exc}", file=sys.stderr)
         return 2
+    except _Stopped as stop:  # the cluster was closed on the way out (run_specs' finally)
+        print(
+            f"fish-campaign: stopped by {stop.name}; the runs finished so far are in {out}/runs "
+            f"and the same command resumes",
+            file=sys.stderr,
+        )
+        return 128 + stop.signum
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if previous_int is not None:
+            signal.signal(signal.SIGINT, previous_int)
     ok = sum(bool(r.get("ok")) for r in res.rows)
     good = sum(bool(r.get("success")) for r in res.rows)
     print(

@@ -182,3 +182,78 @@ def test_local_cluster_workers_are_single_threaded_without_profiler() -> None:
         cluster.close()
     assert tuple(settings) == (False, "1")
     assert threads == 1
+
+
+def test_sigterm_stops_the_campaign_cleanly_and_the_same_command_resumes(tmp_path: Path) -> None:
+    """SIGTERM mid-campaign (a local cluster): exit 143 with the resume advice, no worker
+    process left behind, the finished runs kept; the same command then runs only the rest."""
+    camp_file = tmp_path / "small.yaml"
+    camp_file.write_text(
+        yaml.safe_dump(
+            {
+                "name": "small",
+                "duration": 4.0,
+                "axes": {"scenarios": ["sine"], "controllers": ["pid"], "seeds": 8},
+                "randomize": {"wave_phase": True},
+                "keep": {"bags": "none", "worst": 0},
+            }
+        )
+    )
+    expected = {s.key for s in C.expand(C.load_campaign(camp_file)).specs}
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "launch_scripts.campaign", str(camp_file), "--out", str(out)]
+    runner = subprocess.Popen(
+        [*cmd, "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    )
+    try:
+        deadline = time.monotonic() + 120
+        n = 0
+        while time.monotonic() < deadline:
+            n = len(list((out / "runs").glob("*.json"))) if (out / "runs").is_dir() else 0
+            if n >= 1:
+                break
+            assert runner.poll() is None, runner.stdout.read() if runner.stdout else ""
+            time.sleep(0.05)
+        assert 1 <= n < len(expected), "the campaign finished before it could be stopped"
+        children = _descendants(runner.pid)
+        assert children, "the local cluster's worker processes were not found"
+        runner.send_signal(signal.SIGTERM)
+        text, _ = runner.communicate(timeout=60)
+    finally:
+        _stop(runner)
+    assert runner.returncode == 128 + signal.SIGTERM, text.decode()
+    assert "stopped by SIGTERM" in text.decode() and "the same command resumes" in text.decode()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(p) for p in children):
+        time.sleep(0.1)
+    assert not [p for p in children if _alive(p)], "worker processes outlived the campaign"
+    kept = {p.stem for p in (out / "runs").glob("*.json")}
+    again = subprocess.run([*cmd, "--workers", "0"], capture_output=True, text=True, timeout=240)
+    assert again.returncode == 0, again.stderr
+    assert f"resuming: {len(kept)} of {len(expected)} runs" in again.stderr
+    assert {p.stem for p in (out / "runs").glob("*.json")} == expected
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (from /proc)."""
+    out: list[int] = []
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        kids = []
+        for task in Path(f"/proc/{p}/task").glob("*"):  # children of every thread
+            try:
+                kids += (task / "children").read_text().split()
+            except OSError:
+                continue
+        out.extend(int(k) for k in kids)
+        todo.extend(int(k) for k in kids)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
