@@ -139,6 +139,19 @@ class StampedCodec:
         order, ns, off = self._locate(buf)
         return ns, self._floats[order].unpack_from(buf, off)
 
+    def locate(self, buf: bytes) -> tuple[str, int, int]:
+        """(byte order ``<`` or ``>``, stamp [ns], offset of the first float64) of ``buf``.
+
+        Raises:
+            CdrError: too short for the type, or unknown encapsulation.
+        """
+        return self._locate(buf)
+
+    def floats_at(self, buf: bytes, order: str, off: int) -> tuple[float, ...]:
+        """The float64 fields (not skipped) of ``buf`` in byte order ``order`` from ``off``."""
+        values: tuple[float, ...] = self._floats[order].unpack_from(buf, off)
+        return values
+
     def _locate(self, buf: bytes) -> tuple[str, int, int]:
         """(byte order, stamp [ns], offset of the first float64) of ``buf``, length checked."""
         n = len(buf)

@@ -998,7 +998,7 @@ def _check_cdr(store: Typestore, spec: TopicSpec, cdr: bytes | memoryview) -> No
     if codec is not None:
         buf = bytes(cdr)
         try:
-            order, _ns, off = codec._locate(buf)
+            order, _ns, off = codec.locate(buf)
         except ValueError:
             order = ""
         if order:
@@ -1014,7 +1014,7 @@ def _check_cdr(store: Typestore, spec: TopicSpec, cdr: bytes | memoryview) -> No
                 and _is_utf8(name[:-1])
                 and end <= len(buf) <= end + 3
             ):
-                values = codec._floats[order].unpack_from(buf, off)
+                values = codec.floats_at(buf, order, off)
                 _refuse_non_finite(spec, codec.layout.floats, values)
                 return
     try:
