@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from functools import cache
 from io import BytesIO
 from itertools import chain
+from operator import itemgetter
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Final
@@ -735,11 +736,9 @@ class BagRecorder:
                 continue
             if not kept:
                 continue
-            read = _cdr_reader(spec.msg_type)
             ordered = sorted(kept, key=lambda m: m[0])  # stable: log time, then write order
             names = COLUMNS[spec.msg_type]
-            table = np.array([read(raw) for _, raw in ordered], dtype=np.float64)
-            table = table.reshape(len(ordered), len(names))
+            table = _decode_table(spec.msg_type, [raw for _, raw in ordered])
             topics[name] = {col: table[:, i].copy() for i, col in enumerate(names)}
         if any(self._kept.values()):
             lo = min(ns for kept in self._kept.values() for ns, _ in kept)
@@ -1104,6 +1103,72 @@ def _cdr_reader(msg_type: str) -> Callable[[bytes | memoryview], tuple[float, ..
     return by_codec
 
 
+@functools.cache
+def _table_codec(msg_type: str) -> StampedCodec | None:
+    """The codec of :func:`_cdr_reader` (carried fields only), or None for other types."""
+    try:
+        return StampedCodec(msg_type, "", skip=LAYOUTS[msg_type].constants)
+    except ValueError:
+        return None
+
+
+def _uniform_table(msg_type: str, raws: Sequence[bytes | memoryview]) -> np.ndarray | None:
+    """:func:`_cdr_reader` of every message at once, or None to decode one by one.
+
+    Applies when every message is little-endian CDR of one length with the same frame_id
+    (what one writer of one topic sends: a core bag, a graph node): then the stamps and the
+    float64 fields are columns of one ``np.frombuffer`` view, and the stamp column is
+    ``ns / 1e9`` as in the per-message reader. Planar values the layout takes from one field
+    are those columns; the others (a pose's yaw from its quaternion) go through the layout's
+    own decoder row by row, so every value equals the per-message reader's bit for bit
+    (``tests/unit/test_bag.py``). A read-back of a 95 s run decoded 104 500 messages one by
+    one, a tenth of a campaign run (issue 13).
+    """
+    codec = _table_codec(msg_type)
+    if codec is None or not raws:
+        return None
+    first = bytes(raws[0])
+    if first[:2] != b"\x00\x01":
+        return None
+    try:
+        _order, _ns, off = codec.locate(first)
+    except ValueError:
+        return None
+    size, n = len(first), len(raws)
+    blob = b"".join(raws)
+    if len(blob) != size * n:
+        return None
+    rows = np.frombuffer(blob, dtype=np.uint8).reshape(n, size)
+    if not (rows[:, 0:4] == rows[0, 0:4]).all() or not (rows[:, 12:off] == rows[0, 12:off]).all():
+        return None  # another encapsulation or frame_id somewhere: one by one
+    layout = LAYOUTS[msg_type]
+    floats = layout.floats
+    index = {path: i for i, path in enumerate(floats)}
+    carried = [path for path in floats if path not in layout.constants]
+    sec = rows[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
+    nanosec = rows[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
+    values = rows[:, off : off + 8 * len(floats)].copy().view("<f8")
+    columns = [values[:, index[path]] for path in carried]  # the carried fields, in order
+    out = np.empty((n, 1 + len(layout.decoders)))
+    out[:, 0] = (sec * NS_PER_S + nanosec) / 1e9
+    for j, decode in enumerate(layout.decoders):
+        if isinstance(decode, itemgetter):
+            out[:, 1 + j] = decode(columns)
+        else:
+            table = np.column_stack(columns).tolist()
+            out[:, 1 + j] = [decode(row) for row in table]
+    return out
+
+
+def _decode_table(msg_type: str, raws: Sequence[bytes | memoryview]) -> np.ndarray:
+    """(n, columns) table of the messages of one topic (:data:`COLUMNS` of ``msg_type``)."""
+    table = _uniform_table(msg_type, raws)
+    if table is None:
+        read = _cdr_reader(msg_type)
+        table = np.array([read(raw) for raw in raws], dtype=np.float64)
+    return table.reshape(len(raws), len(COLUMNS[msg_type]))
+
+
 def read_bag(path: str | Path) -> BagData:
     """Read a rosbag2 bag (directory) into per-topic numpy columns.
 
@@ -1118,7 +1183,7 @@ def read_bag(path: str | Path) -> BagData:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(errno.ENOENT, "no such bag", str(path))
-    rows: dict[str, list[tuple[float, ...]]] = {}
+    raws: dict[str, list[bytes | memoryview]] = {}
     skipped: list[str] = []
     try:
         reader_cm = Reader(path)
@@ -1139,9 +1204,8 @@ def read_bag(path: str | Path) -> BagData:
                 skipped.append(
                     f"{conn.topic}: message type {conn.msgtype} has no column layout; skipped"
                 )
-        fast = {t: _cdr_reader(t) for t in {c.msgtype for c in wanted}}
         for conn, _log_ns, raw in reader_cm.messages(connections=wanted):
-            rows.setdefault(conn.topic, []).append(fast[conn.msgtype](raw))
+            raws.setdefault(conn.topic, []).append(raw)
         metadata = BagMetadata(
             # rosbags reports end - start + 1 ns; the bag's own duration is last - first
             duration_s=(reader_cm.duration - 1) / 1e9 if reader_cm.message_count else 0.0,
@@ -1154,9 +1218,9 @@ def read_bag(path: str | Path) -> BagData:
         reader_cm.close()
 
     topics: dict[str, dict[str, np.ndarray]] = {}
-    for topic, topic_rows in rows.items():
+    for topic, topic_raws in raws.items():
         names = COLUMNS[types[topic]]
-        table = np.array(topic_rows, dtype=np.float64).reshape(len(topic_rows), len(names))
+        table = _decode_table(types[topic], topic_raws)
         topics[topic] = {name: table[:, i].copy() for i, name in enumerate(names)}
     return BagData(path=path, topics=topics, metadata=metadata, skipped=tuple(skipped))
 

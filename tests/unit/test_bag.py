@@ -699,3 +699,35 @@ def test_raw_check_fast_path_agrees_with_rosbags_on_mutated_messages(tmp_path: P
             seen[got] = seen.get(got, 0) + 1
     assert seen.get("ok", 0) > 100 and seen.get("non-finite", 0) > 10
     assert seen.get("undecodable", 0) > 10
+
+
+def test_uniform_table_equals_the_per_message_reader(tmp_path: Path) -> None:
+    """The vectorised read-back (issue 13) gives the per-message reader's values bit for bit
+    on every topic of a real core run, and falls back to it for a topic of mixed frames."""
+    from fish_system.bag import _cdr_reader, _uniform_table
+    from fish_system.core_runner import run_core
+    from fish_system.scenario import load_scenario
+
+    bag = tmp_path / "run"
+    run_core(load_scenario("offshore").with_overrides(duration=3.0), bag, progress=False)
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as reader:
+        by_topic: dict[str, tuple[str, list[bytes]]] = {}
+        for conn, _ns, raw in reader.messages():
+            by_topic.setdefault(conn.topic, (conn.msgtype, []))[1].append(bytes(raw))
+    decoded = 0
+    for topic, (msgtype, raws) in by_topic.items():
+        if msgtype not in COLUMNS:
+            continue
+        fast = _uniform_table(msgtype, raws)
+        assert fast is not None, topic
+        slow = np.array([_cdr_reader(msgtype)(r) for r in raws], dtype=np.float64)
+        assert fast.tolist() == slow.tolist(), topic
+        decoded += 1
+    assert decoded >= 10
+    mixed = [
+        PlanarCodec(tp.POSE).pack(10, 1.0, 2.0, 0.5),
+        _cdr(tp.POSE_STAMPED, 0, 20, "another_frame", 1.5, 2.5, -0.5),
+    ]
+    assert _uniform_table(tp.POSE_STAMPED, mixed) is None
