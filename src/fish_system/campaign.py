@@ -1206,6 +1206,21 @@ def worst_runs(rows: Sequence[dict[str, Any]], n: int) -> list[dict[str, Any]]:
     return sorted(rows, key=badness, reverse=True)[:n]
 
 
+def worst_flown(rows: Sequence[dict[str, Any]], n: int) -> list[dict[str, Any]]:
+    """The ``n`` worst of the runs that ran to the end: no tracking score, then largest RMS.
+
+    These get bags and ``fish-analyze`` reports. (A run refused before its first step has
+    no bag to show; with :func:`worst_runs` a campaign with more than ``n`` refusals never
+    re-ran a flown run for its bag.)
+    """
+    return worst_runs([r for r in rows if r.get("ok")], n)
+
+
+def summary_worst(rows: Sequence[dict[str, Any]], n: int) -> list[dict[str, Any]]:
+    """The summary's worst-runs table: the ``n`` worst flown runs, then up to ``n`` that raised."""
+    return worst_flown(rows, n) + [r for r in rows if not r.get("ok")][:n]
+
+
 def draw_figures(rows: Sequence[Mapping[str, Any]], fig_dir: Path, threshold: float) -> list[Path]:
     """Error distributions: RMS per value of each varying axis (box plots, log scale)."""
     import matplotlib  # lazy: only the summary draws
@@ -1422,7 +1437,7 @@ def summarize(
     written = write_table(rows, out)
     thr = [float(r["threshold_m"]) for r in rows if isinstance(r.get("threshold_m"), float)]
     figures = draw_figures(rows, out / "figures", thr[0] if thr else math.nan)
-    worst = worst_runs(rows, int(camp.keep.get("worst", 5)) or 10)
+    worst = summary_worst(rows, int(camp.keep.get("worst", 5)) or 10)
     reports = dict(reports or {})
     (out / "summary.html").write_text(summary_html(camp, rows, figures, worst, reports, info))
     (out / "summary.md").write_text(summary_markdown(camp, rows, figures, worst, reports, info))
@@ -1492,8 +1507,8 @@ def run_campaign(
     # the worst runs get their bags (the core engine is deterministic: a re-run is the run)
     n_worst = int(camp.keep.get("worst", 5))
     by_key = {s.key: s for s in exp.specs}
-    for r in worst_runs(rows, n_worst):
-        if r.get("bag") or r["key"] not in by_key or not r.get("ok"):
+    for r in worst_flown(rows, n_worst):
+        if r.get("bag") or r["key"] not in by_key:
             continue
         spec = by_key[r["key"]]
         again = execute(
@@ -1505,7 +1520,7 @@ def run_campaign(
         if again.get("bag"):
             r["bag"] = again["bag"]
             store.save(r)
-    reports = reports_for(worst_runs(rows, n_worst), out)
+    reports = reports_for(summary_worst(rows, n_worst), out)
     info = {
         "engine": engine,
         "software version": software_version(),
@@ -1558,7 +1573,7 @@ def summarize_recorded(
         "recorded by source": ", ".join(f"{k} ({n})" for k, n in sorted(sources.items())),
         **{f"note {i + 1}": n for i, n in enumerate(exp.notes)},
     }
-    reports = reports_for(worst_runs(rows, int(camp.keep.get("worst", 5))), out)
+    reports = reports_for(summary_worst(rows, int(camp.keep.get("worst", 5))), out)
     paths = summarize(camp, rows, out, info, reports)
     return CampaignResult(rows=rows, paths=paths, notes=exp.notes, wall_s=time.perf_counter() - t0)
 
@@ -1581,7 +1596,7 @@ def export_summary(camp: Campaign, out: Path, dest: Path) -> Path:
         shutil.copyfile(p, target)
         figures.append(target)
     info = summary.get("info", {})
-    worst = worst_runs(rows, int(camp.keep.get("worst", 5)) or 10)
+    worst = summary_worst(rows, int(camp.keep.get("worst", 5)) or 10)
     reports = {
         str(r["key"]): f"reports/{r['key']}/report.html"
         for r in worst

@@ -317,3 +317,24 @@ def test_summary_only_reports_the_recorded_runs_of_a_partial_campaign(tmp_path: 
     empty = tmp_path / "empty"
     with pytest.raises(C.CampaignError, match="no recorded runs"):
         C.summarize_recorded(camp, empty)
+
+
+def test_the_worst_flown_run_gets_its_bag_even_behind_many_refusals(tmp_path: Path) -> None:
+    """keep.worst re-runs the worst runs that ran to the end for their bags; runs refused
+    before their first step (no bag to show) no longer take all the places."""
+
+    def runner(scenario: Scenario, out: Path) -> dict[str, Any]:
+        if scenario.seed < 4:
+            raise C.InfeasibleTrajectoryError("outside the envelope")
+        return _bag_runner(scenario, out) | {"tracking_rms_m": 0.1 if scenario.seed == 4 else 1e-3}
+
+    axes = {"scenarios": ["sine"], "controllers": ["dob_asmc"], "seeds": 6}
+    camp = C.load_campaign(
+        _write(tmp_path, axes=axes, keep={"bags": "none", "worst": 1}, randomize={})
+    )
+    out = tmp_path / "out"
+    rows = {r["seed"]: r for r in C.run_campaign(camp, out, workers=0, runner=runner).rows}
+    assert [s for s, r in rows.items() if r["bag"]] == [4]
+    summary = (out / "summary.md").read_text()
+    worst_table = summary.split("## Worst runs")[1]
+    assert rows[4]["key"] in worst_table and "outside the envelope" in worst_table
