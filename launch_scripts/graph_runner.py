@@ -100,10 +100,12 @@ def domain_free(domain_id: int) -> bool:
     """True if no DDS participant of this host seems to use ``domain_id``.
 
     Fast DDS binds the unicast metatraffic ports 7410 + 250 d + 2 i (participant i); a
-    port that cannot be bound means the domain is in use.
+    port that cannot be bound means the domain is in use. Participants 0-7 are checked: a
+    process that holds several contexts (the in-process tests) or a graph whose first
+    participants have gone may use higher indices.
     """
     base = 7400 + 250 * domain_id
-    for port in (base, base + 10, base + 12):
+    for port in (base, *(base + 10 + 2 * i for i in range(8))):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             try:
                 s.bind(("", port))
@@ -786,8 +788,15 @@ class _Run:
         if self._params_dir is not None:
             shutil.rmtree(self._params_dir, ignore_errors=True)
             self._params_dir = None
+        if self.executor is not None:
+            try:
+                self.executor.shutdown(timeout_sec=1.0)
+            except Exception:  # noqa: BLE001 - closing anyway
+                pass
+            self.executor = None
         if self.context is not None:
             self.context.try_shutdown()
+            self.context.destroy()  # the DDS participant now, not when Python collects it
             self.context = None
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
