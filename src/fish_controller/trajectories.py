@@ -40,7 +40,6 @@ import functools
 import hashlib
 import math
 import numbers
-import os
 import tempfile
 import timeit
 from abc import ABC, abstractmethod
@@ -54,7 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
-from fish_plant.cache import cache_dir
+from fish_plant.cache import cache_dir, source_fingerprint, write_atomic
 
 FloatArray = NDArray[np.float64]
 #: (p, dp, ddp, dddp), each of shape (n, 2), as returned by :meth:`Trajectory.sample_array`.
@@ -367,13 +366,7 @@ class _TimeScaledCurve(Trajectory):
         except (OSError, ValueError):
             pass
         tau = self._solve_tau(t_nodes)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npy")
-            np.save(tmp, tau, allow_pickle=False)
-            tmp.replace(path)
-        except OSError:
-            pass
+        write_atomic(path, lambda tmp: np.save(tmp, tau, allow_pickle=False))
         return tau
 
     def tau(self, t: float) -> float:
@@ -624,8 +617,7 @@ def _module_fingerprint() -> str:
         scipy_version = metadata.version("scipy")
     except metadata.PackageNotFoundError:  # pragma: no cover - scipy is a dependency
         scipy_version = "?"
-    text = Path(__file__).read_bytes() + scipy_version.encode()
-    return hashlib.sha256(text).hexdigest()[:12]
+    return source_fingerprint([Path(__file__)], scipy_version)
 
 
 def smootherstep(x: Any) -> Any:

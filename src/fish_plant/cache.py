@@ -13,8 +13,10 @@ and each of them computed (or imported scipy for) the same values (issue 13).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -27,15 +29,32 @@ def cache_dir() -> Path:
     return Path(base) / "robofish"
 
 
-def write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically; an unwritable cache directory is no error."""
+def write_atomic(path: Path, write: Callable[[Path], object]) -> None:
+    """``write(tmp)`` then rename to ``path``; an unwritable cache directory is no error.
+
+    The temporary name keeps ``path``'s suffix (``np.save`` would add ``.npy`` otherwise).
+    """
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_text(text)
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+        write(tmp)
         tmp.replace(path)
     except OSError:
         pass  # not cached: computed again next time
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (:func:`write_atomic`)."""
+    write_atomic(path, lambda tmp: tmp.write_text(text))
+
+
+def source_fingerprint(files: Iterable[Path], extra: str = "") -> str:
+    """A short hash of the files' names and bytes plus ``extra``: the code a cache entry ran."""
+    h = hashlib.sha256()
+    for f in sorted(files):
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    h.update(extra.encode())
+    return h.hexdigest()[:12]
 
 
 def read_json(path: Path) -> Any:

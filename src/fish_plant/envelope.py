@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fish_plant.cache import cache_dir, read_json, write_text
+from fish_plant.cache import cache_dir, read_json, source_fingerprint, write_text
 from fish_plant.params import FishParams
 from fish_plant.plant import ExactPlant
 
@@ -212,10 +212,7 @@ def params_fingerprint(params: FishParams) -> str:
 @functools.cache
 def code_fingerprint() -> str:
     """A short hash of this package's source (fish_plant/*.py): the plant the caches ran."""
-    h = hashlib.sha256()
-    for f in sorted(Path(__file__).parent.glob("*.py")):
-        h.update(f.name.encode() + b"\0" + f.read_bytes())
-    return h.hexdigest()[:12]
+    return source_fingerprint(Path(__file__).parent.glob("*.py"))
 
 
 def cache_key(params: FishParams) -> str:

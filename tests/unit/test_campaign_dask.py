@@ -50,18 +50,25 @@ def _worker(addr: str, log: Path) -> subprocess.Popen[bytes]:
     )
 
 
+def _campaign_file(
+    tmp_path: Path, name: str, controllers: list[str], seeds: int, duration: float, **extra: Any
+) -> Path:
+    """A small sine campaign file without bags (the tests' shared shape)."""
+    path = tmp_path / f"{name}.yaml"
+    data = {
+        "name": name,
+        "duration": duration,
+        "axes": {"scenarios": ["sine"], "controllers": controllers, "seeds": seeds},
+        **extra,
+        "keep": {"bags": "none", "worst": 0},
+    }
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def test_kill_a_worker_mid_campaign_every_run_once(tmp_path: Path) -> None:
-    camp_file = tmp_path / "small.yaml"
-    camp_file.write_text(
-        yaml.safe_dump(
-            {
-                "name": "small",
-                "duration": 4.0,
-                "axes": {"scenarios": ["sine"], "controllers": ["pid", "smc"], "seeds": 5},
-                "randomize": {"wave_phase": True},
-                "keep": {"bags": "none", "worst": 0},
-            }
-        )
+    camp_file = _campaign_file(
+        tmp_path, "small", ["pid", "smc"], 5, 4.0, randomize={"wave_phase": True}
     )
     expected = {s.key for s in C.expand(C.load_campaign(camp_file)).specs}
     assert len(expected) == 10
@@ -141,17 +148,7 @@ def _dies_on_seed_1(scenario: Any, out: Path) -> dict[str, Any]:
 
 
 def test_a_run_that_kills_its_worker_twice_is_an_error_row(tmp_path: Path) -> None:
-    camp_file = tmp_path / "c.yaml"
-    camp_file.write_text(
-        yaml.safe_dump(
-            {
-                "name": "deadly",
-                "duration": 2.0,
-                "axes": {"scenarios": ["sine"], "controllers": ["pid"], "seeds": 3},
-                "keep": {"bags": "none", "worst": 0},
-            }
-        )
-    )
+    camp_file = _campaign_file(tmp_path, "deadly", ["pid"], 3, 2.0)
     camp = C.load_campaign(camp_file)
     specs = C.expand(camp).specs
     rows = C.run_specs(specs, C.Store(tmp_path / "out"), workers=1, runner=_dies_on_seed_1)
@@ -187,18 +184,7 @@ def test_local_cluster_workers_are_single_threaded_without_profiler() -> None:
 def test_sigterm_stops_the_campaign_cleanly_and_the_same_command_resumes(tmp_path: Path) -> None:
     """SIGTERM mid-campaign (a local cluster): exit 143 with the resume advice, no worker
     process left behind, the finished runs kept; the same command then runs only the rest."""
-    camp_file = tmp_path / "small.yaml"
-    camp_file.write_text(
-        yaml.safe_dump(
-            {
-                "name": "small",
-                "duration": 4.0,
-                "axes": {"scenarios": ["sine"], "controllers": ["pid"], "seeds": 8},
-                "randomize": {"wave_phase": True},
-                "keep": {"bags": "none", "worst": 0},
-            }
-        )
-    )
+    camp_file = _campaign_file(tmp_path, "small", ["pid"], 8, 4.0, randomize={"wave_phase": True})
     expected = {s.key for s in C.expand(C.load_campaign(camp_file)).specs}
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "launch_scripts.campaign", str(camp_file), "--out", str(out)]
