@@ -58,9 +58,10 @@ class GuidanceNode(BlockNode):
     def inlets(self) -> tuple[Inlet, ...]:
         """The fin command of the step before, the pose and the twist."""
         fin = Inlet(FIN, width=2, offset=1, initial=(0.0, 0.0), latest_in_realtime=True)
-        # issue 10 hook: the observer's estimate at t_k feeds the crab angle (low-passed at
-        # 10 s: in real time the latest one, so the observer adds no hop to the latency)
-        d_hat = Inlet(DIST_HAT, initial=(0.0, 0.0, 0.0), latest_in_realtime=True)
+        # issue 10 hook: the observer's estimate feeds the crab angle, low-passed at 10 s: the
+        # one of step k-1 (offset 1; in real time the latest one), so the observer and the
+        # guidance run side by side and the observer adds no hop to a step (issue 13)
+        d_hat = Inlet(DIST_HAT, offset=1, initial=(0.0, 0.0, 0.0), latest_in_realtime=True)
         return (fin, Inlet(POSE, unwrap_yaw=True), Inlet(TWIST), d_hat)
 
     def initial_outputs(self) -> tuple[Triple, ...]:

@@ -5,7 +5,8 @@ One control step k at t_k = k / rate mirrors the node graph one to one:
   2. injector: d(t_k, psi_k), v_f(t_k)     -> /fish/truth/disturbance, /fish/truth/current
   3. observer: tail-beat average of nu_k, NDO with the mean wrench of fin command k-1
                                            -> /fish/observer/disturbance
-  4. guidance: acquisition or the reference at its clock, current estimate
+  4. guidance: acquisition or the reference at its clock, current estimate (its crab
+     feedforward reads the observer's estimate of step k-1, so 3. and 4. run side by side)
                                            -> /fish/reference/pose, /fish/reference/twist,
                                               /fish/observer/current, /fish/reference/phase
   5. controller: the law + fin inverse      -> /fish/control/wrench, /fish/fin/command
@@ -196,6 +197,11 @@ class ClosedLoop:
         self.n_steps = self.system.n_steps
         self.k = 0
         self.fin_prev = (0.0, 0.0)
+        # the observer's estimate of the step before: the guidance's crab feedforward reads it
+        # (its 10 s low-pass makes one step of 0.01 s immaterial), so in the graph the observer
+        # and the guidance run side by side on the state of step k (one hop less per step;
+        # in real time the guidance takes the latest estimate, which is also that one)
+        self.d_hat_prev = np.zeros(3)
         # what the nodes receive: poses through the contract's codec (yaw as a quaternion)
         self._pose_codec = PlanarCodec(POSE)
         self._ref_pose_codec = PlanarCodec(REF_POSE)
@@ -212,7 +218,7 @@ class ClosedLoop:
         eta_rx = np.array((x, y, psi))
         d_true, v_f_true = s.injector.step(t, psi)  # 2.
         d_hat = s.observer.step(t, nu, self.fin_prev)  # 3.
-        gd = s.guidance.step(t, eta_rx, nu, self.fin_prev, d_hat)  # 4. (d_hat: issue 10 hook)
+        gd = s.guidance.step(t, eta_rx, nu, self.fin_prev, self.d_hat_prev)  # 4. (issue 10)
         out = gd.out
         x_d, y_d = floats(gd.ref.p)
         ref_pose = np.array((x_d, y_d, out.psi_d))  # gd.ref_pose
@@ -244,5 +250,6 @@ class ClosedLoop:
         )
         s.plant.step((cmd.freq, cmd.bias), d_true, v_f_true, self.dt)  # 6.
         self.fin_prev = (cmd.freq, cmd.bias)
+        self.d_hat_prev = d_hat
         self.k += 1
         return rec

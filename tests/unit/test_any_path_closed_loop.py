@@ -21,7 +21,7 @@ from fish_system.bag import read_bag
 from fish_system.closed_loop import ClosedLoop
 from fish_system.core_runner import run_core
 from fish_system.family import fly_family
-from fish_system.metrics import compute_metrics, reference_clock, stays_below, tracking_error
+from fish_system.metrics import compute_metrics, reference_clock, tracking_error
 from fish_system.scenario import load_scenario, scenario_from_dict
 
 pytestmark = [pytest.mark.unit, pytest.mark.slow]
@@ -76,9 +76,15 @@ def _straight_scenario(duration: float, gains: dict[str, Any] | None = None) -> 
 
 def test_no_windup_after_a_reference_the_fish_cannot_follow() -> None:
     """20 s at 0.16 m/s (faster than the 0.125 m/s cruise), then 0.05 m/s: the fish falls
-    ~0.8 m behind at full speed, catches up, does not overshoot into a stop, and the error
-    returns under 13.5 mm. (The divergence watch is given 60 s here, so that the test sees
-    the loops, not the watch.)"""
+    ~0.8 m behind at full speed, catches up, does not overshoot into a stop, and from 60 s
+    after the path is feasible again it tracks as a fish in these waters does: RMS <= 13.5 mm
+    (3 % of the body length, the campaigns' success criterion) and never beyond 22.5 mm (5 %).
+    (The divergence watch is given 60 s here, so that the test sees the loops, not the watch.)
+
+    Scored by RMS, not by the last crossing of 13.5 mm: the steady error on this straight in
+    the sine scenario's disturbances ripples at 5-18 mm, so "stays under 13.5 mm from t on"
+    moved by 50 s when crab_tau went from 10 s to 9.99 or 10.01 s (measured, issue 13); the
+    RMS of that window stayed at 6.5-9.4 mm for all of them."""
     loop = ClosedLoop(_straight_scenario(180.0, {"watch_time": 60.0}))
     line = SpeedStepLine(0.06, [(40.0, 0.10), (60.0, -0.11)])
     loop.system.guidance.trajectory = line
@@ -96,9 +102,11 @@ def test_no_windup_after_a_reference_the_fish_cannot_follow() -> None:
     fast = (t_ref >= 45.0) & (t_ref <= 60.0)  # the path's fast segment is 40..60 s
     assert np.max(e[fast]) > 0.3  # it really could not follow
     assert np.min(np.array(u_r)[fast]) > 0.1  # full speed ahead, not stuck
-    back = stays_below(t, e, 0.0135)  # from when the error stays under 3 % of the length
     t_feasible = float(t[np.argmax(t_ref >= 60.0)])
-    assert back is not None and back - t_feasible < 80.0, (back, t_feasible)
+    late = t >= t_feasible + 60.0
+    rms = float(np.sqrt(np.mean(e[late] ** 2)))
+    assert rms <= 0.0135, (rms, t_feasible)
+    assert float(np.max(e[late])) <= 0.0225, (float(np.max(e[late])), t_feasible)
     assert np.min(np.array(u_r)[t_ref >= 60.0]) > 0.02  # never asked to stop (floor)
 
 
