@@ -508,13 +508,26 @@ class _Run:
     # --- supervise --------------------------------------------------------------------------
     def supervise(self) -> str:
         """Spin until the end; returns "done" or the signal name that stopped the run."""
+        from rclpy.task import Future
+
         rec = self.recorder
         executor = self.executor
         last_poll = 0.0
         period = self.opt.poll_period
+        # lockstep with the nodes in their own processes: only the recorder spins here, and its
+        # queue empties between steps, so a slice ends on time (not so with the whole graph in
+        # this executor, the inprocess engine); real time: one event per call (rule O's timing)
+        slices = self.lockstep and self.opt.engine == "processes"
         while True:
             try:
-                executor.spin_once(timeout_sec=period)
+                if slices:
+                    # one slice of `period` in the executor's own loop, not one event per call
+                    # (fish_nodes.base.spin_until); the recorder ends it when the run is
+                    # complete, the signal handler when a signal comes
+                    self.stop_request.wake = rec.wake = wake = Future()
+                    executor.spin_until_future_complete(wake, timeout_sec=period)
+                else:
+                    executor.spin_once(timeout_sec=period)
             except Exception as exc:  # a node callback of the inprocess engine failed
                 raise self.fail(GraphRunError(f"a node callback failed: {exc!r}")) from exc
             if rec.complete and self.lockstep:

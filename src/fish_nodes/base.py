@@ -46,6 +46,7 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
+from rclpy.task import Future
 
 from fish_controller.registry import REGISTRY
 from fish_msgs_py.cdr import ClockCodec, PlanarCodec
@@ -575,6 +576,8 @@ class ShutdownRequest:
 
     def __init__(self) -> None:
         self.signum: int | None = None
+        #: the spin slice to end when a signal comes (``spin_until(slices=True)``)
+        self.wake: Future | None = None
 
     def install(self, signals: Iterable[int] = (signal.SIGINT, signal.SIGTERM)) -> None:
         """Make ``signals`` set the flag (replaces their handlers in this process)."""
@@ -585,6 +588,9 @@ class ShutdownRequest:
         if self.signum is not None:
             raise KeyboardInterrupt
         self.signum = signum
+        wake = self.wake
+        if wake is not None and not wake.done():
+            wake.set_result(signum)  # the spin slice returns now, not at its timeout
 
     @property
     def requested(self) -> bool:
@@ -592,13 +598,37 @@ class ShutdownRequest:
         return self.signum is not None
 
 
-def spin_until(executor: Any, context: Context, stop: Callable[[], bool]) -> None:
+def spin_until(
+    executor: Any,
+    context: Context,
+    stop: Callable[[], bool],
+    *,
+    slices: bool = False,
+    request: ShutdownRequest | None = None,
+) -> None:
     """``while rclpy.ok(): executor.spin_once(timeout_sec=0.1)`` until ``stop()``.
 
     (The EventsExecutor's ``spin()`` does not return on an external shutdown; this loop does.)
+
+    ``slices`` (lockstep, where nothing in this process runs on the wall clock): spin in slices
+    of 0.1 s instead, each one ``spin_until_future_complete`` on a fresh future, in which the
+    executor runs the slice's events in its own loop where ``spin_once`` comes back to Python
+    after every one (~25 events a step in the graph, ~10 us of CPU each; issue 13). rclpy
+    7.1.5's EventsExecutor ends such a slice at its timeout only once its queue is empty
+    (measured: with one executor for the whole graph, the inprocess engine, a 10 ms slice ran a
+    0.46 s run), so slices are for a process whose queue empties between steps, and
+    ``request`` (this process's signal flag) ends the current slice from the signal handler.
+    Real time keeps one event per call: its safety timers (docs/safety.md) must not wait.
     """
+    if not slices:
+        while context.ok() and not stop():
+            executor.spin_once(timeout_sec=0.1)
+        return
     while context.ok() and not stop():
-        executor.spin_once(timeout_sec=0.1)
+        wake = Future()
+        if request is not None:
+            request.wake = wake
+        executor.spin_until_future_complete(wake, timeout_sec=0.1)
 
 
 def make_executor(context: Context | None = None) -> Any:
@@ -646,7 +676,13 @@ def run_node_main(
         executor = make_executor()
         executor.add_node(node)
         freeze_heap()
-        spin_until(executor, rclpy.get_default_context(), lambda: stop.requested)
+        spin_until(
+            executor,
+            rclpy.get_default_context(),
+            lambda: stop.requested,
+            slices=bool(getattr(node, "lockstep", False)),
+            request=stop,
+        )
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # noqa: BLE001 - report, exit non-zero

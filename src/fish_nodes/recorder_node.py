@@ -93,6 +93,8 @@ class RecorderNode(FishNode):
         self.last_seen = [0.0] * len(ALL_TOPICS)
         self.rejected = 0
         self.complete = self.n_steps == 0  # lockstep: every topic has n_steps messages
+        #: a future the orchestrator spins on (fish-run's supervise loop); completed with the run
+        self.wake: Any = None
         self._remaining = len(ALL_TOPICS)
         self.first_state_ns: int | None = None
         self.last_state_ns: int | None = None
@@ -184,6 +186,9 @@ class RecorderNode(FishNode):
                 self._remaining -= 1
                 if self._remaining == 0:
                     self.complete = True
+                    wake = self.wake  # the orchestrator's spin slice: return now
+                    if wake is not None and not wake.done():
+                        wake.set_result(True)
             if i == _POSE_I:
                 self._on_state(ns, recv)
             elif i == _FIN_I:
