@@ -628,12 +628,14 @@ class _Run:
                 f"stamps stopped advancing"
             )
         if now - self._last_change > self.opt.stall_timeout:
-            behind = [
-                f"{name} ({c})" for name, c in rec.topic_counts().items() if c < rec.state_count
-            ]
+            counts = rec.topic_counts()
+            behind = [f"{name} ({c})" for name, c in counts.items() if c < rec.state_count]
             raise GraphRunError(
                 f"no message for {self.opt.stall_timeout:g} s at sim t = {rec.sim_time:.2f} s; "
-                f"topics behind the state: {', '.join(behind) or 'none'}"
+                f"topics behind the state: {', '.join(behind) or 'none'}; "
+                + self._stalled_in_lockstep(
+                    {name for name, c in counts.items() if c < rec.state_count}
+                )
             )
         self._progress(rec.sim_time)
         if not self.lockstep:
@@ -654,6 +656,22 @@ class _Run:
                 self.t_done = self._realtime_end
                 return True
         return False
+
+    def _stalled_in_lockstep(self, behind: set[str]) -> str:
+        """Who stalled a lockstep graph: the most upstream node whose outputs lag the state.
+
+        In the step order (plant -> disturbance, observer -> guidance -> controller) a node
+        downstream of a stalled one lags with it, one upstream of it does not; with no topic
+        behind the state, the plant published no next state.
+        """
+        stalled = next(
+            (n for n in graph.NODES if any(t.name in behind for t in n.publishes)), graph.PLANT
+        )
+        child = next((c for c in self.children if c.name == stalled.name), None)
+        who = f"the {stalled.name}" + (f" (pid {child.pid})" if child else "")
+        if stalled is graph.PLANT and not behind:
+            return f"{who} published no next state: it stalled"
+        return f"{who} is the first node of the step whose outputs lag: it stalled"
 
     def _silent_controller(self, now: float) -> GraphRunError:
         """The fin command is silent: name the node that stalled (the controller or upstream).

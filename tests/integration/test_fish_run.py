@@ -190,6 +190,32 @@ def test_a_dying_node_is_named_and_fails_the_run(
     assert read_bag(out).metadata.message_count > 0  # the bag was closed
 
 
+def test_a_stalled_node_in_lockstep_is_named(
+    tmp_path: Path, fish_env: dict[str, str], domain_id: int
+) -> None:
+    """SIGSTOP of the observer in a lockstep run: after the stall timeout (15 s) fish-run names
+    the observer, not the controller that waits for its d_hat, and leaves no process."""
+    out = tmp_path / "bag"
+    proc = _start(out, fish_env, domain_id)
+    try:
+        lines, _ = _read_until(proc, r"sim t =")
+        pids = _pids("".join(lines))
+        os.kill(pids["observer"], signal.SIGSTOP)
+        more, m = _read_until(proc, r"no message for 15 s.*")
+        os.kill(pids["observer"], signal.SIGCONT)  # so that it takes the stop at once
+        _, rest = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    stderr = "".join(lines + more) + rest
+    assert proc.returncode == 1, stderr
+    assert f"the observer (pid {pids['observer']}) is the first node of the step" in m.group(0)
+    assert "/fish/observer/disturbance" in m.group(0)  # its topic is behind the state
+    assert _wait_gone(list(pids.values()), timeout=1.0) == []
+    assert read_bag(out).metadata.message_count > 0  # the bag was closed
+
+
 def test_node_process_refuses_out_of_range_parameter(fish_env: dict[str, str]) -> None:
     r = subprocess.run(
         [
