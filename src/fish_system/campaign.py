@@ -1196,6 +1196,57 @@ def axis_table(rows: Sequence[Mapping[str, Any]], axis: str) -> list[dict[str, A
     return out
 
 
+#: The acquisition's unmet trim conditions (fish_controller.acquisition.unmet), in its order.
+_TRIM_CONDITIONS = (
+    "still on the lead-in line",
+    "cross-track error",
+    "course error",
+    "surge-speed error",
+    "yaw-rate error",
+    "in trim for less than the hold time",
+)
+
+
+def no_score_reason(row: Mapping[str, Any]) -> str:
+    """Why a run that ran to the end has no tracking score, as a short label.
+
+    From the run's ``stopped.message`` / ``guidance_end``: the acquisition's first unmet trim
+    condition when the reference clock never started ("acquisition: cross-track error"), the
+    divergence watch, or the start of another message.
+    """
+    msg = str(row.get("stopped.message") or row.get("guidance_end.message") or "")
+    if "acquisition did not finish" in msg:
+        for cond in _TRIM_CONDITIONS:
+            if cond in msg:
+                return f"acquisition: {cond}"
+        return "acquisition: did not finish"
+    if row.get("guidance_end.phase") == 2 or "divergence watch" in msg:
+        return "the divergence watch fired"
+    return msg[:60] or "no scored window (too little of the run after the clock started)"
+
+
+def no_score_table(rows: Sequence[Mapping[str, Any]], axis: str | None) -> list[dict[str, Any]]:
+    """Per :func:`no_score_reason`: the count of flown runs without a score, by ``axis``.
+
+    Returns rows ``{"reason", "runs", "by": {axis value: count}}``, most frequent first.
+    """
+    flown = [r for r in rows if r.get("ok") and not isinstance(r.get(RMS), float)]
+    values = sorted({str(r.get(axis)) for r in rows}) if axis else []
+    table: dict[str, dict[str, Any]] = {}
+    for r in flown:
+        t = table.setdefault(no_score_reason(r), {"runs": 0, "by": dict.fromkeys(values, 0)})
+        t["runs"] += 1
+        if axis:
+            t["by"][str(r.get(axis))] += 1
+    return [{"reason": k, **v} for k, v in sorted(table.items(), key=lambda kv: -kv[1]["runs"])]
+
+
+def _no_score_axis(rows: Sequence[Mapping[str, Any]]) -> str | None:
+    """The axis the no-score table is broken down by: the disturbance strength if it varies."""
+    axes = varying_axes(rows)
+    return next((a for a in ("strength", "disturbance", "variant") if a in axes), None)
+
+
 def varying_axes(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     """The axes that take more than one value in ``rows``."""
     return [a for a in AXIS_COLUMNS if len({str(r.get(a)) for r in rows}) > 1]
@@ -1341,6 +1392,25 @@ def summary_markdown(
                 f"| {100 * g['success_rate']:.0f} % | "
                 f"{_mm(g['rms_median_m'])} | {_mm(g['rms_p95_m'])} |"
             )
+    axis = _no_score_axis(rows)
+    reasons = no_score_table(rows, axis)
+    if reasons:
+        values = list(reasons[0]["by"])
+        lines += [
+            "",
+            "## Why flown runs have no tracking score",
+            "",
+            "The reference clock never started (the acquisition's first unmet trim condition at "
+            "its timeout), or the run ended first (docs/campaigns.md)."
+            + (f" By {axis}." if axis else ""),
+            "",
+            "| reason | runs |" + "".join(f" {axis} {v} |" for v in values),
+            "|---|---:|" + "---:|" * len(values),
+        ]
+        for t in reasons:
+            lines.append(
+                f"| {t['reason']} | {t['runs']} |" + "".join(f" {t['by'][v]} |" for v in values)
+            )
     if figures:
         lines += ["", "## Error distributions", ""]
         lines += [f"![{p.stem}]({fig_prefix}{p.name})" for p in figures]
@@ -1402,6 +1472,21 @@ def summary_html(
                 f"<td class=n>{100 * g['success_rate']:.0f} %</td>"
                 f"<td class=n>{_mm(g['rms_median_m'])}</td><td class=n>{_mm(g['rms_p95_m'])}"
                 "</td></tr>"
+            )
+        parts.append("</table>")
+    axis = _no_score_axis(rows)
+    reasons = no_score_table(rows, axis)
+    if reasons:
+        values = list(reasons[0]["by"])
+        parts.append(
+            "<h2>Why flown runs have no tracking score</h2><table><tr><th>reason</th>"
+            "<th>runs</th>" + "".join(f"<th>{e(str(axis))} {e(v)}</th>" for v in values) + "</tr>"
+        )
+        for t in reasons:
+            parts.append(
+                f"<tr><td>{e(t['reason'])}</td><td class=n>{t['runs']}</td>"
+                + "".join(f"<td class=n>{t['by'][v]}</td>" for v in values)
+                + "</tr>"
             )
         parts.append("</table>")
     parts.append("<h2>Error distributions</h2>")

@@ -338,3 +338,40 @@ def test_the_worst_flown_run_gets_its_bag_even_behind_many_refusals(tmp_path: Pa
     summary = (out / "summary.md").read_text()
     worst_table = summary.split("## Worst runs")[1]
     assert rows[4]["key"] in worst_table and "outside the envelope" in worst_table
+
+
+def test_the_summary_says_why_flown_runs_have_no_score(tmp_path: Path) -> None:
+    """Runs that ran to the end without a tracking score are counted by the acquisition's
+    first unmet trim condition (or the watch), by disturbance strength, in both summaries."""
+
+    def runner(scenario: Scenario, out: Path) -> dict[str, Any]:
+        if scenario.seed == 0:  # a scored run
+            return {"tracking_rms_m": 0.004, "missing": []}
+        cond = "cross-track error 0.0215 m" if scenario.seed == 1 else "surge-speed error 0.01 m/s"
+        stopped = {
+            "t_s": 90.0,
+            "phase": 3,
+            "message": f"acquisition did not finish within 90 s (t=90.00 s): {cond} > tolerance",
+        }
+        return {"tracking_rms_m": None, "stopped": stopped, "missing": []}
+
+    axes = {
+        "scenarios": ["sine"],
+        "controllers": ["dob_asmc"],
+        "disturbances": {"classes": ["scenario"], "strengths": [0.5, 1.5]},
+        "seeds": 3,
+    }
+    camp = C.load_campaign(_write(tmp_path, axes=axes, randomize={}))
+    out = tmp_path / "out"
+    rows = C.run_campaign(camp, out, workers=0, runner=runner).rows
+    assert [C.no_score_reason(r) for r in rows if r["seed"] == 2] == [
+        "acquisition: surge-speed error"
+    ] * 2
+    table = C.no_score_table(rows, "strength")
+    assert [(t["reason"], t["runs"], t["by"]) for t in table] == [
+        ("acquisition: cross-track error", 2, {"0.5": 1, "1.5": 1}),
+        ("acquisition: surge-speed error", 2, {"0.5": 1, "1.5": 1}),
+    ]
+    md = (out / "summary.md").read_text().split("## Why flown runs have no tracking score")[1]
+    assert "| acquisition: cross-track error | 2 | 1 | 1 |" in md
+    assert "acquisition: surge-speed error" in (out / "summary.html").read_text()
