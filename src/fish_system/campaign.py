@@ -1392,8 +1392,8 @@ def summary_markdown(
                 f"| {100 * g['success_rate']:.0f} % | "
                 f"{_mm(g['rms_median_m'])} | {_mm(g['rms_p95_m'])} |"
             )
-    axis = _no_score_axis(rows)
-    reasons = no_score_table(rows, axis)
+    by_axis = _no_score_axis(rows)
+    reasons = no_score_table(rows, by_axis)
     if reasons:
         values = list(reasons[0]["by"])
         lines += [
@@ -1402,9 +1402,9 @@ def summary_markdown(
             "",
             "The reference clock never started (the acquisition's first unmet trim condition at "
             "its timeout), or the run ended first (docs/campaigns.md)."
-            + (f" By {axis}." if axis else ""),
+            + (f" By {by_axis}." if by_axis else ""),
             "",
-            "| reason | runs |" + "".join(f" {axis} {v} |" for v in values),
+            "| reason | runs |" + "".join(f" {by_axis} {v} |" for v in values),
             "|---|---:|" + "---:|" * len(values),
         ]
         for t in reasons:
@@ -1474,13 +1474,15 @@ def summary_html(
                 "</td></tr>"
             )
         parts.append("</table>")
-    axis = _no_score_axis(rows)
-    reasons = no_score_table(rows, axis)
+    by_axis = _no_score_axis(rows)
+    reasons = no_score_table(rows, by_axis)
     if reasons:
         values = list(reasons[0]["by"])
         parts.append(
             "<h2>Why flown runs have no tracking score</h2><table><tr><th>reason</th>"
-            "<th>runs</th>" + "".join(f"<th>{e(str(axis))} {e(v)}</th>" for v in values) + "</tr>"
+            "<th>runs</th>"
+            + "".join(f"<th>{e(str(by_axis))} {e(v)}</th>" for v in values)
+            + "</tr>"
         )
         for t in reasons:
             parts.append(
