@@ -151,6 +151,14 @@ def first_projection(trajectory: Trajectory, p: Vector) -> float:
     return project_time(trajectory, 0.0, p, _FIRST_ITERATIONS)
 
 
+#: The trim conditions, in the order :func:`unmet` checks them (its messages start with these;
+#: the campaign summary counts runs by them, fish_system.campaign.no_score_reason).
+LEAD_IN = "still on the lead-in line"
+TRIM_CONDITIONS = ("cross-track error", "course error", "surge-speed error", "yaw-rate error")
+#: The reason at the timeout when every condition held, but not for the hold time.
+SHORT_HOLD = "in trim for less than the hold time"
+
+
 @dataclass(frozen=True)
 class TrimErrors:
     """The errors acquisition compares with its tolerances at one step."""
@@ -165,14 +173,14 @@ class TrimErrors:
 def unmet(errors: TrimErrors, tol: AcquisitionTolerances) -> str:
     """The first unmet trim condition as text ('' when the fish is in trim)."""
     if errors.tau < 0.0:
-        return f"still on the lead-in line, {-errors.tau:.1f} s of path before the start"
-    checks = (
-        ("cross-track error", abs(errors.cross_track), tol.position, "m"),
-        ("course error", abs(errors.heading), tol.heading, "rad"),
-        ("surge-speed error", abs(errors.speed), tol.speed, "m/s"),
-        ("yaw-rate error", abs(errors.yaw_rate), tol.yaw_rate, "rad/s"),
+        return f"{LEAD_IN}, {-errors.tau:.1f} s of path before the start"
+    values = (
+        (abs(errors.cross_track), tol.position, "m"),
+        (abs(errors.heading), tol.heading, "rad"),
+        (abs(errors.speed), tol.speed, "m/s"),
+        (abs(errors.yaw_rate), tol.yaw_rate, "rad/s"),
     )
-    for name, value, bound, unit in checks:
+    for name, (value, bound, unit) in zip(TRIM_CONDITIONS, values, strict=True):
         if not value <= bound:
             return f"{name} {value:.3g} {unit} > tolerance {bound:.3g} {unit}"
     return ""
@@ -213,7 +221,7 @@ def acquisition_step(
             in_trim_since=None,
             reason=(
                 f"acquisition did not finish within {tol.timeout:g} s (t={t:.2f} s): "
-                f"{why or 'in trim for less than the hold time'}"
+                f"{why or SHORT_HOLD}"
             ),
         )
     return AcquisitionState(

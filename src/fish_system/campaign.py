@@ -73,6 +73,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from fish_controller import acquisition
 from fish_controller.feasibility import yaw_margin_for
 from fish_controller.path_family import random_member
 from fish_controller.registry import CONTROLLERS
@@ -1197,14 +1198,7 @@ def axis_table(rows: Sequence[Mapping[str, Any]], axis: str) -> list[dict[str, A
 
 
 #: The acquisition's unmet trim conditions (fish_controller.acquisition.unmet), in its order.
-_TRIM_CONDITIONS = (
-    "still on the lead-in line",
-    "cross-track error",
-    "course error",
-    "surge-speed error",
-    "yaw-rate error",
-    "in trim for less than the hold time",
-)
+_TRIM_CONDITIONS = (acquisition.LEAD_IN, *acquisition.TRIM_CONDITIONS, acquisition.SHORT_HOLD)
 
 
 def no_score_reason(row: Mapping[str, Any]) -> str:
