@@ -508,7 +508,7 @@ class _Run:
     # --- supervise --------------------------------------------------------------------------
     def supervise(self) -> str:
         """Spin until the end; returns "done" or the signal name that stopped the run."""
-        from rclpy.task import Future
+        from fish_nodes.base import spin_slice
 
         rec = self.recorder
         executor = self.executor
@@ -524,8 +524,7 @@ class _Run:
                     # one slice of `period` in the executor's own loop, not one event per call
                     # (fish_nodes.base.spin_until); the recorder ends it when the run is
                     # complete, the signal handler when a signal comes
-                    self.stop_request.wake = rec.wake = wake = Future()
-                    executor.spin_until_future_complete(wake, timeout_sec=period)
+                    spin_slice(executor, period, self.stop_request, rec)
                 else:
                     executor.spin_once(timeout_sec=period)
             except Exception as exc:  # a node callback of the inprocess engine failed
@@ -628,14 +627,11 @@ class _Run:
                 f"stamps stopped advancing"
             )
         if now - self._last_change > self.opt.stall_timeout:
-            counts = rec.topic_counts()
-            behind = [f"{name} ({c})" for name, c in counts.items() if c < rec.state_count]
+            behind = {n: c for n, c in rec.topic_counts().items() if c < rec.state_count}
+            listed = ", ".join(f"{n} ({c})" for n, c in behind.items()) or "none"
             raise GraphRunError(
                 f"no message for {self.opt.stall_timeout:g} s at sim t = {rec.sim_time:.2f} s; "
-                f"topics behind the state: {', '.join(behind) or 'none'}; "
-                + self._stalled_in_lockstep(
-                    {name for name, c in counts.items() if c < rec.state_count}
-                )
+                f"topics behind the state: {listed}; " + self._stalled_in_lockstep(set(behind))
             )
         self._progress(rec.sim_time)
         if not self.lockstep:

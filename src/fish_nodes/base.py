@@ -588,9 +588,7 @@ class ShutdownRequest:
         if self.signum is not None:
             raise KeyboardInterrupt
         self.signum = signum
-        wake = self.wake
-        if wake is not None and not wake.done():
-            wake.set_result(signum)  # the spin slice returns now, not at its timeout
+        end_slice(self)  # the spin slice returns now, not at its timeout
 
     @property
     def requested(self) -> bool:
@@ -620,15 +618,30 @@ def spin_until(
     ``request`` (this process's signal flag) ends the current slice from the signal handler.
     Real time keeps one event per call: its safety timers (docs/safety.md) must not wait.
     """
-    if not slices:
-        while context.ok() and not stop():
-            executor.spin_once(timeout_sec=0.1)
-        return
     while context.ok() and not stop():
-        wake = Future()
-        if request is not None:
-            request.wake = wake
-        executor.spin_until_future_complete(wake, timeout_sec=0.1)
+        if slices:
+            spin_slice(executor, 0.1, *([request] if request is not None else []))
+        else:
+            executor.spin_once(timeout_sec=0.1)
+
+
+def spin_slice(executor: Any, timeout_sec: float, *holders: Any) -> None:
+    """One slice of ``spin_until(slices=True)``: spin on a fresh future for ``timeout_sec``.
+
+    Each of ``holders`` gets the future as its ``wake``; :func:`end_slice` on any of them
+    ends the slice at once.
+    """
+    wake = Future()
+    for holder in holders:
+        holder.wake = wake
+    executor.spin_until_future_complete(wake, timeout_sec=timeout_sec)
+
+
+def end_slice(holder: Any) -> None:
+    """End the spin slice whose future ``holder.wake`` is (if one is running)."""
+    wake = holder.wake
+    if wake is not None and not wake.done():
+        wake.set_result(True)
 
 
 def make_executor(context: Context | None = None) -> Any:

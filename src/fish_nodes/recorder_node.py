@@ -49,7 +49,7 @@ from fish_msgs_py.topics import (
     RECORD_PROGRESS,
     RECORD_PROGRESS_EVERY,
 )
-from fish_nodes.base import FishNode, ParamSpec, run_node_main
+from fish_nodes.base import FishNode, ParamSpec, end_slice, run_node_main
 from fish_nodes.msgs import MSG_TYPES, qos_profile
 from fish_system.bag import BagRecorder, default_out_dir, restamp_cdr, typestore
 
@@ -186,9 +186,7 @@ class RecorderNode(FishNode):
                 self._remaining -= 1
                 if self._remaining == 0:
                     self.complete = True
-                    wake = self.wake  # the orchestrator's spin slice: return now
-                    if wake is not None and not wake.done():
-                        wake.set_result(True)
+                    end_slice(self)  # the orchestrator's spin slice: return now
             if i == _POSE_I:
                 self._on_state(ns, recv)
             elif i == _FIN_I:

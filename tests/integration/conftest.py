@@ -9,13 +9,7 @@ from collections.abc import Callable
 
 import pytest
 
-from fish_msgs_py.dds import dds_env
 from launch_scripts.graph_runner import pick_domain_id
-
-# The test process's own nodes (listeners, watches) get the graph's discovery profile, as a
-# user's own tools should (docs/architecture.md, "Discovery and start-up"); set before the
-# process's first DDS participant, when Fast DDS reads it.
-dds_env(os.environ)
 
 
 @pytest.fixture

@@ -167,21 +167,37 @@ def test_killed_recorder_loses_at_most_the_last_flush(
     assert last >= float(m.group(1)) - 1.0, f"recovered up to {last} s only"
 
 
-def test_a_dying_node_is_named_and_fails_the_run(
-    tmp_path: Path, fish_env: dict[str, str], domain_id: int
-) -> None:
-    out = tmp_path / "bag"
-    proc = _start(out, fish_env, domain_id)
+def _fault_mid_run(
+    out: Path,
+    env: dict[str, str],
+    domain_id: int,
+    fault: Callable[[subprocess.Popen[str], dict[str, int]], list[str]],
+) -> tuple[subprocess.Popen[str], str, dict[str, int]]:
+    """A 60 s run; once it prints progress, ``fault(proc, pids)`` (it returns the stderr lines
+    it read); then wait for fish-run's end. Returns the process, its stderr and the node pids."""
+    proc = _start(out, env, domain_id)
     try:
         lines, _ = _read_until(proc, r"sim t =")
         pids = _pids("".join(lines))
-        os.kill(pids["controller"], signal.SIGKILL)
+        lines += fault(proc, pids)
         _, rest = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    stderr = "".join(lines) + rest
+    return proc, "".join(lines) + rest, pids
+
+
+def test_a_dying_node_is_named_and_fails_the_run(
+    tmp_path: Path, fish_env: dict[str, str], domain_id: int
+) -> None:
+    out = tmp_path / "bag"
+
+    def kill(proc: subprocess.Popen[str], pids: dict[str, int]) -> list[str]:
+        os.kill(pids["controller"], signal.SIGKILL)
+        return []
+
+    proc, stderr, pids = _fault_mid_run(out, fish_env, domain_id, kill)
     assert proc.returncode == 1, stderr
     assert re.search(r"node 'controller' \(pid \d+.*was killed by SIGKILL at sim t", stderr), (
         stderr
@@ -196,22 +212,19 @@ def test_a_stalled_node_in_lockstep_is_named(
     """SIGSTOP of the observer in a lockstep run: after the stall timeout (15 s) fish-run names
     the observer, not the controller that waits for its d_hat, and leaves no process."""
     out = tmp_path / "bag"
-    proc = _start(out, fish_env, domain_id)
-    try:
-        lines, _ = _read_until(proc, r"sim t =")
-        pids = _pids("".join(lines))
+    stall: list[str] = []
+
+    def stop(proc: subprocess.Popen[str], pids: dict[str, int]) -> list[str]:
         os.kill(pids["observer"], signal.SIGSTOP)
         more, m = _read_until(proc, r"no message for 15 s.*")
+        stall.append(m.group(0))
         os.kill(pids["observer"], signal.SIGCONT)  # so that it takes the stop at once
-        _, rest = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    stderr = "".join(lines + more) + rest
+        return more
+
+    proc, stderr, pids = _fault_mid_run(out, fish_env, domain_id, stop)
     assert proc.returncode == 1, stderr
-    assert f"the observer (pid {pids['observer']}) is the first node of the step" in m.group(0)
-    assert "/fish/observer/disturbance" in m.group(0)  # its topic is behind the state
+    assert f"the observer (pid {pids['observer']}) is the first node of the step" in stall[0]
+    assert "/fish/observer/disturbance" in stall[0]  # its topic is behind the state
     assert _wait_gone(list(pids.values()), timeout=1.0) == []
     assert read_bag(out).metadata.message_count > 0  # the bag was closed
 
