@@ -36,6 +36,7 @@ from fish_msgs_py import topics as tp
 from fish_nodes.base import make_executor
 from fish_nodes.msgs import qos_profile, topic_qos_profile
 from fish_system.bag import bag_status, read_bag
+from fish_system.safety import LIMITS
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -63,6 +64,8 @@ class Watch:
         self.node = rclpy.create_node("safety_watch", context=self.ctx)
         self.first_state: float | None = None
         self.last_state_ns: int | None = None
+        #: arrival times [s, monotonic] of the plant's poses, here (an independent subscriber)
+        self.pose_arrivals: list[float] = []
         self.origin_ns: int | None = None
         self.node.create_subscription(Clock, tp.ARM.name, self._on_arm, topic_qos_profile(tp.ARM))
         self.plant_error: float | None = None
@@ -82,8 +85,10 @@ class Watch:
             self.lines.append((time.monotonic(), line.rstrip()))
 
     def _on_pose(self, m: PoseStamped) -> None:
+        now = time.monotonic()
+        self.pose_arrivals.append(now)
         if self.first_state is None:
-            self.first_state = time.monotonic()
+            self.first_state = now
         self.last_state_ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
     def _on_arm(self, m: Clock) -> None:
@@ -193,9 +198,13 @@ def _one_trial(
             at = kv.get("fault_at_monotonic", "")
             if at and float(at) < t_kill:  # latched before the kill: the run had failed
                 early.setdefault(name, f"{kv.get('fault', '')} ({float(at) - t_kill:+.3f} s)")
+        # the longest silence of the plant's state seen here in the 0.3 s after the kill
+        near = [t for t in w.pose_arrivals if t_kill - 0.05 <= t <= t_kill + 0.3]
+        state_gap = max((b - a for a, b in zip(near, near[1:], strict=False)), default=0.35)
         return {
             "faults": faults,
             "early": early,
+            "state_gap_s": state_gap,
             "neutral_s": (w.plant_error or 0.0) - t_kill,
             "report_s": None if t_report is None else t_report - t_kill,
             "code": code,
@@ -256,8 +265,31 @@ def test_guidance_stopped_is_named_not_the_controller(
 
     Before the fix the controller said "no fresh valid state" and fish-run blamed the
     controller ("alive but not answering") although only the guidance had stopped.
+
+    A trial in which the plant's state itself went silent for more than ``state_timeout``
+    after the stop (seen by this test's own subscriber: the plant starved on a loaded
+    machine, as in a CI run where every input was 0.116 s old together and the plant latched
+    after 1.0 s) measures the machine, not the naming: the controller is right to name the
+    state then. Such a trial is reported and run once more; a second one fails the test.
     """
-    r = _trial(tmp_path, fish_env, domain_id, signal.SIGSTOP, random.Random(3), "guidance")
+    rng = random.Random(3)
+    r = _trial(tmp_path, fish_env, domain_id, signal.SIGSTOP, rng, "guidance")
+    starved = None
+    if r["state_gap_s"] > LIMITS.state_timeout:
+        starved = r
+        r = _trial(tmp_path, fish_env, domain_id, signal.SIGSTOP, rng, "guidance")
+    if starved is not None:
+        print(
+            f"a first trial was run again: the plant's state was silent for "
+            f"{starved['state_gap_s'] * 1e3:.0f} ms after the stop (load "
+            f"{os.getloadavg()[0]:.1f}); its controller: "
+            f"{starved['faults'].get('/fish/controller')}"
+        )
+    assert r["state_gap_s"] <= LIMITS.state_timeout, (
+        f"the plant's state was silent for {r['state_gap_s']:.3f} s after the stop in two "
+        f"trials running: the machine is starved, the naming is not measured",
+        r["faults"],
+    )
     print(
         f"guidance SIGSTOP: plant neutral after {r['neutral_s'] * 1e3:.0f} ms, guidance named "
         f"after {r['report_s'] and r['report_s'] * 1e3:.0f} ms, exit {r['code']}; controller: "
