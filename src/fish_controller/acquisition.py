@@ -33,6 +33,7 @@ and keep no hidden state.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -157,6 +158,8 @@ LEAD_IN = "still on the lead-in line"
 TRIM_CONDITIONS = ("cross-track error", "course error", "surge-speed error", "yaw-rate error")
 #: The reason at the timeout when every condition held, but not for the hold time.
 SHORT_HOLD = "in trim for less than the hold time"
+#: The reason while the trim window (``acq_window``) is not full yet.
+FILLING = "averaging the trim errors over the window"
 
 
 @dataclass(frozen=True)
@@ -168,12 +171,69 @@ class TrimErrors:
     heading: float  # rad
     speed: float  # m/s
     yaw_rate: float  # rad/s
+    filling: float = 0.0  # s, of the trim window still to fill (TrimWindow): the gate waits
+
+
+class TrimWindow:
+    """Trailing mean of the trim errors over ``window`` seconds (``acq_window``; 0: none).
+
+    In waves the fish swings about its mean track at the wave period: the first-order wave
+    of the sine scenario (1 rad/s, 0.02 N) moves it +-10-20 mm across the path and +-5 mm/s
+    in surge after the beat average, beyond the tolerances at every instant, so an
+    instantaneous gate never holds (the robustness campaign: 5499 of 9280 flown runs never
+    started the clock, docs/results/campaign_robustness.md). Trim is a property of the mean
+    track: the errors are averaged over one wave period before the tolerances judge them,
+    and the swing the fish cannot reject stays in the tracking score.
+
+    The lead-in (tau < 0) is judged on the instantaneous reference time, and the mean is
+    gate waits until the window is full (``filling``, the seconds still to go).
+    """
+
+    def __init__(self, window: float, rate: float) -> None:
+        """A window of ``window`` [s] at ``rate`` [Hz] (at least one sample)."""
+        self.rate = float(rate)
+        self.size = max(1, round(window * rate))
+        self._samples: deque[tuple[float, float, float, float]] = deque()
+        self._sums = [0.0, 0.0, 0.0, 0.0]
+        self._since_resum = 0
+
+    @property
+    def full(self) -> bool:
+        """The window holds ``size`` samples."""
+        return len(self._samples) >= self.size
+
+    def step(self, errors: TrimErrors) -> TrimErrors:
+        """Push this step's errors; return their trailing mean (tau unchanged)."""
+        x = (errors.cross_track, errors.heading, errors.speed, errors.yaw_rate)
+        self._samples.append(x)
+        sums = self._sums
+        for i in range(4):
+            sums[i] += x[i]
+        if len(self._samples) > self.size:
+            old = self._samples.popleft()
+            for i in range(4):
+                sums[i] -= old[i]
+        self._since_resum += 1
+        if self._since_resum >= self.size:  # bound the running sums' rounding drift
+            self._sums = sums = [math.fsum(c) for c in zip(*self._samples, strict=True)]
+            self._since_resum = 0
+        n = len(self._samples)
+        return TrimErrors(
+            errors.tau,
+            sums[0] / n,
+            sums[1] / n,
+            sums[2] / n,
+            sums[3] / n,
+            filling=(self.size - n) / self.rate,
+        )
 
 
 def unmet(errors: TrimErrors, tol: AcquisitionTolerances) -> str:
     """The first unmet trim condition as text ('' when the fish is in trim)."""
     if errors.tau < 0.0:
         return f"{LEAD_IN}, {-errors.tau:.1f} s of path before the start"
+    if errors.filling > 0.0:
+        return f"{FILLING}, {errors.filling:.1f} s to go"
     values = (
         (abs(errors.cross_track), tol.position, "m"),
         (abs(errors.heading), tol.heading, "rad"),

@@ -26,6 +26,7 @@ from fish_controller.acquisition import (
     AcquisitionState,
     AcquisitionTolerances,
     TrimErrors,
+    TrimWindow,
     acquisition_step,
     first_projection,
     paper_start,
@@ -117,6 +118,7 @@ class GuidanceBlock:
             timeout=gains.acq_timeout,
         )
         self.acquisition = AcquisitionState() if gains.acquire else paper_start()
+        self.trim_window = TrimWindow(gains.acq_window, rate) if gains.acq_window > 0 else None
         self.watch = WatchState()
         self._first = True
         #: Extra crab angle [rad] fed to the guidance each step: the hook where a lateral
@@ -229,6 +231,8 @@ class GuidanceBlock:
                 speed=float(nu_avg[0]) - out.u_d * math.cos(beta),
                 yaw_rate=float(nu_avg[2]) - out.r_d,
             )
+            if self.trim_window is not None:  # trim of the mean track (acq_window)
+                errors = self.trim_window.step(errors)
             self.acquisition = acquisition_step(acq, t, errors, self.tolerances)
             if self.acquisition.phase == PHASE_FAILED:
                 message = self.acquisition.reason

@@ -61,6 +61,9 @@ class GuidanceGains:
     acq_tol_speed: float = 0.005  # m/s, surge error (6 % of the 0.08 m/s reference speed)
     acq_tol_yaw_rate: float = 0.02  # rad/s, yaw-rate error (the yaw loop's boundary layer)
     acq_hold: float = 2.0  # s, the bounds hold this long (about half the surge time constant)
+    acq_window: float = 0.0  # s, trailing mean of the trim errors before the bounds judge
+    # them (fish_controller.acquisition.TrimWindow): one wave period where the water has
+    # waves the fish swings with (the scenarios with a wave set it); 0: instantaneous
     acq_timeout: float = 90.0  # s, acquisition gives up (20 surge time constants of 4.5 s)
     watch_bound: float = 0.225  # m, divergence-watch error bound: 0.5 body length (Table 1)
     watch_time: float = 10.0  # s, how long the error may stay above the bound (issue 9)
@@ -94,6 +97,7 @@ class GuidanceGains:
             "acq_tol_speed",
             "acq_tol_yaw_rate",
             "acq_hold",
+            "acq_window",
             "acq_timeout",
             "watch_bound",
             "watch_time",

@@ -1198,7 +1198,12 @@ def axis_table(rows: Sequence[Mapping[str, Any]], axis: str) -> list[dict[str, A
 
 
 #: The acquisition's unmet trim conditions (fish_controller.acquisition.unmet), in its order.
-_TRIM_CONDITIONS = (acquisition.LEAD_IN, *acquisition.TRIM_CONDITIONS, acquisition.SHORT_HOLD)
+_TRIM_CONDITIONS = (
+    acquisition.LEAD_IN,
+    acquisition.FILLING,
+    *acquisition.TRIM_CONDITIONS,
+    acquisition.SHORT_HOLD,
+)
 
 
 def no_score_reason(row: Mapping[str, Any]) -> str:
