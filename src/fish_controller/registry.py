@@ -280,7 +280,10 @@ def controller_gains(name: str, gains: Mapping[str, Any]) -> tuple[GuidanceGains
     info = controller_info(name)
     if info.open_loop:  # issue 11: the reference is published, not followed
         g = GuidanceGains(adapt_current=False, acquire=False, watch_bound=OPEN_LOOP_WATCH_BOUND)
-        return g, info.gains(gains)
+        # the scenario's shared guidance gains (its acquisition, current estimate and watch:
+        # sine.yaml's acq_window, offshore.yaml's acq_tol_position) do not apply: none runs
+        own = {k: v for k, v in gains.items() if k not in SHARED_GUIDANCE_GAINS}
+        return g, info.gains(own)
     if not info.uses_current_estimate:
         shared = {k: v for k, v in gains.items() if k in SHARED_GUIDANCE_GAINS}
         own = {k: v for k, v in gains.items() if k not in SHARED_GUIDANCE_GAINS}

@@ -14,6 +14,7 @@ from fish_controller.acquisition import (
     AcquisitionState,
     AcquisitionTolerances,
     TrimErrors,
+    TrimWindow,
     acquisition_step,
     first_projection,
     paper_start,
@@ -74,6 +75,69 @@ def test_timeout_fails_with_the_unmet_condition() -> None:
     assert "30 s" in states[-1].reason and "surge-speed error 0.02" in states[-1].reason
     # a failed acquisition stays failed
     assert acquisition_step(states[-1], 40.0, IN_TRIM, TOL).phase == PHASE_FAILED
+
+
+def _swinging(mean_cross: float, n: int, dt: float = 0.01) -> list[TrimErrors]:
+    """A fish whose track swings with a 1 rad/s wave about a mean cross-track offset.
+
+    +-15 mm across and +-6 mm/s in surge (the sine scenario's wave at strength 1.5 moves
+    the fish about that much after the beat average), course and yaw rate swinging too.
+    """
+    return [
+        TrimErrors(
+            tau=3.0 + k * dt,
+            cross_track=mean_cross + 0.015 * math.sin(k * dt),
+            heading=0.03 * math.cos(k * dt),
+            speed=0.001 + 0.006 * math.sin(k * dt + 1.0),
+            yaw_rate=0.015 * math.sin(k * dt),
+        )
+        for k in range(n)
+    ]
+
+
+def _run_windowed(errors: list[TrimErrors], window: float) -> list[AcquisitionState]:
+    w = TrimWindow(window, 100.0)
+    s = AcquisitionState()
+    out = []
+    for k, e in enumerate(errors):
+        s = acquisition_step(s, k * 0.01, w.step(e), TOL)
+        out.append(s)
+    return out
+
+
+def test_trim_window_judges_the_mean_track_in_waves() -> None:
+    swing = _swinging(0.002, 3100)
+    # instantaneously the swing is out of the 10 mm / 5 mm/s bounds twice a wave period:
+    # the clock never starts
+    assert _run(swing)[-1].phase == PHASE_FAILED
+    # over one wave period (2 pi s) the mean track is 2 mm off: the clock starts once the
+    # window is full (628 samples) and the mean held for 2 s
+    states = _run_windowed(swing, 2.0 * math.pi)
+    k = next(i for i, s in enumerate(states) if s.phase == PHASE_TRACKING)
+    assert 627 + 200 <= k <= 627 + 200 + 1
+    assert "averaging the trim errors" in states[300].reason
+
+
+def test_trim_window_still_refuses_a_mean_track_off_the_path() -> None:
+    states = _run_windowed(_swinging(0.015, 3100), 2.0 * math.pi)  # 15 mm > 10 mm, mean
+    assert states[-1].phase == PHASE_FAILED
+    assert "cross-track error 0.015" in states[-1].reason
+
+
+def test_trim_window_is_the_trailing_mean() -> None:
+    rng = np.random.default_rng(4)
+    x = rng.normal(0.0, 1.0, (5000, 4)) + 1e6  # a large offset: the running sums' rounding
+    w = TrimWindow(0.5, 100.0)
+    assert w.size == 50
+    for k in range(5000):
+        m = w.step(TrimErrors(float(k), *x[k]))
+        lo = max(0, k - 49)
+        want = x[lo : k + 1].mean(axis=0)
+        assert (m.cross_track, m.heading, m.speed, m.yaw_rate) == pytest.approx(
+            tuple(want), rel=0.0, abs=1e-6
+        )
+        assert m.tau == float(k)
+        assert (m.filling > 0.0) == (k < 49) and w.full == (k >= 49)
 
 
 def test_paper_start_tracks_from_zero() -> None:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from fish_controller.acquisition import PHASE_ACQUIRING, PHASE_DIVERGED, PHASE_TRACKING
+from fish_controller.guidance import GuidanceGains
 from fish_controller.trajectories import (
     CurvatureTrajectory,
     RefSample,
@@ -151,8 +152,16 @@ def test_acquisition_start_from_rest_across_the_path(tmp_path: Path) -> None:
     assert m["acquisition_time_s"] == pytest.approx(t_c)
     e = tracking_error(data)
     assert e is not None
-    after = e.t >= t_c
-    assert np.max(e.norm[after][:200]) < 0.02  # the clock starts with the fish on the path
+    # the clock starts with the fish on the path: over the first period of the wave after it
+    # (sine.yaml's acq_window) the error averages within twice the cross-track tolerance (the
+    # gate judges the mean track; the along-track error starts at zero and then swings with
+    # the wave by about as much). It used to be asserted as the max of the first 2 s below
+    # 20 mm, which the wave's phase at the start decided (18.6 mm instantaneous gate, 23.3 mm
+    # windowed; the first period's mean 17.1 / 16.4 mm)
+    window = float(d["controller"]["gains"]["acq_window"])
+    first = (e.t >= t_c) & (e.t < t_c + window)
+    assert window > 0.0 and np.count_nonzero(first) > 0.9 * window * 100.0
+    assert float(np.mean(e.norm[first])) <= 2.0 * GuidanceGains().acq_tol_position
     assert m["tracking_rms_m"] is not None and m["tracking_rms_m"] < 0.0135
     assert compute_metrics(data)["acquisition_time_s"] == pytest.approx(t_c)
 

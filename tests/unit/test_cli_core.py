@@ -59,7 +59,7 @@ def test_unknown_scenario_key(tmp_path: Path) -> None:
 
 
 def test_negative_gain_named(tmp_path: Path) -> None:
-    path = scenario_with(tmp_path, "gains: {}", "gains: {k_x: -1.0}")
+    path = scenario_with(tmp_path, "    acq_window:", "    k_x: -1.0\n    acq_window:")
     r = fish_run("--scenario", str(path), "--out", str(tmp_path / "b"))
     assert r.returncode == 2
     assert "k_x" in r.stderr and "-1" in r.stderr

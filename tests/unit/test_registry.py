@@ -208,6 +208,11 @@ def test_open_loop_guidance_publishes_without_acquiring_or_watching(sine: Scenar
     assert g.adapt_current is False and g.acquire is False
     assert g.watch_bound >= 1e3  # m: no path, no divergence bound (the safety limits remain)
     assert c.time_scale == 0.75
+    # a scenario's shared guidance gains (acquisition, current estimate) do not apply to it
+    g2, c2 = controller_gains("excitation", {"acq_window": 6.3, "current_cutoff": 0.2})
+    assert g2 == g and c2 == REGISTRY["excitation"].default_gains
+    with pytest.raises(FishConfigError, match="unknown gain"):
+        controller_gains("excitation", {"k_x": 1.0})
     s = build_system(sine, "excitation")  # the scenario's acquire start is overridden too
     assert s.guidance.gains.acquire is False
     with pytest.raises(FishConfigError, match=r"time_scale=0.1 must be within \[0.6, 4.0\]"):

@@ -12,7 +12,10 @@ trajectory: {type: cloverleaf, radius: 8.0, speed: 0.08, tau0: 0.392699081698724
 initial_state:
   offset: [0.005, 0.001, 0.005]
   nu: [0.05, 0.01, 0.01]
-controller: {type: dob_asmc, gains: {}}
+controller:
+  type: dob_asmc
+  # trim judged on the mean track over one period of the wave (2 pi / 1 rad/s; sine.yaml)
+  gains: {acq_window: 6.283185307179586}
 observer: {K: 0.78, enabled_from: 0.0}
 disturbances:
   - {type: wave, amplitude: [0.02, 0.02, 0.0013], omega: 1.0}

@@ -22,7 +22,12 @@ initial_state:
   nu: [0.05, 0.01, 0.01]          # paper Section 4 v0
 controller:
   type: dob_asmc
-  gains: {}             # defaults of GuidanceGains / SmcGains (docs/design.md)
+  gains:                # defaults of GuidanceGains / SmcGains (docs/design.md), but:
+    # the acquisition judges the trim of the mean track over one period of the wave below
+    # (2 pi / 1 rad/s = 6.283 s): the wave swings the fish across the path and in surge by
+    # about the tolerances, so at strength 1.5 (the robustness campaign) an instantaneous
+    # gate rarely held for 2 s (docs/design.md 6a, "In waves")
+    acq_window: 6.283185307179586   # s, 2 pi / omega of the wave (Section 4's 1 rad/s)
 observer:
   K: 0.78               # paper Section 4
   enabled_from: 0.0
