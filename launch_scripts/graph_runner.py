@@ -83,7 +83,7 @@ class GraphOptions:
     progress: bool = True
     verbose: bool = False  # forward the nodes' INFO logs
     start_timeout: float = 60.0  # s until the first state
-    stall_timeout: float = 15.0  # s without any new message
+    stall_timeout: float = graph.LOCKSTEP_STALL_TIMEOUT  # s without any new message (lockstep)
     stop_timeout: float = 5.0  # s between SIGINT and SIGKILL
     realtime_grace: float = 0.3  # s after the last state (real time) before stopping
     realtime_stall: float = 1.0  # s without a new state stamp (real time): the plant is named

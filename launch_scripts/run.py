@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import math
 import shlex
 import signal
 import sys
@@ -24,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError, NonFiniteError
+from fish_msgs_py.graph import LOCKSTEP_STALL_TIMEOUT as STALL_TIMEOUT_DEFAULT
 from fish_plant.variants import variant_path  # issue 11 hook
 from fish_system.bag import default_out_dir
 from fish_system.closed_loop import retime_scenario  # hook (issue 9)
@@ -101,6 +103,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="with --realtime: run the nodes with SCHED_FIFO priority N (1..99, "
         "needs CAP_SYS_NICE); shields the control loop from other load",
+    )
+    p.add_argument(
+        "--stall-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="graph engines: seconds without any new message before fish-run names the "
+        f"stalled node and ends the run (default {STALL_TIMEOUT_DEFAULT:g}, within 0.5..3600; "
+        "in real time the plant's and the controller's silence rules come first)",
     )
     p.add_argument(
         "--domain-id",
@@ -188,6 +199,16 @@ def main(argv: list[str] | None = None) -> int:
             raise FishConfigError(
                 f"--rt-priority {args.rt_priority} needs --realtime and a value within 1..99"
             )
+        if args.stall_timeout is not None and not (
+            math.isfinite(args.stall_timeout) and 0.5 <= args.stall_timeout <= 3600.0
+        ):
+            raise FishConfigError(
+                f"--stall-timeout {args.stall_timeout:g} s must be within 0.5..3600 s"
+            )
+        if args.stall_timeout is not None and args.engine == "core":
+            raise FishConfigError(
+                "--stall-timeout applies to a graph engine (processes or inprocess), not core"
+            )
         if args.domain_id is not None and not 0 <= args.domain_id <= 232:
             raise FishConfigError(f"--domain-id {args.domain_id} must be within 0..232")
         if args.plant_cmd is not None:  # issue 12: parses, names a program that exists
@@ -243,6 +264,7 @@ def main(argv: list[str] | None = None) -> int:
                 verbose=args.verbose,
                 rt_priority=args.rt_priority,
                 tap=tap,
+                **({} if args.stall_timeout is None else {"stall_timeout": args.stall_timeout}),
             )
             try:
                 metrics = run_graph(scenario, out, options)

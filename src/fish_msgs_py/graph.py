@@ -168,3 +168,10 @@ def relative_name(topic: TopicSpec, namespace: str = NAMESPACE) -> str:
     """The topic's name relative to ``namespace`` (absolute if it lies outside it)."""
     prefix = f"/{namespace.strip('/')}/"
     return topic.name[len(prefix) :] if topic.name.startswith(prefix) else topic.name
+
+
+#: Lockstep: seconds without any new message before the orchestrator names the stalled node
+#: and ends the run (``fish-run --stall-timeout``). Not from the paper: a lockstep step takes
+#: ~1 ms of a 2-core machine's time, so 15 s is four orders of magnitude above a step and long
+#: enough for a node's first import on a loaded machine (docs/node_graph.md).
+LOCKSTEP_STALL_TIMEOUT = 15.0

@@ -73,7 +73,7 @@ def test_processes_lockstep_equals_core(
 
 
 def _start(
-    out: Path, env: dict[str, str], domain_id: int, duration: float = 60.0
+    out: Path, env: dict[str, str], domain_id: int, duration: float = 60.0, *extra: str
 ) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [
@@ -86,6 +86,7 @@ def _start(
             str(out),
             "--domain-id",
             str(domain_id),
+            *extra,
         ],
         env=env,
         stdout=subprocess.PIPE,
@@ -172,10 +173,12 @@ def _fault_mid_run(
     env: dict[str, str],
     domain_id: int,
     fault: Callable[[subprocess.Popen[str], dict[str, int]], list[str]],
+    *extra: str,
 ) -> tuple[subprocess.Popen[str], str, dict[str, int]]:
-    """A 60 s run; once it prints progress, ``fault(proc, pids)`` (it returns the stderr lines
-    it read); then wait for fish-run's end. Returns the process, its stderr and the node pids."""
-    proc = _start(out, env, domain_id)
+    """A 60 s run (``extra``: more fish-run arguments); once it prints progress,
+    ``fault(proc, pids)`` (it returns the stderr lines it read); then wait for fish-run's end.
+    Returns the process, its stderr and the node pids."""
+    proc = _start(out, env, domain_id, 60.0, *extra)
     try:
         lines, _ = _read_until(proc, r"sim t =")
         pids = _pids("".join(lines))
@@ -209,22 +212,27 @@ def test_a_dying_node_is_named_and_fails_the_run(
 def test_a_stalled_node_in_lockstep_is_named(
     tmp_path: Path, fish_env: dict[str, str], domain_id: int
 ) -> None:
-    """SIGSTOP of the observer in a lockstep run: after the stall timeout (15 s) fish-run names
-    the observer, not the controller that waits for its d_hat, and leaves no process."""
+    """SIGSTOP of the observer in a lockstep run: after the stall timeout (``--stall-timeout
+    3``, default 15 s) fish-run names the observer, not the controller that waits for its
+    d_hat, and leaves no process."""
     out = tmp_path / "bag"
     stall: list[str] = []
 
     def stop(proc: subprocess.Popen[str], pids: dict[str, int]) -> list[str]:
         os.kill(pids["observer"], signal.SIGSTOP)
-        more, m = _read_until(proc, r"no message for 15 s.*")
+        t0 = time.monotonic()
+        more, m = _read_until(proc, r"no message for 3 s.*")
+        stall.append(f"{time.monotonic() - t0:.2f}")
         stall.append(m.group(0))
         os.kill(pids["observer"], signal.SIGCONT)  # so that it takes the stop at once
         return more
 
-    proc, stderr, pids = _fault_mid_run(out, fish_env, domain_id, stop)
+    proc, stderr, pids = _fault_mid_run(out, fish_env, domain_id, stop, "--stall-timeout", "3")
     assert proc.returncode == 1, stderr
-    assert f"the observer (pid {pids['observer']}) is the first node of the step" in stall[0]
-    assert "/fish/observer/disturbance" in stall[0]  # its topic is behind the state
+    waited, message = float(stall[0]), stall[1]
+    assert 3.0 <= waited < 6.0, waited  # the option's 3 s, not the default 15 s
+    assert f"the observer (pid {pids['observer']}) is the first node of the step" in message
+    assert "/fish/observer/disturbance" in message  # its topic is behind the state
     assert _wait_gone(list(pids.values()), timeout=1.0) == []
     assert read_bag(out).metadata.message_count > 0  # the bag was closed
 

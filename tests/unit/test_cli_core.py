@@ -108,3 +108,12 @@ def test_graph_engine_without_ros_is_refused_with_the_install_hint(
     assert run.main(["--engine", "processes", "--duration", "1", "--out", str(out)]) == 2
     assert "pip install -e '.[ros]'" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_stall_timeout_is_checked(tmp_path: Path) -> None:
+    r = fish_run("--stall-timeout", "0.1", "--out", str(tmp_path / "b"))
+    assert r.returncode == 2
+    assert "--stall-timeout 0.1 s must be within 0.5..3600 s" in r.stderr
+    r = fish_run("--stall-timeout", "5", "--out", str(tmp_path / "c"))  # fish_run: --engine core
+    assert r.returncode == 2 and "graph engine" in r.stderr and "not core" in r.stderr
+    assert not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
