@@ -106,6 +106,12 @@ class GuidanceGains:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
                 raise FishConfigError(f"guidance gain {name}={value!r} must be finite and >= 0")
+        if self.acquire and self.acq_window + self.acq_hold > self.acq_timeout:
+            raise FishConfigError(
+                f"guidance gains acq_window={self.acq_window:g} s + acq_hold={self.acq_hold:g} s "
+                f"must be <= acq_timeout={self.acq_timeout:g} s: the trim window must fill and "
+                f"hold before acquisition gives up"
+            )
         if self.u_min_fraction > 1.0:
             raise FishConfigError(
                 f"guidance gain u_min_fraction={self.u_min_fraction!r} must be <= 1"

@@ -213,3 +213,15 @@ def test_chatter_metrics() -> None:
     assert line["bias_beat_line_hz"] == pytest.approx(2.0, abs=0.06)
     quiet = {"t": t, "x": np.full_like(t, 2.0), "y": 0.05 * np.sin(2 * math.pi * 0.2 * t)}
     assert bias_beat_line(quiet)["bias_beat_line_rad"] < 0.005
+
+
+def test_a_trim_window_longer_than_the_timeout_is_refused() -> None:
+    from fish_controller.guidance import GuidanceGains
+    from fish_msgs_py.errors import FishConfigError
+
+    GuidanceGains(acq_window=88.0, acq_hold=2.0, acq_timeout=90.0)  # fills and holds in time
+    with pytest.raises(FishConfigError, match=r"acq_window=89 s \+ acq_hold=2 s must be <= acq_"):
+        GuidanceGains(acq_window=89.0, acq_hold=2.0, acq_timeout=90.0)
+    with pytest.raises(FishConfigError, match=r"acq_window=-1.0 must be finite and >= 0"):
+        GuidanceGains(acq_window=-1.0)
+    GuidanceGains(acq_window=200.0, acquire=False)  # the paper's start: no acquisition
