@@ -741,6 +741,10 @@ class _Run:
                 if c.proc.poll() is None:
                     try:
                         c.proc.send_signal(sig)
+                        # a stopped node (SIGSTOP, Ctrl-Z) takes the stop only once it runs
+                        # again: resumed, it ends as the others do (a bridge disarms the fish)
+                        # instead of being killed after stop_timeout; no-op for a running one
+                        c.proc.send_signal(signal.SIGCONT)
                     except ProcessLookupError:
                         pass
             while time.monotonic() < deadline and any(c.proc.poll() is None for c in stage):

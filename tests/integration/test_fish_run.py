@@ -224,7 +224,7 @@ def test_a_stalled_node_in_lockstep_is_named(
         more, m = _read_until(proc, r"no message for 3 s.*")
         stall.append(f"{time.monotonic() - t0:.2f}")
         stall.append(m.group(0))
-        os.kill(pids["observer"], signal.SIGCONT)  # so that it takes the stop at once
+        stall.append(f"{time.monotonic():.3f}")  # the observer stays stopped: fish-run resumes it
         return more
 
     proc, stderr, pids = _fault_mid_run(out, fish_env, domain_id, stop, "--stall-timeout", "3")
@@ -233,6 +233,9 @@ def test_a_stalled_node_in_lockstep_is_named(
     assert 3.0 <= waited < 6.0, waited  # the option's 3 s, not the default 15 s
     assert f"the observer (pid {pids['observer']}) is the first node of the step" in message
     assert "/fish/observer/disturbance" in message  # its topic is behind the state
+    # the stopped observer was resumed with the stop and ended (not killed after stop_timeout)
+    assert time.monotonic() - float(stall[2]) < 5.0
+    assert "did not stop" not in stderr and "killed" not in stderr, stderr
     assert _wait_gone(list(pids.values()), timeout=1.0) == []
     assert read_bag(out).metadata.message_count > 0  # the bag was closed
 
