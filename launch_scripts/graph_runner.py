@@ -227,6 +227,21 @@ class Child:
             print(f"[{self.name}] {text}", file=stream, flush=True)
 
 
+def process_state(pid: int) -> str | None:
+    """The one-letter state of process ``pid`` from ``/proc/PID/stat`` (None if unknown).
+
+    "T" is a process stopped by a signal (SIGSTOP, Ctrl-Z), "t" one stopped by a debugger;
+    the field follows the command name's closing parenthesis (the name may hold spaces).
+    """
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as f:
+            text = f.read()
+    except OSError:
+        return None
+    rest = text[text.rfind(")") + 1 :].split()
+    return rest[0] if rest else None
+
+
 def spawn(name: str, argv: list[str], env: dict[str, str]) -> Child:
     """Start a node process in its own session, output piped (non-blocking).
 
@@ -654,12 +669,26 @@ class _Run:
         return False
 
     def _stalled_in_lockstep(self, behind: set[str]) -> str:
-        """Who stalled a lockstep graph: the most upstream node whose outputs lag the state.
+        """Who stalled a lockstep graph: a stopped node, else the most upstream one that lags.
 
-        In the step order (plant -> disturbance, observer -> guidance -> controller) a node
+        A node process that is stopped (state T or t: SIGSTOP, Ctrl-Z, a debugger) is named
+        first, in the step order: a node stopped between its sends may have reached the
+        recorder but not the next node, and then its own outputs do not lag. Otherwise, in the
+        step order (plant -> disturbance, observer -> guidance -> controller) a node
         downstream of a stalled one lags with it, one upstream of it does not; with no topic
         behind the state, the plant published no next state.
         """
+        order = {n.name: i for i, n in enumerate(graph.NODES)}
+        stopped = sorted(
+            (c for c in self.children if process_state(c.pid) in ("T", "t")),
+            key=lambda c: order.get(c.name, len(order)),
+        )
+        if stopped:
+            c = stopped[0]
+            return (
+                f"the {c.name} (pid {c.pid}) is stopped (process state "
+                f"{process_state(c.pid)}: SIGSTOP, Ctrl-Z or a debugger): it stalled the step"
+            )
         stalled = next(
             (n for n in graph.NODES if any(t.name in behind for t in n.publishes)), graph.PLANT
         )
@@ -725,6 +754,12 @@ class _Run:
         plant = [c for c in self.children if c.name == graph.PLANT.name]
         others = [c for c in self.children if c.name != graph.PLANT.name]
         deadline = time.monotonic() + self.opt.stop_timeout
+        for c in self.children:  # a stopped node (SIGSTOP, Ctrl-Z) runs again before the stop
+            if c.proc.poll() is None and process_state(c.pid) in ("T", "t"):
+                try:  # it catches up with its queue meanwhile, then ends as the others do
+                    c.proc.send_signal(signal.SIGCONT)
+                except ProcessLookupError:
+                    pass
         for node in self.nodes:  # inprocess: the plant node publishes no further state
             if hasattr(node, "halt"):
                 node.halt()
@@ -890,8 +925,10 @@ def run_graph(
         run.start()
         outcome = run.supervise()
     except BaseException:
-        run.stop()
+        kill_notes = run.stop()  # a node killed in the cleanup of a failed run is said too
         run.close()
+        for note in kill_notes:
+            run._say(f"fish-run: warning: {note}")
         raise
     if outcome == "done":
         run._progress(run.scenario.duration)

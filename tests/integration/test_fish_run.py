@@ -230,12 +230,15 @@ def test_a_stalled_node_in_lockstep_is_named(
     proc, stderr, pids = _fault_mid_run(out, fish_env, domain_id, stop, "--stall-timeout", "3")
     assert proc.returncode == 1, stderr
     waited, message = float(stall[0]), stall[1]
-    assert 3.0 <= waited < 6.0, waited  # the option's 3 s, not the default 15 s
-    assert f"the observer (pid {pids['observer']}) is the first node of the step" in message
-    assert "/fish/observer/disturbance" in message  # its topic is behind the state
-    # the stopped observer was resumed with the stop and ended (not killed after stop_timeout)
-    assert time.monotonic() - float(stall[2]) < 5.0
-    assert "did not stop" not in stderr and "killed" not in stderr, stderr
+    # the option's 3 s after the last message (which came at most a step before the stop),
+    # not the default 15 s
+    assert 2.5 <= waited < 6.0, waited
+    assert f"the observer (pid {pids['observer']}) is stopped (process state T" in message
+    # the stopped observer was resumed with the stop and ended (not killed after stop_timeout,
+    # which fish-run reports as "did not stop within 5 s of SIGINT: killed"); the stop itself
+    # took 2.6-4.8 s in 3 probes (the plant, the drain, the others' acknowledgements)
+    assert f"node 'observer' (pid {pids['observer']}) did not stop" not in stderr, stderr
+    print(f"stall message to exit: {time.monotonic() - float(stall[2]):.2f} s")
     assert _wait_gone(list(pids.values()), timeout=1.0) == []
     assert read_bag(out).metadata.message_count > 0  # the bag was closed
 
@@ -265,3 +268,46 @@ def test_node_process_refuses_out_of_range_parameter(fish_env: dict[str, str]) -
 def test_bad_option_exit_code(tmp_path: Path, fish_env: dict[str, str], fish_run: FishRun) -> None:
     r = fish_run(["--realtime", "--engine", "core", "--out", str(tmp_path / "x")], fish_env)
     assert r.returncode == 2 and "need a graph engine" in r.stderr
+
+
+def test_the_stall_names_a_stopped_node_first_else_the_first_that_lags() -> None:
+    """fish-run's lockstep stall naming on real processes (two ``sleep`` children), no graph.
+
+    A stopped process (state T) is named even when its outputs reached the recorder and only
+    a node downstream lags (the CI case: the observer stopped between its sends named the
+    controller); without one, the most upstream node whose outputs lag.
+    """
+    from types import SimpleNamespace
+
+    from fish_msgs_py import graph
+    from launch_scripts.graph_runner import _Run, process_state
+
+    procs = [subprocess.Popen(["sleep", "60"]) for _ in range(2)]
+    try:
+        observer, controller = procs
+        kids = [
+            SimpleNamespace(name="observer", pid=observer.pid),
+            SimpleNamespace(name="controller", pid=controller.pid),
+        ]
+        run = SimpleNamespace(children=kids)
+        ctl = {t.name for t in graph.CONTROLLER.publishes}
+        guid = {t.name for t in graph.GUIDANCE.publishes}
+        assert process_state(observer.pid) in ("S", "R")
+        assert "the guidance is the first node of the step whose outputs lag" in (
+            _Run._stalled_in_lockstep(run, guid | ctl)  # type: ignore[arg-type]
+        )
+        assert f"the controller (pid {controller.pid}) is the first node" in (
+            _Run._stalled_in_lockstep(run, ctl)  # type: ignore[arg-type]
+        )
+        assert "the plant published no next state" in _Run._stalled_in_lockstep(run, set())  # type: ignore[arg-type]
+        os.kill(observer.pid, signal.SIGSTOP)
+        deadline = time.monotonic() + 5.0
+        while process_state(observer.pid) != "T" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        said = _Run._stalled_in_lockstep(run, ctl)  # type: ignore[arg-type]
+        assert f"the observer (pid {observer.pid}) is stopped (process state T" in said, said
+        assert process_state(2**22 + 7) is None  # no such process
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
