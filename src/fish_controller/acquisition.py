@@ -16,7 +16,10 @@ The reference clock starts at the first step from which, for ``hold`` seconds wi
 - the cross-track error is within ``tol_position``,
 - the course error psi_e (Eq 18, the trimmed course against psi_d) is within ``tol_heading``,
 - the beat-averaged surge speed is within ``tol_speed`` of the trimmed surge speed,
-- the beat-averaged yaw rate is within ``tol_yaw_rate`` of r_d.
+- the beat-averaged yaw rate is within ``tol_yaw_rate`` of r_d;
+
+with ``acq_window`` > 0 the last four are judged on their trailing mean over that window
+(:class:`TrimWindow`: the mean track in waves, docs/design.md 6a "In waves").
 
 From then on the reference time is ``tau(t) = tau_c + (t - t_c)``: continuous at the switch, so
 the reference point starts where the fish is. If the conditions are not met within

@@ -200,6 +200,7 @@ def _one_trial(
                 early.setdefault(name, f"{kv.get('fault', '')} ({float(at) - t_kill:+.3f} s)")
         # the longest silence of the plant's state seen here in the 0.3 s after the kill
         near = [t for t in w.pose_arrivals if t_kill - 0.05 <= t <= t_kill + 0.3]
+        # (fewer than two poses in that window: silent for all of it, 0.35 s)
         state_gap = max((b - a for a, b in zip(near, near[1:], strict=False)), default=0.35)
         return {
             "faults": faults,
