@@ -79,6 +79,10 @@ class PlaybackNode(Node):
         """Matched subscriptions per published topic."""
         return {name: pub.get_subscription_count() for name, pub in self._pubs.items()}
 
+    def clock_subscriber_count(self) -> int | None:
+        """Matched subscriptions of ``/clock`` (None when the clock is not published)."""
+        return None if self._clock_pub is None else self._clock_pub.get_subscription_count()
+
 
 class RerunDriverNode(Node):
     """Feeds recorded inputs step by step to re-run nodes, collects their outputs.

@@ -58,8 +58,12 @@ def test_playback_publishes_the_recorded_bytes_and_clock(
     executor = make_executor(ros_context)
     executor.add_node(sub_node)
     deadline = time.monotonic() + 10.0
-    while min(node.subscriber_counts().values()) < 1 and time.monotonic() < deadline:
+    # every topic matched, /clock too (CI once played before the /clock match: no clock seen)
+    while (
+        min(node.subscriber_counts().values()) < 1 or (node.clock_subscriber_count() or 0) < 1
+    ) and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
+    assert node.clock_subscriber_count() == 1
     time.sleep(0.3)
     t0 = time.perf_counter()
     result = replay.play(messages, node, rate=1.0)
