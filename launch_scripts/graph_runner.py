@@ -242,6 +242,10 @@ def process_state(pid: int) -> str | None:
     return rest[0] if rest else None
 
 
+#: process_state values of a stopped process (by a signal: T; by a debugger: t)
+STOPPED_STATES = ("T", "t")
+
+
 def spawn(name: str, argv: list[str], env: dict[str, str]) -> Child:
     """Start a node process in its own session, output piped (non-blocking).
 
@@ -679,15 +683,16 @@ class _Run:
         behind the state, the plant published no next state.
         """
         order = {n.name: i for i, n in enumerate(graph.NODES)}
+        states = {c.name: process_state(c.pid) for c in self.children}
         stopped = sorted(
-            (c for c in self.children if process_state(c.pid) in ("T", "t")),
+            (c for c in self.children if states[c.name] in STOPPED_STATES),
             key=lambda c: order.get(c.name, len(order)),
         )
         if stopped:
             c = stopped[0]
             return (
-                f"the {c.name} (pid {c.pid}) is stopped (process state "
-                f"{process_state(c.pid)}: SIGSTOP, Ctrl-Z or a debugger): it stalled the step"
+                f"the {c.name} (pid {c.pid}) is stopped (process state {states[c.name]}: "
+                f"SIGSTOP, Ctrl-Z or a debugger): it stalled the step"
             )
         stalled = next(
             (n for n in graph.NODES if any(t.name in behind for t in n.publishes)), graph.PLANT
@@ -754,9 +759,12 @@ class _Run:
         plant = [c for c in self.children if c.name == graph.PLANT.name]
         others = [c for c in self.children if c.name != graph.PLANT.name]
         deadline = time.monotonic() + self.opt.stop_timeout
-        for c in self.children:  # a stopped node (SIGSTOP, Ctrl-Z) runs again before the stop
-            if c.proc.poll() is None and process_state(c.pid) in ("T", "t"):
-                try:  # it catches up with its queue meanwhile, then ends as the others do
+        # a stopped node (SIGSTOP, Ctrl-Z) takes no signal until it runs again: resumed
+        # before the stop, it catches up with its queue and then ends as the others do (a
+        # bridge disarms the fish) instead of being killed after stop_timeout
+        for c in self.children:
+            if c.proc.poll() is None and process_state(c.pid) in STOPPED_STATES:
+                try:
                     c.proc.send_signal(signal.SIGCONT)
                 except ProcessLookupError:
                     pass
@@ -776,10 +784,6 @@ class _Run:
                 if c.proc.poll() is None:
                     try:
                         c.proc.send_signal(sig)
-                        # a stopped node (SIGSTOP, Ctrl-Z) takes the stop only once it runs
-                        # again: resumed, it ends as the others do (a bridge disarms the fish)
-                        # instead of being killed after stop_timeout; no-op for a running one
-                        c.proc.send_signal(signal.SIGCONT)
                     except ProcessLookupError:
                         pass
             while time.monotonic() < deadline and any(c.proc.poll() is None for c in stage):

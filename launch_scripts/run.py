@@ -264,7 +264,9 @@ def main(argv: list[str] | None = None) -> int:
                 verbose=args.verbose,
                 rt_priority=args.rt_priority,
                 tap=tap,
-                **({} if args.stall_timeout is None else {"stall_timeout": args.stall_timeout}),
+                stall_timeout=(
+                    STALL_TIMEOUT_DEFAULT if args.stall_timeout is None else args.stall_timeout
+                ),
             )
             try:
                 metrics = run_graph(scenario, out, options)

@@ -188,8 +188,13 @@ class TrimWindow:
     track: the errors are averaged over one wave period before the tolerances judge them,
     and the swing the fish cannot reject stays in the tracking score.
 
-    The lead-in (tau < 0) is judged on the instantaneous reference time, and the mean is
-    gate waits until the window is full (``filling``, the seconds still to go).
+    The lead-in (tau < 0) is judged on the instantaneous reference time, and the gate waits
+    until the window is full (``filling``, the seconds still to go).
+
+    Not :class:`fish_plant.filters.TailBeatFilter`: that one follows a moving window length
+    (the beat) and so re-sums the whole window every step, bit-exact; this window is fixed,
+    so a running sum (re-summed once per window length against rounding drift) makes a step
+    O(1) instead of O(628) on the guidance's per-step path.
     """
 
     def __init__(self, window: float, rate: float) -> None:

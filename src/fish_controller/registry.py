@@ -278,15 +278,14 @@ def controller_gains(name: str, gains: Mapping[str, Any]) -> tuple[GuidanceGains
         FishConfigError: an unknown controller or gain name, or a bad value (names it).
     """
     info = controller_info(name)
+    own = {k: v for k, v in gains.items() if k not in SHARED_GUIDANCE_GAINS}
     if info.open_loop:  # issue 11: the reference is published, not followed
         g = GuidanceGains(adapt_current=False, acquire=False, watch_bound=OPEN_LOOP_WATCH_BOUND)
         # the scenario's shared guidance gains (its acquisition, current estimate and watch:
         # sine.yaml's acq_window, offshore.yaml's acq_tol_position) do not apply: none runs
-        own = {k: v for k, v in gains.items() if k not in SHARED_GUIDANCE_GAINS}
         return g, info.gains(own)
     if not info.uses_current_estimate:
         shared = {k: v for k, v in gains.items() if k in SHARED_GUIDANCE_GAINS}
-        own = {k: v for k, v in gains.items() if k not in SHARED_GUIDANCE_GAINS}
         return GuidanceGains(**shared), info.gains(own)
     g_names = {f.name for f in dataclasses.fields(GuidanceGains)}
     c_names = {f.name for f in dataclasses.fields(info.gains_class)}
