@@ -61,6 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"observer of every controller that uses one (default {DEFAULT_OBSERVER}; "
         "scenario: each scenario's own)",
     )
+    p.add_argument(
+        "--fin-phase",
+        action="store_true",
+        help="internal model on Eq 43 at the servo model's tail phase (observer.fin_phase: "
+        "docs/design.md 5a; default: each scenario's own, off in the shipped ones)",
+    )
     p.add_argument("--seed", type=int, default=None, help="override every scenario's seed")
     p.add_argument("--no-ablations", action="store_true", help="skip Figs. 4 and 5")
     p.add_argument(
@@ -106,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             runner=None if args.engine == "core" else _graph_runner(args.engine),
             observer=None if args.observer == "scenario" else args.observer,
             start=None if args.start == "scenario" else args.start,
+            fin_phase=True if args.fin_phase else None,
         )
     except FishConfigError as exc:
         print(f"fish-compare: error: {exc}", file=sys.stderr)

@@ -6,7 +6,8 @@ t >= 10 s (surge / sway / yaw) on it; docs/design.md 5a ("The offshore error, is
 quotes its output. The observer is linear, so the recorded run's inputs can be replayed
 through the same observer (same frequencies, bandwidth, delay advance) with other models:
 
-* ``closed loop``: the run's own estimate (as in ``metrics.json``, key ``observer_late``);
+* ``closed loop``: the run's own estimate (as in ``metrics.json``, key ``observer_late``;
+  with ``--fin-phase`` the run's observer uses the tail-phase fin, docs/design.md 5a);
 * ``injected d alone``: the observer's response to the truth through an exact model (the
   error its frequencies and bandwidth leave);
 * ``exact fin, moving average`` / ``exact fin, averaged increments``: the plant's own
@@ -45,9 +46,10 @@ Array = np.ndarray
 BANDS = ((0.0, 0.45), (0.45, 1.5), (1.5, 4.0), (4.0, 7.0), (7.0, 25.0))
 
 
-def record(name: str) -> tuple[ClosedLoop, dict[str, Array]]:
-    """Run the scenario as fish-compare's DOB-ASMC row and keep what the observer saw."""
-    base = with_start(with_observer(load_scenario(name), "internal_model"), "acquire")
+def record(name: str, fin_phase: bool | None = None) -> tuple[ClosedLoop, dict[str, Array]]:
+    """Run the scenario as fish-compare's DOB-ASMC row and keep what the observer saw
+    (``fin_phase`` True: as ``fish-compare --fin-phase``)."""
+    base = with_start(with_observer(load_scenario(name), "internal_model", fin_phase), "acquire")
     job = build_jobs(["dob_asmc"], [base], 60.0, None, ablations=False)[0]
     loop = ClosedLoop(job.scenario)
     p = loop.params
@@ -106,9 +108,12 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m launch_scripts.observer_decomposition", description=__doc__
     )
     ap.add_argument("--scenario", default="offshore", help="shipped name or YAML file")
+    ap.add_argument(
+        "--fin-phase", action="store_true", help="the run as fish-compare --fin-phase makes it"
+    )
     args = ap.parse_args(argv)
     try:
-        loop, r = record(args.scenario)
+        loop, r = record(args.scenario, True if args.fin_phase else None)
     except (FishConfigError, InfeasibleTrajectoryError) as exc:
         print(f"observer_decomposition: error: {exc}", file=sys.stderr)
         return 2

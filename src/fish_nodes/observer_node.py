@@ -39,6 +39,9 @@ class ObserverNode(BlockNode):
         ),
         ParamSpec("observer_estimate_frequency", False, "estimate the wave frequency (FLL)"),
         ParamSpec("observer_fin_map", True, "internal model on the identified fin map"),
+        ParamSpec(
+            "observer_fin_phase", False, "internal model on Eq 43 at the servo model's tail phase"
+        ),
         # --- end of issue 10 hook ---
     )
     HOLD_ACTION = "publishing the last valid disturbance estimate"

@@ -14,7 +14,10 @@ Two observers (``kind``, :class:`ObserverConfig`):
   average of v' also while the window follows a changing beat frequency), the estimate
   advanced by the average's delay; the
   frequencies given or estimated online by a frequency-locked loop; the fin wrench from the
-  identified fin map (:mod:`fish_plant.fin_map`) or the exact cycle average.
+  identified fin map (:mod:`fish_plant.fin_map`), the exact cycle average, or (``fin_phase``)
+  the instantaneous Lighthill wrench of Eq 43 at the tail phase of the servo model
+  (:class:`fish_plant.fin.TailPhaseModel`) with the damping of the raw velocity, both
+  beat-averaged.
 """
 
 from __future__ import annotations
@@ -34,10 +37,11 @@ from fish_observer.internal_model import (
 from fish_observer.ndo import DisturbanceObserver, NdoState
 from fish_plant.agent_model import AgentModel
 from fish_plant.filters import IncrementAverage, TailBeatFilter
-from fish_plant.fin import mean_fin_wrench, mean_fin_wrench_values
+from fish_plant.fin import TailPhaseModel, mean_fin_wrench, mean_fin_wrench_values
 from fish_plant.fin_map import FinMap, load_fin_map
 from fish_plant.params import FishParams
 
+_ZERO3 = np.zeros(3)
 #: The observer kinds (scenario ``observer.kind``).
 OBSERVER_KINDS = ("paper", "internal_model")
 
@@ -56,6 +60,10 @@ class ObserverConfig:
         fll_gain: the first-order NDO gain that feeds the FLL [1/s].
         fll_axis: the axis (0 surge, 1 sway, 2 yaw) whose estimate feeds the FLL.
         fin_map: use the identified fin map instead of the exact cycle average.
+        fin_phase: use the instantaneous fin wrench (Eq 43) at the tail phase of the servo
+            model and B(v) v of the raw velocity, both beat-averaged, instead of the cycle
+            average (or the map) and B(v) v at the averaged velocity (internal model only;
+            ``fin_map`` is then unused). docs/design.md 5a.
         advance: advance the oscillators by the delay of the beat average.
     """
 
@@ -67,6 +75,7 @@ class ObserverConfig:
     fll_gain: float = 2.0
     fll_axis: int = 0
     fin_map: bool = True
+    fin_phase: bool = False  # docs/design.md 5a: a better estimate, worse tracking
     advance: bool = True
 
     def __post_init__(self) -> None:
@@ -121,7 +130,11 @@ class ObserverBlock:
             # the measurement: increments averaged over the same window (docs/design.md 5a)
             self.y_filter = IncrementAverage(3, rate)
             self._freq_lagged = 0.0
-            self.fin_map = load_fin_map(params) if cfg.fin_map else None
+            self.phase_model = TailPhaseModel(params, self.dt) if cfg.fin_phase else None
+            self._phase_started = False
+            self.fin_map = (
+                load_fin_map(params) if cfg.fin_map and self.phase_model is None else None
+            )
             self.fll: FrequencyLockedLoop | None = None
             if cfg.estimate_frequency:
                 self.fll = FrequencyLockedLoop(cfg.frequencies[0], self.dt)
@@ -146,7 +159,7 @@ class ObserverBlock:
         """d_hat [N, N, N m] at t from the raw velocity nu and the previous (freq, bias)."""
         if self.kind == "internal_model":
             y = self.y_filter.step(nu, fin_prev[0])
-            return self._step_internal_model(t, self.filter.step(nu, fin_prev[0]), y, fin_prev)
+            return self._step_internal_model(t, self.filter.step(nu, fin_prev[0]), y, fin_prev, nu)
         nu_avg = self.filter.step_values(nu, fin_prev[0])
         on = bool(self.active(t))
         if on and not self._was_on:
@@ -159,11 +172,28 @@ class ObserverBlock:
         return d_hat
 
     def _step_internal_model(
-        self, t: float, nu_avg: np.ndarray, y: np.ndarray, fin_prev: tuple[float, float]
+        self,
+        t: float,
+        nu_avg: np.ndarray,
+        y: np.ndarray,
+        fin_prev: tuple[float, float],
+        nu: np.ndarray,
     ) -> np.ndarray:
         cfg = self.config
         # the fin wrench through the same one-beat average as the velocity: both delayed alike
-        tau_avg = self.tau_filter.step(self.fin_wrench(fin_prev[0], fin_prev[1]), fin_prev[0])
+        if self.phase_model is not None:
+            # Eq 43 at the servo model's phase, less B(v) v of the raw velocity: the model
+            # input u = tau - B(v) v beat-averaged whole (the servo runs also while off)
+            if self._phase_started:  # the first sample (t = 0) has no interval before it
+                self.phase_model.advance(fin_prev)
+            self._phase_started = True
+            fx, fy, tz = self.phase_model.wrench()
+            bx, by, bz = self.im.model.b_times_v_values(float(nu[0]), float(nu[1]), float(nu[2]))
+            tau_avg = self.tau_filter.step(np.array((fx - bx, fy - by, tz - bz)), fin_prev[0])
+            damping_nu = _ZERO3  # u already holds B(v) v
+        else:
+            tau_avg = self.tau_filter.step(self.fin_wrench(fin_prev[0], fin_prev[1]), fin_prev[0])
+            damping_nu = nu_avg
         on = bool(self.active(t))
         if on and not self._was_on:
             self._im_state = self.im.initial_state()  # switched on now (Fig. 4): start from 0
@@ -184,7 +214,9 @@ class ObserverBlock:
         delay = self.average_delay(self._freq_lagged) if cfg.advance else 0.0
         # y: the level whose increments are the window's average increments (so the model's
         # v' is the average of v' also while the window changes); B(v) v at the average
-        self._im_state, d_hat = self.im.step(self._im_state, y, tau_avg, delay, damping_nu=nu_avg)
+        self._im_state, d_hat = self.im.step(
+            self._im_state, y, tau_avg, delay, damping_nu=damping_nu
+        )
         return d_hat
 
     def average_delay(self, freq_hz: float) -> float:
@@ -204,6 +236,7 @@ def observer_config(
     bandwidth: float,
     estimate_frequency: bool,
     fin_map: bool,
+    fin_phase: bool = False,
 ) -> ObserverConfig:
     """An :class:`ObserverConfig` from the observer node's parameters."""
     return ObserverConfig(
@@ -213,4 +246,5 @@ def observer_config(
         bandwidth=float(bandwidth),
         estimate_frequency=bool(estimate_frequency),
         fin_map=bool(fin_map),
+        fin_phase=bool(fin_phase),
     )

@@ -1,8 +1,9 @@
 """The observer's scenario options beyond the paper's K and enabled_from (issue 10).
 
 ``observer: {kind: internal_model, frequencies: [1.0], bandwidth: 0.8,
-estimate_frequency: false, fin_map: true}`` in a scenario; every key is optional and the
-defaults are those of :class:`fish_observer.block.ObserverConfig` (kind ``paper``).
+estimate_frequency: false, fin_map: true, fin_phase: false}`` in a scenario; every key is
+optional and the defaults are those of :class:`fish_observer.block.ObserverConfig`
+(kind ``paper``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,14 @@ from fish_msgs_py.errors import FishConfigError
 from fish_observer.block import ObserverConfig
 
 #: Scenario keys of the observer section beyond K and enabled_from.
-OBSERVER_OPTION_KEYS = ("kind", "frequencies", "bandwidth", "estimate_frequency", "fin_map")
+OBSERVER_OPTION_KEYS = (
+    "kind",
+    "frequencies",
+    "bandwidth",
+    "estimate_frequency",
+    "fin_map",
+    "fin_phase",
+)
 
 
 def config_from_options(gain: float, options: Mapping[str, Any]) -> ObserverConfig:
@@ -49,7 +57,7 @@ def config_from_options(gain: float, options: Mapping[str, Any]) -> ObserverConf
         if isinstance(b, bool) or not isinstance(b, (int, float)):
             raise FishConfigError(f"bandwidth={b!r} must be a number in rad/s")
         kwargs["bandwidth"] = float(b)
-    for key in ("estimate_frequency", "fin_map"):
+    for key in ("estimate_frequency", "fin_map", "fin_phase"):
         if key in options:
             if not isinstance(options[key], bool):
                 raise FishConfigError(f"{key}={options[key]!r} must be true or false")

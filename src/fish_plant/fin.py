@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.params import FishParams, j1
 
 TWO_PI = 2.0 * math.pi
@@ -89,3 +90,77 @@ def numeric_cycle_average(
     fy = 0.5 * g * ddelta * np.cos(delta)
     tz = -0.5 * g * params.c_t * ddelta * np.cos(delta) - g * params.tail_length / 3.0 * ddelta
     return np.array([fx.mean(), fy.mean(), tz.mean()])
+
+
+class TailPhaseModel:
+    """The fin servo of the exact plant, run on the commands: the tail phase and its wrench.
+
+    The exact plant's fin (``fish_plant.plant``) follows its command through the slew limits
+    ``f_slew`` [Hz/s] and ``bias_slew`` [rad/s], applied at the start of every ``plant_dt``
+    sub-step, clips it to [f_min, f_max] and +-bias_max, and advances its phase by
+    phi' = 2 pi f (Eq 36 with a varying frequency). Given the same commands from the same start
+    (the plant's: phi = 0, f = 0, delta_0 = 0 at t = 0), this model reproduces the servo's
+    frequency, bias and phase, and so the instantaneous Lighthill wrench of Eq 43: what the
+    cycle average of the agent model (Eq 44-46) leaves out. The internal-model observer uses
+    it (``fin_phase``, docs/design.md 5a) where the command swings within a beat and the cycle
+    average no longer holds.
+
+    It is a model of the servo, not a measurement: on a real fish whose servo lags or slips
+    its command the phase drifts, and the measured tail phase (FISH_TAIL,
+    docs/serial_protocol.md) is the signal to use instead; :meth:`sync` sets it.
+    """
+
+    def __init__(self, params: FishParams, dt: float) -> None:
+        """The servo at rest (phase 0, frequency 0, bias 0) for control steps of dt [s].
+
+        Raises:
+            FishConfigError: dt not finite and > 0.
+        """
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise FishConfigError(f"tail phase model dt={dt!r} s must be finite and > 0")
+        p = params
+        self.params = p
+        self.n_sub = max(1, math.ceil(dt / p.plant_dt - 1e-9))  # as ExactPlant.step
+        self.h = dt / self.n_sub
+        self.phi = 0.0  # rad, tail phase
+        self.freq = 0.0  # Hz, the servo's frequency now
+        self.bias = 0.0  # rad, the servo's bias now
+
+    def sync(self, phi: float, freq: float, bias: float) -> None:
+        """Set the servo's phase [rad], frequency [Hz] and bias [rad] (a measurement)."""
+        for name, value in (("phi", phi), ("freq", freq), ("bias", bias)):
+            if not math.isfinite(value):
+                raise NonFiniteError(f"tail phase model {name}={value!r} is not finite")
+        self.phi, self.freq, self.bias = math.fmod(phi, TWO_PI), float(freq), float(bias)
+
+    def wrench(self) -> tuple[float, float, float]:
+        """Eq 43 (times K_t) at the servo's phase, frequency and bias now [N, N, N m]."""
+        p = self.params
+        w = TWO_PI * self.freq
+        s_phi = math.sin(self.phi)
+        return lighthill_wrench(p, self.bias + p.delta_a * s_phi, -p.delta_a * w * w * s_phi)
+
+    def step(self, fin_cmd: tuple[float, float]) -> tuple[float, float, float]:
+        """Advance one control step with the command (freq [Hz], bias [rad]) held over it.
+
+        Returns the wrench of Eq 43 at the end of the step (the phase the plant is at when
+        the next state is sampled). A non-finite command holds the servo where it is (the
+        plant refuses one; the observer must not take its phase off with it).
+        """
+        self.advance(fin_cmd)
+        return self.wrench()
+
+    def advance(self, fin_cmd: tuple[float, float]) -> None:
+        """Advance the servo one control step with the command held (see :meth:`step`)."""
+        p = self.params
+        f_cmd, b_cmd = float(fin_cmd[0]), float(fin_cmd[1])
+        if math.isfinite(f_cmd) and math.isfinite(b_cmd):
+            f_cmd = min(max(f_cmd, p.f_min), p.f_max)  # the servo saturates (ExactPlant.step)
+            b_cmd = min(max(b_cmd, -p.bias_max), p.bias_max)
+            df, db = p.f_slew * self.h, p.bias_slew * self.h
+            freq, bias, phi = self.freq, self.bias, self.phi
+            for _ in range(self.n_sub):
+                freq += min(max(f_cmd - freq, -df), df)
+                bias += min(max(b_cmd - bias, -db), db)
+                phi += self.h * TWO_PI * freq
+            self.freq, self.bias, self.phi = freq, bias, math.fmod(phi, TWO_PI)

@@ -195,16 +195,20 @@ def with_start(scenario: Scenario, start: str | None) -> Scenario:
     return scenario_from_dict(d, scenario.path)
 
 
-def with_observer(scenario: Scenario, kind: str | None) -> Scenario:
+def with_observer(scenario: Scenario, kind: str | None, fin_phase: bool | None = None) -> Scenario:
     """The scenario with ``observer.kind`` set (None keeps the scenario's own observer).
 
     Every controller that uses an observer then gets this same observer (its frequencies and
-    bandwidth as the scenario gives them), so the comparison is fair.
+    bandwidth as the scenario gives them), so the comparison is fair. ``fin_phase`` (None:
+    the scenario's own) sets the internal model's tail-phase fin (docs/design.md 5a).
     """
-    if kind is None:
+    if kind is None and fin_phase is None:
         return scenario
     d = scenario.to_dict()
-    d["observer"]["kind"] = kind
+    if kind is not None:
+        d["observer"]["kind"] = kind
+    if fin_phase is not None:
+        d["observer"]["fin_phase"] = bool(fin_phase)
     return scenario_from_dict(d, scenario.path)
 
 
@@ -812,25 +816,29 @@ def compare(
     runner: Runner | None = None,
     observer: str | None = DEFAULT_OBSERVER,
     start: str | None = "acquire",
+    fin_phase: bool | None = None,
 ) -> dict[str, Any]:
     """Run the comparison and write the report; returns summary.json's content.
 
     ``engine`` names the engine in the report; a graph engine's ``runner`` must be given
     (``launch_scripts.graph_runner.scenario_runner``), ``core`` needs none. ``observer``
-    sets the observer kind of every scenario, ``start`` its start mode (None: each
-    scenario's own).
+    sets the observer kind of every scenario, ``start`` its start mode, ``fin_phase`` the
+    internal model's tail-phase fin (None: each scenario's own).
     """
     if engine != "core" and runner is None:
         raise CompareError(f"engine {engine!r} needs a runner (fish-compare supplies it)")
     stream = stream or sys.stderr
     check_controllers(controllers)
-    loaded = [with_start(with_observer(load_scenario(s), observer), start) for s in scenarios]
+    loaded = [
+        with_start(with_observer(load_scenario(s), observer, fin_phase), start) for s in scenarios
+    ]
     abl_base = with_start(
         with_observer(
             load_scenario(ablation_scenario)
             if ablation_scenario
             else (next((s for s in loaded if s.name == "sine"), None) or load_scenario("sine")),
             observer,
+            fin_phase,
         ),
         start,
     )

@@ -10,7 +10,8 @@
     /fish/disturbance: {ros__parameters: {seed, disturbances}}
     /fish/observer:    {ros__parameters: {observer_gain, switch_times, switch_on,
                         observer_kind, observer_frequencies, observer_bandwidth,
-                        observer_estimate_frequency, observer_fin_map}}
+                        observer_estimate_frequency, observer_fin_map,
+                        observer_fin_phase}}
     /fish/guidance:    {ros__parameters: {trajectory, gains: {...}}}
     /fish/controller:  {ros__parameters: {trajectory, gains: {...}, safety: {state_timeout}}}
 
@@ -334,6 +335,7 @@ def build_observer(values: Mapping[str, Any], params: FishParams) -> ObserverBlo
         float(values.get("observer_bandwidth", 0.8)),
         bool(values.get("observer_estimate_frequency", False)),
         bool(values.get("observer_fin_map", True)),
+        bool(values.get("observer_fin_phase", False)),
     )
     return ObserverBlock(params, gain, rate, ObserverSchedule(times, on), config)
 
@@ -348,6 +350,7 @@ def observer_parameters(scenario: Scenario) -> dict[str, Any]:
         "observer_bandwidth": float(cfg.bandwidth),
         "observer_estimate_frequency": bool(cfg.estimate_frequency),
         "observer_fin_map": bool(cfg.fin_map),
+        "observer_fin_phase": bool(cfg.fin_phase),
     }
 
 

@@ -36,3 +36,14 @@ def test_scenario_observer_is_kept_with_none() -> None:
     assert C.with_observer(off, "paper").observer_options["kind"] == "paper"
     # its frequencies stay
     assert C.with_observer(off, "paper").observer_options["frequencies"] == [0.314]
+
+
+def test_fin_phase_reaches_every_observer_controller() -> None:
+    """--fin-phase sets the tail-phase fin for every controller's observer; None keeps the
+    scenario's own (off in the shipped ones)."""
+    sine = C.with_observer(load_scenario("sine"), "internal_model", fin_phase=True)
+    jobs = C.build_jobs(["dob_asmc", "dob_mpc"], [sine], 60.0)
+    sections = [node_values(run_parameters(j.scenario), "observer") for j in jobs]
+    assert len(sections) >= 2 and all(s["observer_fin_phase"] is True for s in sections)
+    kept = C.with_observer(load_scenario("offshore"), "internal_model")
+    assert node_values(run_parameters(kept), "observer")["observer_fin_phase"] is False

@@ -10,7 +10,9 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.special import j1
 
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.fin import (
+    TailPhaseModel,
     fin_angle,
     lighthill_wrench,
     mean_fin_wrench,
@@ -18,6 +20,7 @@ from fish_plant.fin import (
     taylor_fin_wrench,
 )
 from fish_plant.params import FishParams, load_fish_params
+from fish_plant.plant import ExactPlant
 
 pytestmark = pytest.mark.unit
 
@@ -171,3 +174,43 @@ def test_taylor_equals_exact_in_the_small_amplitude_limit() -> None:
             rtol=1e-4,
             atol=1e-12 * mean_fin_wrench(p, 2.0, 0.0)[0],
         )
+
+
+# --- the tail phase of the servo model (issue 10, the observer's fin_phase) -------------------
+def test_tail_phase_model_follows_the_exact_plants_servo() -> None:
+    """Run on the plant's commands (random, some beyond the limits, one NaN that the plant
+    would refuse and is not given), the model's servo frequency, bias and phase stay those of
+    the exact plant to rounding, and its wrench is Eq 43 at the plant's own phase."""
+    p = load_fish_params()
+    plant = ExactPlant(p)
+    st = plant.initial_state([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    model = TailPhaseModel(p, 0.01)
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for k in range(2000):
+        cmd = (float(rng.uniform(-0.5, 4.0)), float(rng.uniform(-1.2, 1.2)))
+        st = plant.step(st, cmd, np.zeros(3), np.zeros(2), 0.01)
+        model.step(cmd)
+        if k == 1000:
+            before = (model.phi, model.freq, model.bias)
+            model.step((math.nan, 0.0))  # held where it is: the phase does not move
+            assert (model.phi, model.freq, model.bias) == before
+        gap = abs(math.remainder(float(st.x[6]) - model.phi, 2.0 * math.pi))
+        worst = max(worst, gap, abs(st.freq - model.freq), abs(st.bias - model.bias))
+    assert worst < 1e-9, worst
+    w = 2.0 * math.pi * st.freq
+    s_phi = math.sin(float(st.x[6]))
+    exact = lighthill_wrench(p, st.bias + p.delta_a * s_phi, -p.delta_a * w * w * s_phi)
+    assert_allclose(model.wrench(), exact, rtol=1e-7, atol=1e-12)
+
+
+def test_tail_phase_model_refuses_bad_values() -> None:
+    p = load_fish_params()
+    with pytest.raises(FishConfigError, match="dt=0.0 s must be finite and > 0"):
+        TailPhaseModel(p, 0.0)
+    model = TailPhaseModel(p, 0.01)
+    with pytest.raises(NonFiniteError, match="phi=nan"):
+        model.sync(math.nan, 1.0, 0.0)
+    model.sync(7.0, 2.0, 0.1)  # a measured phase (FISH_TAIL) wraps into [0, 2 pi)
+    assert model.phi == pytest.approx(7.0 - 2.0 * math.pi)
+    assert (model.freq, model.bias) == (2.0, 0.1)

@@ -135,6 +135,10 @@ def test_options_are_checked() -> None:
         config_from_options(0.78, {"kind": "kalman"})
     with pytest.raises(FishConfigError, match="unknown observer key"):
         config_from_options(0.78, {"poles": 3})
+    assert not config_from_options(0.78, {"kind": "internal_model"}).fin_phase  # the default
+    assert config_from_options(0.78, {"fin_phase": True}).fin_phase
+    with pytest.raises(FishConfigError, match="fin_phase='yes' must be true or false"):
+        config_from_options(0.78, {"fin_phase": "yes"})
     with pytest.raises(FishConfigError, match="one frequency"):
         config_from_options(
             0.78,
@@ -218,15 +222,9 @@ def test_averaged_increments_make_the_exact_lumped_model_exact() -> None:
     assert np.all(old > 0.30), old
 
 
-def test_block_surge_estimate_survives_a_swinging_beat() -> None:
-    """The observer block as shipped (identified fin map, beat-averaged B(v) v) on the same
-    run: surge within 10 % of the true force (the moving-average measurement gave 36 %). Sway
-    and yaw stay 53 / 133 % wrong here (32 / 84 % before, where the measurement's error partly
-    cancelled the rest): the fin's mean-wrench model itself misses the Lighthill wrench's
-    beat average while the frequency swings within a beat (docs/design.md 5a), which no
-    measurement can fix; the test above shows that part is the fin model, not the observer."""
+def _block_on_swinging_beat(fin_phase: bool) -> np.ndarray:
     run = _swinging_beat()
-    cfg = ObserverConfig(kind="internal_model", frequencies=(0.5,))
+    cfg = ObserverConfig(kind="internal_model", frequencies=(0.5,), fin_phase=fin_phase)
     block = ObserverBlock(P, 0.78, 100.0, config=cfg)
     d_hat = np.array(
         [
@@ -234,5 +232,26 @@ def test_block_surge_estimate_survives_a_swinging_beat() -> None:
             for t, nu, c in zip(run["t"], run["nu"], run["cmd"])
         ]
     )
-    rel = _late_rms(run["t"], d_hat)
+    return _late_rms(run["t"], d_hat)
+
+
+def test_block_with_the_tail_phase_estimates_every_axis_on_a_swinging_beat() -> None:
+    """The observer block with ``fin_phase`` (Eq 43 at the servo model's phase, B(v) v
+    of the raw velocity, both beat-averaged) on the same run, from the commands alone: within
+    5 / 5 / 15 % (surge / sway / yaw; issue 10's targets) of the true wrench (measured 2.3 /
+    3.9 / 9.5 %). The block reconstructs the plant's phase itself (fish_plant.fin.
+    TailPhaseModel); the test above gave the observer the plant's own wrench."""
+    rel = _block_on_swinging_beat(fin_phase=True)
+    assert np.all(rel < np.array([0.05, 0.05, 0.15])), rel
+
+
+def test_block_on_the_fin_map_misses_sway_and_yaw_on_a_swinging_beat() -> None:
+    """The block as shipped (``fin_phase: false``: the identified fin map, beat-averaged
+    B(v) v) on the same run:
+    surge within 10 % of the true force (the moving-average measurement gave 36 %), but sway
+    and yaw 53 / 133 % wrong: the mean-wrench model misses the Lighthill wrench's beat average
+    while the frequency swings within a beat (docs/design.md 5a), which no measurement can fix
+    and the tail phase does (the test above)."""
+    rel = _block_on_swinging_beat(fin_phase=False)
     assert rel[0] < 0.10, rel
+    assert np.all(rel[1:] > 0.30), rel
