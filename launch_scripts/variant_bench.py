@@ -2,7 +2,7 @@
 
   python -m launch_scripts.variant_bench [--variants A B ...] [--controllers dob_asmc dob_mpc]
       [--sides nominal identified] [--paths sine spiral cloverleaf] [--duration 60]
-      [--work DIR] [--out ROWS.jsonl] [--retime]
+      [--work DIR] [--out ROWS.jsonl] [--retime] [--without wave ...]
 
 One line per flight (fish_system.variant_bench); the identified parameters of each variant are
 written to WORK/identified/<variant>.yaml first (core engine, the shipped programme).
@@ -35,6 +35,14 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="fly a path outside the envelope slower (fish-run --retime), not refuse it",
     )
+    p.add_argument(
+        "--without",
+        nargs="+",
+        default=[],
+        metavar="TYPE",
+        help="remove the scenarios' disturbance components of these types (e.g. wave: tells "
+        "a bias swing forced by the wave from a limit cycle of the loop)",
+    )
     args = p.parse_args(argv)
     variants = {v.name: v for v in list_variants()}
     names = args.variants or list(variants)
@@ -63,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
                         args.work,
                         args.start,
                         args.retime,
+                        tuple(args.without),
                     )
                     rows.append(row)
                     print(format_rows([row]).splitlines()[1], flush=True)

@@ -91,6 +91,7 @@ def fly(
     work: Path,
     start: str | None = None,
     retime: bool = False,
+    without: tuple[str, ...] = (),
 ) -> BenchRow:
     """One flight of ``path`` (a shipped scenario) in the core engine; the bag is removed.
 
@@ -98,6 +99,9 @@ def fly(
     a path outside the controller side's envelope is flown slower, as ``fish-run --retime``
     does (the first stretch the feasibility check accepts; ``retime_factor``), instead of
     being refused: a slow or weak fish flies the shipped shapes at the speed it has.
+    ``without`` removes the scenario's disturbance components of these types (a diagnostic:
+    a bias that swings in the wave and not without it is forced by the wave, not a limit
+    cycle of the loop).
     """
     row = BenchRow(variant, deviation, controller, side, path)
     scenario = load_scenario(path).with_overrides(
@@ -106,9 +110,11 @@ def fly(
         params_file=params_file,
         plant_params_file=plant_file,
     )
-    if start is not None:
+    if start is not None or without:
         d = scenario.to_dict()
-        d["start"] = start
+        if start is not None:
+            d["start"] = start
+        d["disturbances"] = [c for c in d["disturbances"] if c.get("type") not in without]
         scenario = scenario_from_dict(d, scenario.path)
     out = work / f"{variant}__{controller}__{side}__{path}"
     if out.exists():
