@@ -143,3 +143,20 @@ def test_variant_bench_retime_flies_a_refused_path_slower(tmp_path: Path) -> Non
     flown = fly(*args, tmp_path, retime=True)
     assert not flown.refused and flown.retime_factor is not None and flown.retime_factor > 1.0
     assert flown.final_mm is not None and math.isfinite(flown.final_mm)
+
+
+@pytest.mark.slow
+def test_the_swings_of_damping_x05_are_forced_by_the_wave(tmp_path: Path) -> None:
+    """The bias swings of damping_x0.5 (above) vanish when the paths' 1 rad/s wave is removed
+    (variant_bench --without wave): the wave forces them, the loop does not sustain them (no
+    limit cycle; docs/bringing_up_a_fish.md)."""
+    from fish_plant.variants import list_variants
+    from fish_system.variant_bench import fly
+
+    v = {x.name: x for x in list_variants()}["damping_x0.5"]
+    args = (v.name, v.path, v.max_deviation(), "dob_asmc", "nominal", None, "sine", 40.0)
+    forced = fly(*args, tmp_path)
+    calm = fly(*args, tmp_path, without=("wave",))
+    assert forced.bias_swings_per_min is not None and forced.bias_swings_per_min >= 5.0, forced
+    assert calm.bias_swings_per_min == 0.0, calm
+    assert calm.acquisition_s is not None and calm.rms_mm is not None, calm
