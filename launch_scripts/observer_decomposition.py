@@ -47,8 +47,9 @@ BANDS = ((0.0, 0.45), (0.45, 1.5), (1.5, 4.0), (4.0, 7.0), (7.0, 25.0))
 
 
 def record(name: str, fin_phase: bool | None = None) -> tuple[ClosedLoop, dict[str, Array]]:
-    """Run the scenario as fish-compare's DOB-ASMC row and keep what the observer saw
-    (``fin_phase`` True: as ``fish-compare --fin-phase``).
+    """Run the scenario as fish-compare's DOB-ASMC row and keep what the observer saw.
+
+    ``fin_phase`` True: the run as ``fish-compare --fin-phase`` makes it.
     """
     base = with_start(with_observer(load_scenario(name), "internal_model", fin_phase), "acquire")
     job = build_jobs(["dob_asmc"], [base], 60.0, None, ablations=False)[0]
