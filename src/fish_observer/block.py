@@ -88,6 +88,11 @@ class ObserverConfig:
                 raise FishConfigError(f"observer {name}={v} must be finite and > 0")
         if self.fll_axis not in (0, 1, 2):
             raise FishConfigError(f"observer fll_axis={self.fll_axis} must be 0, 1 or 2")
+        if self.fin_phase and self.kind != "internal_model":
+            raise FishConfigError(
+                f"observer fin_phase=true needs kind internal_model, not {self.kind!r} "
+                "(the paper's NDO takes the cycle-averaged wrench of Eq 44)"
+            )
         if self.kind == "internal_model":
             if not self.frequencies:
                 raise FishConfigError("observer frequencies: the internal model needs >= 1")

@@ -136,9 +136,11 @@ def test_options_are_checked() -> None:
     with pytest.raises(FishConfigError, match="unknown observer key"):
         config_from_options(0.78, {"poles": 3})
     assert not config_from_options(0.78, {"kind": "internal_model"}).fin_phase  # the default
-    assert config_from_options(0.78, {"fin_phase": True}).fin_phase
+    assert config_from_options(0.78, {"kind": "internal_model", "fin_phase": True}).fin_phase
     with pytest.raises(FishConfigError, match="fin_phase='yes' must be true or false"):
         config_from_options(0.78, {"fin_phase": "yes"})
+    with pytest.raises(FishConfigError, match="fin_phase=true needs kind internal_model"):
+        config_from_options(0.78, {"kind": "paper", "fin_phase": True})
     with pytest.raises(FishConfigError, match="one frequency"):
         config_from_options(
             0.78,
