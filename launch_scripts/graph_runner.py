@@ -923,6 +923,12 @@ def run_graph(
     if out.exists():
         raise FishConfigError(f"output directory {out} exists already; choose another --out")
     run = _Run(scenario, out, opt)
+    if opt.plant_cmd and scenario.observer_options.get("fin_phase"):
+        run._say(
+            "fish-run: warning: observer fin_phase runs its tail-phase servo model open loop on "
+            "the fin commands; the servo of a --plant-cmd plant (a real fish) may not follow "
+            "it, and FISH_TAIL is not read (docs/design.md 5a)"
+        )
     outcome = "failed"
     notes: list[str] = []
     try:

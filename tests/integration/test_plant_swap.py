@@ -24,9 +24,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from fish_msgs_py import topics as tp
 from fish_system.bag import read_bag
+from fish_system.scenario import load_scenario
 
 
 # --- the test plant (runs in its own process) ----------------------------------------------------
@@ -244,12 +246,18 @@ def test_a_plant_command_that_ends_its_own_run_ends_it_cleanly(
     """
     out = tmp_path / "bag"
     plant = Path(sys.executable).with_name("fish-plant")
+    # the internal model with the tail-phase fin: fish-run says its servo model is open loop
+    spec = load_scenario("sine").to_dict()
+    spec["observer"].update(kind="internal_model", fin_phase=True)
+    scenario = tmp_path / "sine_fin_phase.yaml"
+    scenario.write_text(yaml.safe_dump(spec))
     r = fish_run(
         ["--realtime", "--plant-cmd", str(plant), "--duration", "4", "--out", str(out)]
-        + ["--domain-id", str(domain_id), "--quiet"],
+        + ["--scenario", str(scenario), "--domain-id", str(domain_id), "--quiet"],
         fish_env,
     )
     assert r.returncode == 0, r.stderr
+    assert "observer fin_phase runs its tail-phase servo model open loop" in r.stderr, r.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["ok"] is True and "/fish/controller" not in metrics["faults"], metrics
     # whether rule C latches before the end of run reaches the controller is a race of 0.1 s
