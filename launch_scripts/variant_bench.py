@@ -5,7 +5,9 @@
       [--work DIR] [--out ROWS.jsonl] [--retime] [--without wave ...]
 
 One line per flight (fish_system.variant_bench); the identified parameters of each variant are
-written to WORK/identified/<variant>.yaml first (core engine, the shipped programme).
+written to WORK/identified/<variant>-<params>-<code>.yaml first (core engine, the shipped
+programme), keyed by the fingerprints of the variant and of the identifying code, so a file of
+another tree is never reused.
 """
 
 from __future__ import annotations
@@ -16,7 +18,14 @@ from pathlib import Path
 
 from fish_plant.params import load_fish_params
 from fish_plant.variants import list_variants
-from fish_system.variant_bench import BenchRow, fly, format_rows, identify_variant, rows_json
+from fish_system.variant_bench import (
+    BenchRow,
+    fly,
+    format_rows,
+    identified_path,
+    identify_variant,
+    rows_json,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,9 +62,10 @@ def main(argv: list[str] | None = None) -> int:
         v = variants[name]
         ident = None
         if "identified" in args.sides:
-            ident = args.work / "identified" / f"{name}.yaml"
+            plant = load_fish_params(v.path)
+            ident = identified_path(args.work, name, plant)  # keyed: never a stale one
             if not ident.exists():
-                identify_variant(load_fish_params(v.path), ident)
+                identify_variant(plant, ident)
         for ctl in args.controllers:
             for side in args.sides:
                 for path in args.paths:

@@ -11,6 +11,7 @@ watch's verdict (fish_controller.model_watch) over the recorded estimate and fin
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -20,6 +21,8 @@ import numpy as np
 
 from fish_msgs_py import topics as T
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
+from fish_plant.cache import source_fingerprint
+from fish_plant.envelope import code_fingerprint, params_fingerprint
 from fish_plant.params import FishParams, load_fish_params
 from fish_system.bag import read_bag
 from fish_system.closed_loop import retime_scenario
@@ -72,6 +75,22 @@ def bias_swings_per_minute(t: np.ndarray, bias: np.ndarray, bias_max: float, t0:
     return 60.0 * swings / span if span > 0 else 0.0
 
 
+def identified_path(work: Path, name: str, plant: FishParams) -> Path:
+    """Where the bench keeps ``plant``'s identified parameters under ``work``.
+
+    The name carries the fingerprints of the variant's parameters and of the code that
+    identifies it (fish_plant, the fit and the excitation programme), so a file left by
+    another tree or another fish under the same name is never reused: it is identified again.
+    """
+    import fish_controller.excitation as excitation
+    import fish_system.identify as identify
+
+    code = source_fingerprint(
+        [Path(identify.__file__), Path(excitation.__file__)], code_fingerprint()
+    )
+    return work / "identified" / f"{name}-{params_fingerprint(plant)[:8]}-{code[:8]}.yaml"
+
+
 def identify_variant(plant: FishParams, out: Path) -> Path:
     """Identify ``plant`` on the core engine (the shipped programme) into ``out``; returns it."""
     base = weighed_base(load_fish_params(), plant.mass, plant.izz)
@@ -116,7 +135,8 @@ def fly(
             d["start"] = start
         d["disturbances"] = [c for c in d["disturbances"] if c.get("type") not in without]
         scenario = scenario_from_dict(d, scenario.path)
-    out = work / f"{variant}__{controller}__{side}__{path}"
+    # the process id keeps two benches on the same work directory out of each other's bags
+    out = work / f"{variant}__{controller}__{side}__{path}__{os.getpid()}"
     if out.exists():
         shutil.rmtree(out)
     try:

@@ -160,3 +160,16 @@ def test_the_swings_of_damping_x05_are_forced_by_the_wave(tmp_path: Path) -> Non
     assert forced.bias_swings_per_min is not None and forced.bias_swings_per_min >= 5.0, forced
     assert calm.bias_swings_per_min == 0.0, calm
     assert calm.acquisition_s is not None and calm.rms_mm is not None, calm
+
+
+def test_variant_bench_keys_the_identified_file_by_fish_and_code(tmp_path: Path) -> None:
+    """An identified file of another fish (or of other code) under the same variant name is
+    never reused: the bench's file name carries both fingerprints."""
+    from fish_plant.variants import list_variants
+    from fish_system.variant_bench import identified_path
+
+    v = {x.name: x for x in list_variants()}
+    a = identified_path(tmp_path, "x", load_fish_params(v["fin_x6"].path))
+    b = identified_path(tmp_path, "x", load_fish_params(v["stiff_x6"].path))
+    assert a != b and a.parent == b.parent == tmp_path / "identified"
+    assert a == identified_path(tmp_path, "x", load_fish_params(v["fin_x6"].path))
