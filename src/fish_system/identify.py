@@ -79,8 +79,18 @@ SLEW_LIMIT = 0.05
 FREQ_RATE_LIMIT = 0.05
 #: Hz, beat frequencies in (0, MIN_BEAT_HZ) are left out: their ripple passes the low-pass.
 MIN_BEAT_HZ = 1.2
-#: s, margin around a left-out sample: the support of the zero-phase filter's response.
+#: s, margin around a left-out sample: the bulk of the zero-phase filter's response (its
+#: envelope is down to ~20 % of its peak at 1 s, 3 % at 2.2 s, 1 % at 3 s); what leaks past it
+#: is taken by the event columns (EVENT_MOMENTS).
 MARGIN_S = 1.0
+#: Moments (0 .. EVENT_MOMENTS - 1) of the unmodelled fin wrench of each event (a run of
+#: samples where the averaged fin fails) fitted as free nuisance columns in each equation: the
+#: filtered tail of any force confined to the event is, beyond the margin, the filter's response
+#: to its net impulse, first and second moments (a Taylor series in event length / filter time).
+#: 3, measured (docs/bringing_up_a_fish.md, section 5): with 0 the fit of damping_x6 fails
+#: (c_t -97 %), with 2 stiff_x6's n_rdot is -11 %, with 3 every variant's worst identifiable
+#: coefficient is within 2 %.
+EVENT_MOMENTS = 3
 #: Passes of the iteratively reweighted fit and the Huber constant (in robust sigmas): samples
 #: the averaged model cannot explain (beat transients the masks miss) lose weight.
 ROBUST_PASSES = 6
@@ -299,10 +309,24 @@ def _dilate(mask: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
+def _events(fails: np.ndarray) -> list[tuple[int, int]]:
+    """The runs [start, stop) of consecutive samples where ``fails`` is true."""
+    d = np.diff(np.concatenate([[0], fails.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
+
+
 def _regression(
     rec: Record, base: FishParams, cutoff: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(Phi, y, equation index) rows of the three equations for one record."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(Phi, y, equation index, event columns) rows of the three equations for one record.
+
+    The event columns (rows as Phi's) carry, for each event where the averaged fin fails
+    (:func:`_averaging_fails`: a bias slew, a frequency change), the low-passed moments of a
+    force confined to it, once per equation: the unknown net impulse of the beat there (its
+    phase is not measured) leaks past the margin through the filter's tail, and on a fish whose
+    averaged signals are small (damping_x6: 0.04 m/s, 0.01 rad/s) that leak is larger than
+    what separates c_t from N_r. They are fitted free and discarded.
+    """
     dt = 1.0 / rec.rate
     sos = scipy.signal.butter(4, cutoff, fs=rec.rate, output="sos")
 
@@ -318,8 +342,9 @@ def _regression(
     du, dv, dr = np.gradient(uf, dt), np.gradient(vf, dt), np.gradient(rf, dt)
     uu, vv, rr = lp(u * np.abs(u)), lp(v * np.abs(v)), lp(r * np.abs(r))
     vr, ur, uv = lp(v * r), lp(u * r), lp(u * v)
+    fails = _averaging_fails(servo, dt)
     keep = (rec.t >= rec.t[0] + EDGE_S) & (rec.t <= rec.t[-1] - EDGE_S)
-    keep &= ~_dilate(_averaging_fails(servo, dt), int(round(MARGIN_S / dt)))
+    keep &= ~_dilate(fails, int(round(MARGIN_S / dt)))
     m11 = base.m11
     z = np.zeros_like(u)
     surge = np.column_stack([ac, -uf, -uu, vr, z, z, z, z, z, z])
@@ -329,7 +354,20 @@ def _regression(
     y = np.concatenate([m11 * du[keep], m11 * ur[keep], -m11 * uv[keep]])
     n = int(keep.sum())
     eq = np.repeat(np.arange(3), n)
-    return phi, y, eq
+    cols = []
+    for start, stop in _events(fails):
+        centre = 0.5 * (rec.t[start] + rec.t[stop - 1])
+        inside = np.zeros_like(u)
+        inside[start:stop] = dt
+        for k in range(EVENT_MOMENTS):
+            col = lp(inside * (rec.t - centre) ** k)[keep]
+            if np.max(np.abs(col)) > 0.0:  # an event whose whole response is masked adds none
+                cols.append(col)
+    ev = np.zeros((3 * n, 3 * len(cols)))
+    for j, col in enumerate(cols):
+        for e in range(3):
+            ev[e * n : (e + 1) * n, 3 * j + e] = col
+    return phi, y, eq, ev
 
 
 @dataclass(frozen=True)
@@ -398,32 +436,44 @@ def fit_agent_model(
     phi = np.vstack([p[0] for p in parts])
     y = np.concatenate([p[1] for p in parts])
     eq = np.concatenate([p[2] for p in parts])
-    if len(y) < 10 * len(THETA):
+    # each record's event columns act on its own rows only (block-diagonal)
+    n_ev = [p[3].shape[1] for p in parts]
+    ev = np.zeros((len(y), sum(n_ev)))
+    row = c0 = 0
+    for p, k in zip(parts, n_ev):
+        ev[row : row + len(p[1]), c0 : c0 + k] = p[3]
+        row, c0 = row + len(p[1]), c0 + k
+    n_par = len(THETA) + ev.shape[1]
+    if len(y) < 10 * n_par:
         raise FishConfigError(f"identification has {len(y)} usable rows; needs a longer record")
+    x = np.hstack([phi, ev])
+    # every coefficient >= 0; the event columns' moments are free
+    lower = np.concatenate([np.zeros(len(THETA)), np.full(ev.shape[1], -np.inf)])
     w = np.ones_like(y)
     for e in range(3):  # first pass: equal weight per equation, by the size of its terms
         scale = float(np.sqrt(np.mean(y[eq == e] ** 2)) + np.sqrt(np.mean(phi[eq == e] ** 2)))
         w[eq == e] = 1.0 / max(scale, 1e-12)
-    theta = np.zeros(len(THETA))
-    col = np.sqrt(np.mean(phi**2, axis=0)) + 1e-300  # column scaling for conditioning
+    beta = np.zeros(n_par)
+    col = np.sqrt(np.mean(x**2, axis=0)) + 1e-300  # column scaling for conditioning
     huber = np.ones_like(y)
     for _ in range(ROBUST_PASSES):
-        a = phi * (w * huber)[:, None] / col
-        sol = scipy.optimize.lsq_linear(a, y * w * huber, bounds=(0.0, np.inf), method="bvls")
-        theta = sol.x / col
-        res = y - phi @ theta
+        a = x * (w * huber)[:, None] / col
+        sol = scipy.optimize.lsq_linear(a, y * w * huber, bounds=(lower, np.inf), method="bvls")
+        beta = sol.x / col
+        res = y - x @ beta
         for e in range(3):
             sd = float(1.4826 * np.median(np.abs(res[eq == e])))  # robust scale (MAD)
             w[eq == e] = 1.0 / max(sd, 1e-15)
         z = np.abs(res * w)
         huber = np.minimum(1.0, HUBER_K / np.maximum(z, 1e-12))  # Huber IRLS weights
-    res = y - phi @ theta
+    res = y - x @ beta
+    theta = beta[: len(THETA)]
     rate = float(np.median([r.rate for r in records]))
     inflation = rate / (2.0 * cutoff)  # correlated samples (module docstring)
-    a = phi * (w * huber)[:, None]
-    dof = max(1, len(y) - len(THETA))
+    a = x * (w * huber)[:, None]
+    dof = max(1, len(y) - n_par)
     s2 = float(np.sum((res * w * huber) ** 2) / dof) * inflation
-    cov = s2 * np.linalg.pinv(a.T @ a)
+    cov = s2 * np.linalg.pinv(a.T @ a)[: len(THETA), : len(THETA)]
     sig = np.sqrt(np.maximum(np.diag(cov), 0.0))
     residual = {}
     for e, name in enumerate(("surge", "sway", "yaw")):
