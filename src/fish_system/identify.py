@@ -91,6 +91,10 @@ MARGIN_S = 1.0
 #: (c_t -97 %), with 2 stiff_x6's n_rdot is -11 %, with 3 every variant's worst identifiable
 #: coefficient is within 2 %.
 EVENT_MOMENTS = 3
+#: An added-mass term (m22 v', m33 r') smaller than this many times its equation's residual
+#: (RMS over the fitted samples) is reported as weakly determined: measured on the shipped
+#: variants, damping_x6's m33 r' is 4.1 times (n_rdot -33 %), every other 18 to 440 times.
+INERTIA_TERM_MIN = 10.0
 #: Passes of the iteratively reweighted fit and the Huber constant (in robust sigmas): samples
 #: the averaged model cannot explain (beat transients the masks miss) lose weight.
 ROBUST_PASSES = 6
@@ -492,6 +496,16 @@ def fit_agent_model(
             f"fitted inertia below the rigid body's (m22 = {m22:.4g} kg vs mass {base.mass}, "
             f"m33 = {m33:.4g} kg m^2 vs I_zz {base.izz}): added mass set to 0"
         )
+    for j, e, name, term in ((3, 1, "y_vdot", "m22 v'"), (6, 2, "n_rdot", "m33 r'")):
+        share = float(np.sqrt(np.mean((phi[eq == e, j] * theta[j]) ** 2)))
+        spread = float(np.sqrt(np.mean(res[eq == e] ** 2))) + 1e-300
+        if share < INERTIA_TERM_MIN * spread:
+            notes.append(
+                f"{name} weakly determined: the term {term} is only {share / spread:.1f} times "
+                f"its equation's residual in these records (the fish's transients are faster "
+                f"than the averaged fin holds); its 1-sigma assumes white residuals and "
+                f"understates the error"
+            )
     values = {
         "k_t": g / gain_per_kt,
         "x_u": x_u,

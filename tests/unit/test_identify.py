@@ -83,6 +83,18 @@ def test_fit_of_a_strong_variant_is_not_the_nominal_fish() -> None:
     assert u_fit == pytest.approx(u_true, rel=0.02)
 
 
+def test_fit_of_a_heavily_damped_fish_separates_yaw_authority_from_damping() -> None:
+    # issue 11: damping_x6's yaw scale rests on a Munk moment smaller than the beat impulses
+    # of the command changes; without the event columns c_t and N_r came out -97 %
+    truth = load_fish_params(variant_path("damping_x6"))
+    base = weighed_base(load_fish_params(), truth.mass, truth.izz)
+    result = fit_agent_model([run_core_excitation(truth)], base, truth)
+    for c in result.coefficients:
+        if c.name != "n_rdot":  # m33/N_r = 0.06 s: not observable through the averaged fin
+            assert c.error is not None and abs(c.error) < 0.02, (c.name, c.error)
+    assert any(n.startswith("n_rdot weakly determined") for n in result.notes)
+
+
 def test_record_from_bag_round_trip(tmp_path: Path, nominal_record: Record) -> None:
     rec = Record(nominal_record.t[:500], nominal_record.nu[:500], nominal_record.fin[:500])
     out = tmp_path / "bag"
