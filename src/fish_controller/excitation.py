@@ -33,9 +33,10 @@ from fish_plant.params import FishParams
 FREQ_FRACTIONS = (0.45, 0.67, 0.85, 1.0)
 #: -, the steady turns' biases as fractions of bias_max (each both ways at f_max).
 BIAS_FRACTIONS = (0.3, 0.6, 1.0)
-#: Bounds of ``ExcitationGains.time_scale``: below 0.6 the shortened reversals and turns
-#: leave too few valid samples between the fit's 1 s masks for the yaw inertia (on the
-#: nominal fish, core engine: m33's added part -7 % at 0.6, -99 % at 0.5; docs/
+#: Bounds of ``ExcitationGains.time_scale``: shorter, the reversals and turns leave few valid
+#: samples between the fit's masks for the yaw inertia (on the nominal fish, core engine,
+#: every coefficient within 0.04 % at 0.6, 0.4 % at 0.5, n_rdot -17 % at 0.4 with the fit's
+#: event columns; before them -7 % at 0.6 and -99 % at 0.5, which set this bound; docs/
 #: bringing_up_a_fish.md); above 4 the programme exceeds 10 min of swimming.
 TIME_SCALE_RANGE = (0.6, 4.0)
 

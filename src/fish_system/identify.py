@@ -17,6 +17,16 @@ theta = (G, X_u, X_uu, m22, Y_v, Y_vv, m33, c_t G, N_r, N_rr) then follow from o
 linear least-squares problem (every coefficient >= 0), each equation weighted by the inverse of
 its residual's standard deviation (two passes).
 
+Where the averaged fin does not hold (a bias slew, a frequency change: an *event*) the samples
+are left out with a margin, but the beat's net impulse there is unknown (it depends on the
+beat's phase, which is not measured) and leaks past the margin through the filter's tail. Each
+event therefore gets free columns in each equation, the low-passed moments 0 .. 2 of a force
+confined to it (``EVENT_MOMENTS``), fitted with theta and discarded. On most fish the leak is
+small against the signals; on a fish whose turns are slow and whose yaw settles within a beat
+(damping_x6: 0.04 m/s, 0.01 rad/s, m33/N_r = 0.06 s) it is larger than the one yardstick of the
+yaw scale, the Munk moment's change with speed, and without the columns the fit slid along
+(c_t G, N_r) -> 0.
+
 One scale is not observable: multiplying every inertia, damping and G by the same factor leaves
 every motion unchanged (all equations are homogeneous in them). The surge inertia is therefore
 taken, not fitted: m11 = mass + X_udot with the weighed mass and the added mass of the base
