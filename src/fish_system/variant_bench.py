@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+import fish_controller.excitation as excitation
+import fish_system.identify as identify
 from fish_msgs_py import topics as T
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
 from fish_plant.cache import source_fingerprint
@@ -82,9 +84,6 @@ def identified_path(work: Path, name: str, plant: FishParams) -> Path:
     identifies it (fish_plant, the fit and the excitation programme), so a file left by
     another tree or another fish under the same name is never reused: it is identified again.
     """
-    import fish_controller.excitation as excitation
-    import fish_system.identify as identify
-
     code = source_fingerprint(
         [Path(identify.__file__), Path(excitation.__file__)], code_fingerprint()
     )
