@@ -17,6 +17,7 @@ import numpy as np
 
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_plant.params import FishParams, j1
+from fish_plant.plant import servo_command, substeps
 
 TWO_PI = 2.0 * math.pi
 
@@ -120,8 +121,7 @@ class TailPhaseModel:
             raise FishConfigError(f"tail phase model dt={dt!r} s must be finite and > 0")
         p = params
         self.params = p
-        self.n_sub = max(1, math.ceil(dt / p.plant_dt - 1e-9))  # as ExactPlant.step
-        self.h = dt / self.n_sub
+        self.n_sub, self.h = substeps(p, dt)  # as ExactPlant.step
         self.phi = 0.0  # rad, tail phase
         self.freq = 0.0  # Hz, the servo's frequency now
         self.bias = 0.0  # rad, the servo's bias now
@@ -155,8 +155,7 @@ class TailPhaseModel:
         p = self.params
         f_cmd, b_cmd = float(fin_cmd[0]), float(fin_cmd[1])
         if math.isfinite(f_cmd) and math.isfinite(b_cmd):
-            f_cmd = min(max(f_cmd, p.f_min), p.f_max)  # the servo saturates (ExactPlant.step)
-            b_cmd = min(max(b_cmd, -p.bias_max), p.bias_max)
+            f_cmd, b_cmd = servo_command(p, f_cmd, b_cmd)  # as ExactPlant.step
             df, db = p.f_slew * self.h, p.bias_slew * self.h
             freq, bias, phi = self.freq, self.bias, self.phi
             for _ in range(self.n_sub):

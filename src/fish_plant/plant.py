@@ -37,6 +37,25 @@ TWO_PI = 2.0 * math.pi
 STATE_SIZE = 7
 
 
+def servo_command(params: FishParams, freq_cmd: float, bias_cmd: float) -> tuple[float, float]:
+    """The command the fin servo acts on: clipped to [f_min, f_max] and +-bias_max.
+
+    The servo saturates: a command beyond the limits is clipped, never applied.
+    """
+    p = params
+    return min(max(freq_cmd, p.f_min), p.f_max), min(max(bias_cmd, -p.bias_max), p.bias_max)
+
+
+def substeps(params: FishParams, dt: float) -> tuple[int, float]:
+    """The RK4 sub-steps of a control step dt [s]: their number and length h [s].
+
+    The servo slews once per sub-step, so a model of it (``fish_plant.fin.TailPhaseModel``)
+    steps the same way.
+    """
+    n_sub = max(1, math.ceil(dt / params.plant_dt - 1e-9))
+    return n_sub, dt / n_sub
+
+
 @dataclass(frozen=True)
 class PlantState:
     """Immutable state of the exact plant at time t [s]."""
@@ -156,9 +175,7 @@ class ExactPlant:
             raise NonFiniteError(
                 f"fin command freq={freq_cmd} Hz, bias={bias_cmd} rad is not finite"
             )
-        # the servo saturates: a command beyond the limits is clipped, never applied
-        freq_cmd = min(max(freq_cmd, p.f_min), p.f_max)
-        bias_cmd = min(max(bias_cmd, -p.bias_max), p.bias_max)
+        freq_cmd, bias_cmd = servo_command(p, freq_cmd, bias_cmd)
         if not (dt > 0.0 and math.isfinite(dt)):
             raise FishConfigError(f"plant step dt={dt} s must be > 0")
         d0, d1, d2 = floats(d_body)
@@ -168,8 +185,7 @@ class ExactPlant:
         isfinite = math.isfinite
         if not (isfinite(d0) and isfinite(d1) and isfinite(d2) and isfinite(c0) and isfinite(c1)):
             raise NonFiniteError(f"disturbance {d} or current {cur} is not finite")
-        n_sub = max(1, math.ceil(dt / p.plant_dt - 1e-9))
-        h = dt / n_sub
+        n_sub, h = substeps(p, dt)
         x = state.x.tolist()
         freq, bias = state.freq, state.bias
         df_max = p.f_slew * h
