@@ -151,15 +151,30 @@ def _trial(
 
     Such a run measured nothing: rule C latched on a gap of more than ``state_timeout`` in
     its inputs (every upstream node alive, on a loaded 2-core machine: docs/safety.md, "Rule
-    C"), before the kill that the trial measures. It is reported (``early_retried``), and a
-    second run that latches before the kill fails the trial (``early``).
+    C"), before the kill that the trial measures. So is a run in which the plant never latched
+    because the controller itself was not scheduled for longer than ``state_timeout`` (its
+    watchdog's worst check gap; fish-run then ends the run first). Either is reported
+    (``early_retried``) and run once more; a second one fails the trial.
     """
     r = _one_trial(tmp, env, domain_id, sig, rng, target)
-    if r["early"]:
-        first = r["early"]
+    if r.get("starved") or r["early"]:
+        first = r.get("starved") or r["early"]
         r = _one_trial(tmp, env, domain_id, sig, rng, target)
+        assert not r.get("starved"), f"two trials starved: {first}; {r['starved']}"
         r["early_retried"] = first
     return r
+
+
+def _worst_check_gap(diags: list, name: str) -> float:
+    """The longest gap between the watchdog checks of node ``name`` it reported [s] (0: none)."""
+    gaps = [
+        float(v)
+        for n, _, values in diags
+        if n == name
+        for k, v in values
+        if k == "watchdog_worst_check_gap_s" and v
+    ]
+    return max(gaps, default=0.0)
 
 
 def _one_trial(
@@ -183,7 +198,16 @@ def _one_trial(
         t_kill = time.monotonic()
         os.kill(pids[target], sig)
         got = w.spin_until(lambda: w.plant_error is not None, 10.0)
-        assert got, "\n".join(line for _, line in w.lines) + f"\n{w.diag_seen[-8:]}"
+        if not got:
+            # the controller's own watchdog says how long it was not scheduled at all: a gap
+            # beyond state_timeout starved the whole graph (every input stale together) and
+            # fish-run may end the run before the plant latches; that trial measured the
+            # machine (reported and run once more by _trial), any other is a failure
+            gap = _worst_check_gap(w.diag_seen, "/fish/controller")
+            assert gap > LIMITS.state_timeout, (
+                "\n".join(line for _, line in w.lines) + f"\n{w.diag_seen[-8:]}"
+            )
+            return {"starved": f"the controller went {gap:.3f} s between watchdog checks"}
         code = w.proc.wait(timeout=30)
         w._reader.join(timeout=5)
         key = f"node '{target}'" if sig == signal.SIGKILL else f"the {target} (pid"
