@@ -14,7 +14,8 @@ h_u (surge surface)       open-loop surge bandwidth lambda_u = (X_u + 2 X_uu u_l
                           u_l = 0.8 cruise (0.27 1/s nominal: h_u = 1.85 lambda_u)
 h_r (yaw-rate surface)    open-loop yaw bandwidth lambda_r = N_r / m33 (2.8 1/s nominal)
 c2_u, c2_r (switching)    the fin's surge authority max_thrust / m11 and yaw authority
-                          c_t max_thrust sin(bias_max) / m33 (20 % of each)
+                          c_t max_thrust sin(bias_max) / m33 (20 % of each), but never above
+                          phi / T_beat, the boundary layer over the beat delay (below)
 phi_u, u_max              the exact plant's cruise speed (envelope)
 phi_r, r_max              the exact plant's tightest-turn yaw rate (envelope)
 tau_d                     the tail-beat period 1 / f_max (two beats)
@@ -30,6 +31,20 @@ The lateral zero: a bias step makes a side force Fy that pushes the fish sideway
 (r = -c_t Fy / (m33 s + N_r)); the lateral rate u psi + v then has a real right-half-plane zero
 at the positive root of m33 s^2 + (N_r - u c_t m22) s - u c_t Y_v = 0 (0.34 1/s on the nominal
 fish at the shipped paths' 0.08 m/s), above which the fish first moves the wrong way.
+
+The beat delay: the controller sees the fish through one-beat averages (the heading, the
+velocity: ``fish_plant.filters.TailBeatFilter``), which lag by half a beat, T_beat = 1 / (2 f_op)
+at the beat frequency f_op that holds the design speed (mean thrust = surge drag on the agent
+model: f_op = f_max sqrt(drag(0.08 m/s) / max_thrust); 2.2 Hz, T_beat = 0.23 s nominal). A
+switching term of gain c2 acting through that delay overshoots by about c2 T_beat before it sees
+its own effect; as long as that stays within the boundary layer phi the term turns linear near
+the surface, beyond it the term bangs from side to side (a relay with delay: a limit cycle). The
+nominal gains sit at c2 T_beat / phi = 0.46 (yaw) and 0.09 (surge). Scaled by the authority
+alone, a fish with a strong fin (fin_x6: six times the authority, and a 0.9 Hz beat to hold
+0.08 m/s, T_beat = 0.56 s) reaches 1.98, and its bias swings 20-30 times a minute; the cap
+c2 <= phi / T_beat (at the rescaled phi) is that overshoot bound itself, with no factor chosen.
+It binds on the three x6 fish only (fin_x6 0.50, damping_x6 0.32, stiff_x6 0.55 of the
+authority-scaled value).
 
 Everything else (k_x, k_y, c1, gamma, v_f_max, the switches) belongs to the path and the water,
 not to the fish, and is kept. The baselines keep their gains (their sweeps are per fish; the
@@ -69,6 +84,7 @@ class FishProperties:
     cruise_speed: float  # m/s, exact plant at f_max, zero bias (envelope)
     max_yaw_rate: float  # rad/s, exact plant in the tightest turn (envelope)
     beat_period: float  # s, 1 / f_max
+    beat_delay: float  # s, T_beat = 1 / (2 f_op): half a beat at the design speed (docstring)
     lateral_zero: float  # 1/s, right-half-plane zero of the lateral response (module docstring)
 
 
@@ -85,6 +101,17 @@ def lateral_zero(params: FishParams, speed: float = DESIGN_SPEED) -> float:
     return (-b + math.sqrt(max(disc, 0.0))) / (2.0 * a)
 
 
+def design_beat_frequency(params: FishParams, speed: float = DESIGN_SPEED) -> float:
+    """Beat frequency f_op [Hz] whose mean thrust balances the surge drag at ``speed`` [m/s].
+
+    On the agent model (the mean thrust scales with f^2, Eq 43's cycle average):
+    f_op = f_max sqrt(drag(speed) / max_thrust); beyond f_max the fish cannot hold ``speed``
+    and f_max is returned.
+    """
+    p = params
+    return p.f_max * min(1.0, math.sqrt(p.surge_drag(speed) / p.max_thrust))
+
+
 def fish_properties(params: FishParams) -> FishProperties:
     """The properties of the module table for ``params`` (runs the cached envelope)."""
     p = params
@@ -98,6 +125,7 @@ def fish_properties(params: FishParams) -> FishProperties:
         cruise_speed=env.cruise_speed,
         max_yaw_rate=env.max_yaw_rate,
         beat_period=1.0 / p.f_max,
+        beat_delay=0.5 / design_beat_frequency(p),
         lateral_zero=lateral_zero(p),
     )
 
@@ -130,13 +158,16 @@ def rescaled_gains(
     def ratio(name: str) -> float:
         return float(getattr(new, name)) / float(getattr(old, name))
 
+    phi_u = s.phi_u * ratio("cruise_speed")
+    phi_r = s.phi_r * ratio("max_yaw_rate")
     out: dict[str, Any] = {
         "h_u": s.h_u * ratio("surge_bandwidth"),
         "h_r": s.h_r * ratio("yaw_bandwidth"),
-        "c2_u": s.c2_u * ratio("surge_authority"),
-        "c2_r": s.c2_r * ratio("yaw_authority"),
-        "phi_u": s.phi_u * ratio("cruise_speed"),
-        "phi_r": s.phi_r * ratio("max_yaw_rate"),
+        # the switching gains: the authority's share, within the beat-delay bound (docstring)
+        "c2_u": min(s.c2_u * ratio("surge_authority"), phi_u / new.beat_delay),
+        "c2_r": min(s.c2_r * ratio("yaw_authority"), phi_r / new.beat_delay),
+        "phi_u": phi_u,
+        "phi_r": phi_r,
         "tau_d": s.tau_d * ratio("beat_period"),
         "u_max": g.u_max * ratio("cruise_speed"),
         "r_max": g.r_max * ratio("max_yaw_rate"),
@@ -158,6 +189,7 @@ def gain_rule_table(params: FishParams, nominal: FishParams) -> list[tuple[str, 
 __all__ = [
     "DESIGN_SPEED",
     "FishProperties",
+    "design_beat_frequency",
     "fish_properties",
     "gain_rule_table",
     "lateral_zero",

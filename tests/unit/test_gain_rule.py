@@ -8,7 +8,7 @@ from fish_controller.asmc import InverseSlidingModeGains
 from fish_controller.gain_rule import fish_properties, lateral_zero, rescaled_gains
 from fish_controller.guidance import GuidanceGains
 from fish_plant.params import load_fish_params
-from fish_plant.variants import variant_path
+from fish_plant.variants import list_variants, variant_path
 from fish_system.ros_params import gains_of, node_values, run_parameters
 from fish_system.scenario import load_scenario
 
@@ -35,9 +35,32 @@ def test_fin_force_scales_the_switching_gains_in_proportion() -> None:
     g = rescaled_gains(strong, nominal)
     s = InverseSlidingModeGains()
     assert g["c2_u"] == pytest.approx(6.0 * s.c2_u, rel=1e-9)
-    assert g["c2_r"] == pytest.approx(6.0 * s.c2_r, rel=1e-9)
+    # the yaw switching gain meets the beat-delay bound first (next test)
+    assert g["c2_r"] == pytest.approx(g["phi_r"] / fish_properties(strong).beat_delay, rel=1e-9)
+    assert g["c2_r"] < 6.0 * s.c2_r
     assert g["h_r"] == pytest.approx(s.h_r, rel=1e-9)  # yaw damping and inertia unchanged
     assert g["u_max"] > 2.0 * GuidanceGains().u_max  # cruises at 0.31 m/s
+
+
+def test_switching_gains_stay_within_the_beat_delay_bound() -> None:
+    nominal = load_fish_params()
+    props = fish_properties(nominal)
+    assert props.beat_delay == pytest.approx(0.23, rel=0.02)  # half a 2.2 Hz beat
+    s = InverseSlidingModeGains()
+    assert s.c2_r * props.beat_delay / s.phi_r == pytest.approx(0.46, rel=0.02)
+    strong = load_fish_params(variant_path("fin_x6"))
+    assert fish_properties(strong).beat_delay == pytest.approx(0.56, rel=0.02)  # a 0.9 Hz beat
+    bound = {"fin_x6", "damping_x6", "stiff_x6"}
+    for v in list_variants():
+        g = rescaled_gains(v.params(), nominal)
+        if not g:
+            continue
+        delay = fish_properties(v.params()).beat_delay
+        for axis in ("u", "r"):
+            overshoot = g[f"c2_{axis}"] * delay / g[f"phi_{axis}"]
+            assert overshoot <= 1.0 + 1e-9, (v.name, axis, overshoot)
+        binds = g["c2_r"] * delay / g["phi_r"] > 1.0 - 1e-9
+        assert binds == (v.name in bound), v.name
 
 
 def test_lookahead_never_shrinks_below_the_heading_loop_limit() -> None:
