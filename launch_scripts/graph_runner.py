@@ -925,9 +925,11 @@ def run_graph(
     run = _Run(scenario, out, opt)
     if opt.plant_cmd and scenario.observer_options.get("fin_phase"):
         run._say(
-            "fish-run: warning: observer fin_phase runs its tail-phase servo model open loop on "
-            "the fin commands; the servo of a --plant-cmd plant (a real fish) may not follow "
-            "it, and FISH_TAIL is not read (docs/design.md 5a)"
+            "fish-run: note: observer fin_phase corrects its tail-phase servo model by "
+            "/fish/fin/state (fish-plant and fish-serial-bridge publish it, FISH_TAIL); a "
+            "--plant-cmd plant that does not leaves the model open loop on the fin commands, "
+            "which a real servo may not follow (docs/design.md 5a; /diagnostics of "
+            "/fish/observer counts tail_received)"
         )
     outcome = "failed"
     notes: list[str] = []

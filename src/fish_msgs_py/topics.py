@@ -212,6 +212,29 @@ REF_PHASE = TopicSpec(
     "vector.z = reference (path) time t_ref",
     units="-, s, s",
 )
+#: The tail as the fin servo measures it (FISH_TAIL of the serial link, docs/serial_protocol.md;
+#: the simulated plant publishes its servo's), at TAIL_STATE_RATE, stamped with the time of the
+#: measurement in the state's time base. Read by the tail-phase observer (``observer_fin_phase``,
+#: docs/design.md 5a), which corrects its servo model by it. Not recorded (not in ALL_TOPICS):
+#: a 10 Hz topic beside the per-step control topics of the bag. No start gate waits for it.
+TAIL_STATE = TopicSpec(
+    name="/fish/fin/state",
+    msg_type=VECTOR3_STAMPED,
+    frame_id=CAUDAL_FIN,
+    qos=DEFAULT_QOS,
+    content="vector.x = tail phase phi (Eq 36) in [0, 2 pi), vector.y = frequency f, "
+    "vector.z = bias delta0 the servo is at",
+    units="rad, Hz, rad",
+)
+#: Rate of TAIL_STATE [Hz]: FISH_TAIL's rate on the serial link (docs/serial_protocol.md).
+TAIL_STATE_RATE = 10.0
+
+
+def tail_state_every(rate: float) -> int:
+    """Control steps at ``rate`` [Hz] between two measured tails (TAIL_STATE_RATE)."""
+    return max(1, round(rate / TAIL_STATE_RATE))
+
+
 #: Simulated time. Not in ALL_TOPICS. Published reliable: a reliable publisher also matches
 #: rclpy's own best-effort /clock subscription.
 CLOCK = TopicSpec(
@@ -305,7 +328,7 @@ ALL_TOPICS: tuple[TopicSpec, ...] = (
 
 _BY_NAME: dict[str, TopicSpec] = {
     spec.name: spec
-    for spec in (*ALL_TOPICS, CLOCK, RECORD_PROGRESS, DIAGNOSTICS, SAFETY_STOP, ARM)
+    for spec in (*ALL_TOPICS, CLOCK, RECORD_PROGRESS, DIAGNOSTICS, SAFETY_STOP, ARM, TAIL_STATE)
 }
 
 

@@ -5,6 +5,13 @@ stamped t_k and the fin command of the step before (step 3 of ``ClosedLoop.step`
 lockstep joined on stamps (the fin of "step -1" is (0, 0)); in real time with the latest fin
 command. Parameters: the common ones and ``observer_gain``, ``switch_times``, ``switch_on``
 (fish_system.ros_params).
+
+With ``observer_fin_phase`` (and ``observer_tail_sync``, default true) it also reads
+/fish/fin/state, the tail as the servo measures it (FISH_TAIL through the serial bridge, or the
+simulated plant's servo), and corrects its servo model by each message
+(``ObserverBlock.tail_measurement``); /diagnostics counts the corrections and shows the last.
+No start gate waits for that topic: a plant that does not publish it leaves the model running
+on the commands alone.
 """
 
 from __future__ import annotations
@@ -16,7 +23,9 @@ from typing import Any
 import numpy as np
 
 from fish_msgs_py import graph
-from fish_msgs_py.topics import DIST_HAT, FIN, TWIST
+from fish_msgs_py.cdr import PlanarCodec
+from fish_msgs_py.errors import NonFiniteError
+from fish_msgs_py.topics import DIST_HAT, FIN, TAIL_STATE, TWIST
 from fish_nodes.base import ParamSpec, run_node_main
 from fish_nodes.block_node import BlockNode, Inlet, Triple
 from fish_system.ros_params import build_observer
@@ -42,6 +51,9 @@ class ObserverNode(BlockNode):
         ParamSpec(
             "observer_fin_phase", False, "internal model on Eq 43 at the servo model's tail phase"
         ),
+        ParamSpec(
+            "observer_tail_sync", True, "with observer_fin_phase: /fish/fin/state corrects it"
+        ),
         # --- end of issue 10 hook ---
     )
     HOLD_ACTION = "publishing the last valid disturbance estimate"
@@ -51,6 +63,43 @@ class ObserverNode(BlockNode):
         super().__init__(**kwargs)
         self.block = build_observer(self.param_values, self.fish_params)
         self.wire()
+        self.tail_counts = {"tail_received": 0, "tail_stale": 0, "tail_refused": 0}
+        self.last_tail_correction: float | None = None
+        cfg = self.block.config
+        if cfg.fin_phase and cfg.tail_sync:
+            self._tail_codec = PlanarCodec(TAIL_STATE)
+            self.add_input(TAIL_STATE, self._on_tail, wait=False, defer=False)
+
+    def _on_tail(self, raw: bytes) -> None:
+        """A measured tail: correct the servo model (module docstring); never raises."""
+        ns, phi, freq, bias = self._tail_codec.unpack(raw)
+        self.tail_counts["tail_received"] += 1
+        if not self.lockstep and self.origin_ns is None:  # before the arm: no time base yet
+            self.tail_counts["tail_stale"] += 1
+            return
+        model = self.block.phase_model
+        assert model is not None  # subscribed only with fin_phase
+        waiting = model.pending
+        try:
+            t_m = self.time_of(self.key_of(ns))  # lockstep: the step's own time, as the core
+            d_phi = self.block.tail_measurement(t_m, phi, freq, bias)
+        except (NonFiniteError, ValueError) as exc:  # not finite, or off the lockstep grid
+            self.tail_counts["tail_refused"] += 1
+            self.get_logger().warning(f"/fish/fin/state refused: {exc}")
+            return
+        if d_phi is not None:
+            self.last_tail_correction = d_phi
+        elif model.pending <= waiting:  # neither applied nor waiting: older than the history
+            self.tail_counts["tail_stale"] += 1
+
+    def diagnostic_values(self) -> dict[str, Any]:
+        """The block node's values plus the tail corrections (with fin_phase)."""
+        values = super().diagnostic_values()
+        if self.block.config.fin_phase:
+            values.update(self.tail_counts)
+            if self.last_tail_correction is not None:
+                values["last_tail_correction_rad"] = f"{self.last_tail_correction:.4f}"
+        return values
 
     def inlets(self) -> tuple[Inlet, ...]:
         """The fin command of the step before, and the twist."""

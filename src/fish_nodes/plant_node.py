@@ -1,6 +1,7 @@
 """`fish-plant`: the simulated fish (exact plant, ``fish_plant.blocks.PlantBlock``) as a node.
 
-Publishes /fish/state/pose, /fish/state/twist and /clock; subscribes /fish/fin/command,
+Publishes /fish/state/pose, /fish/state/twist, /clock and, every tenth of a second, the servo's
+tail on /fish/fin/state (what FISH_TAIL carries from a real fish); subscribes /fish/fin/command,
 /fish/truth/disturbance and /fish/truth/current (and, in lockstep with a recorder,
 /fish/record/progress). When the plant steps and when a state goes out is decided by the pure
 :class:`fish_system.plant_driver.PlantDriver` (lockstep, flow control, real time); this node
@@ -38,7 +39,9 @@ from fish_msgs_py.topics import (
     POSE,
     RECORD_PROGRESS,
     SAFETY_STOP,
+    TAIL_STATE,
     TWIST,
+    tail_state_every,
 )
 from fish_nodes.base import FishNode, ParamSpec, run_node_main, safety_specs
 from fish_nodes.msgs import MSG_TYPES, qos_profile
@@ -83,6 +86,9 @@ class PlantNode(FishNode):
         self.stall_warning = float(self.param_values["stall_warning"])
         self._pose = self.add_output(POSE)
         self._twist = self.add_output(TWIST)
+        # the servo's tail, as a fish reports it (FISH_TAIL): nobody has to listen
+        self._tail = self.add_output(TAIL_STATE, wait=False)
+        self._tail_every = tail_state_every(self.rate)
         self._clock_pub, self._clock_codec = self.add_clock_output()
         self._stalled_since = 0.0
         self.started_at: float | None = None
@@ -151,7 +157,10 @@ class PlantNode(FishNode):
                 self._finish()
             return
         ns = self.grid.ns(self.driver.k)
-        x = self.block.state.x
+        state = self.block.state
+        x = state.x
+        if self.driver.k % self._tail_every == 0:  # first: the observer may apply it at once
+            self._tail.send(ns, float(x[6]), float(state.freq), float(state.bias))
         self._pose.send(ns, float(x[0]), float(x[1]), float(x[2]))
         self._twist.send(ns, float(x[3]), float(x[4]), float(x[5]))
         if self.publish_clock:

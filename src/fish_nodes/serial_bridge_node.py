@@ -12,6 +12,8 @@ the MAVLink 2 link of docs/serial_protocol.md (``fish_msgs_py.wire``, pyserial).
   arrival delay over the last 2 s, so transit jitter does not enter the stamps). ``stamps:
   run`` (default) publishes that time minus the one of the first published state (stamps start
   at 0, as today's graph expects, once the graph listens); ``stamps: ros`` the ROS-clock time.
+- **The tail**: each FISH_TAIL becomes /fish/fin/state (phase, frequency, bias), stamped like
+  the states, for the tail-phase observer (``observer_fin_phase``).
 - **Commands**: a command carries the stamp of the state it answers; the bridge sends the fish
   time of that state, the command clipped to the fin's limits and a validity window.
 - **Link health** on /diagnostics (``diagnostic_msgs/DiagnosticArray``) once a second and at
@@ -51,7 +53,16 @@ from std_srvs.srv import Trigger
 from fish_msgs_py import graph
 from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.errors import FishConfigError
-from fish_msgs_py.topics import ARM, DIAGNOSTICS, END_OF_RUN, FIN, POSE, SAFETY_STOP, TWIST
+from fish_msgs_py.topics import (
+    ARM,
+    DIAGNOSTICS,
+    END_OF_RUN,
+    FIN,
+    POSE,
+    SAFETY_STOP,
+    TAIL_STATE,
+    TWIST,
+)
 from fish_msgs_py.wire import codec
 from fish_msgs_py.wire.link import LinkEndpoint, host_endpoint, read_key
 from fish_nodes.base import FishNode, ParamSpec, run_node_main
@@ -125,6 +136,7 @@ class SerialBridgeNode(FishNode):
         self.lockstep = False  # the fish runs in real time: the gate counts no injector
         self._pose = self.add_output(POSE)
         self._twist = self.add_output(TWIST)
+        self._tail_out = self.add_output(TAIL_STATE, wait=False)  # FISH_TAIL, for the observer
         self._fin_codec = PlanarCodec(FIN)
         self.add_input(FIN, self._on_fin)
         self.validator = StateValidator(self.fish_params, self.safety_limits)
@@ -154,6 +166,7 @@ class SerialBridgeNode(FishNode):
         # --- link state (reader thread and timers) ---
         self.counts: dict[str, int] = {
             "states_published": 0,
+            "tails_published": 0,
             "states_rejected_repeated": 0,
             "states_rejected_saturated": 0,
             "states_rejected_implausible": 0,
@@ -268,6 +281,7 @@ class SerialBridgeNode(FishNode):
             self._on_state(codec.state_from_fields(msg), len(msg.get_msgbuf()), now_ns, mono)
         elif mid == m.MAVLINK_MSG_ID_FISH_TAIL:
             self.tail = codec.tail_from_fields(msg)
+            self._publish_tail(self.tail)
         elif mid == m.MAVLINK_MSG_ID_FISH_STATUS:
             self.fish_faults = int(msg.faults)
             self.fish_flags = int(msg.flags)
@@ -334,6 +348,23 @@ class SerialBridgeNode(FishNode):
         self._pose.send(stamp, s.x, s.y, s.psi)
         self._twist.send(stamp, s.u, s.v, s.r)
         self.counts["states_published"] += 1
+
+    def _publish_tail(self, tail: codec.FishTail) -> None:
+        """FISH_TAIL -> /fish/fin/state, stamped in the states' time base (module docstring).
+
+        Not before the first state of this boot has set the clock mapping (or, with ``stamps:
+        run``, the origin); counted by ``tails_published``.
+        """
+        if not self._offsets or (self.stamps == "run" and self._origin_ns is None):
+            return
+        stamp = min(o for _, o in self._offsets) + tail.time_boot_ms * 1_000_000
+        if self.stamps == "run":
+            assert self._origin_ns is not None
+            stamp -= self._origin_ns
+        if stamp < 0:
+            return
+        self._tail_out.send(stamp, tail.phase, tail.frequency, tail.bias)
+        self.counts["tails_published"] += 1
 
     def _rebooted(self, s: codec.FishState) -> None:
         self.counts["reboots"] += 1

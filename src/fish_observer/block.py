@@ -64,6 +64,8 @@ class ObserverConfig:
             model and B(v) v of the raw velocity, both beat-averaged, instead of the cycle
             average (or the map) and B(v) v at the averaged velocity (internal model only;
             ``fin_map`` is then unused). docs/design.md 5a.
+        tail_sync: with ``fin_phase``, correct the servo model by the measured tail (topic
+            /fish/fin/state, FISH_TAIL on the serial link; :meth:`ObserverBlock.tail_measurement`).
         advance: advance the oscillators by the delay of the beat average.
     """
 
@@ -76,6 +78,7 @@ class ObserverConfig:
     fll_axis: int = 0
     fin_map: bool = True
     fin_phase: bool = False  # docs/design.md 5a: a better estimate, worse tracking
+    tail_sync: bool = True  # the measured tail corrects the servo model (fin_phase only)
     advance: bool = True
 
     def __post_init__(self) -> None:
@@ -192,6 +195,7 @@ class ObserverBlock:
             if self._phase_started:  # the first sample (t = 0) has no interval before it
                 self.phase_model.advance(fin_prev)
             self._phase_started = True
+            self.phase_model.stamp(t)
             fx, fy, tz = self.phase_model.wrench()
             bx, by, bz = self.im.model.b_times_v_values(float(nu[0]), float(nu[1]), float(nu[2]))
             tau_avg = self.tau_filter.step(np.array((fx - bx, fy - by, tz - bz)), fin_prev[0])
@@ -224,6 +228,23 @@ class ObserverBlock:
         )
         return d_hat
 
+    def tail_measurement(self, t_m: float, phi: float, freq: float, bias: float) -> float | None:
+        """Correct the servo model by a measured tail (topic /fish/fin/state) at t_m [s].
+
+        Only the tail-phase observer (``fin_phase``) has a servo model; otherwise, with
+        ``tail_sync`` off, or when t_m is outside the model's remembered second, nothing
+        changes and None is returned.
+        Else the phase correction [rad] (``TailPhaseModel.measured``).
+
+        Raises:
+            NonFiniteError: a measured value is not finite.
+        """
+        if self.kind != "internal_model" or self.phase_model is None:
+            return None
+        if not self.config.tail_sync:
+            return None
+        return self.phase_model.measured(t_m, phi, freq, bias)
+
     def average_delay(self, freq_hz: float) -> float:
         """Delay [s] of the observer's inputs at the beat frequency ``freq_hz``.
 
@@ -242,6 +263,7 @@ def observer_config(
     estimate_frequency: bool,
     fin_map: bool,
     fin_phase: bool = False,
+    tail_sync: bool = True,
 ) -> ObserverConfig:
     """An :class:`ObserverConfig` from the observer node's parameters."""
     return ObserverConfig(
@@ -252,4 +274,5 @@ def observer_config(
         estimate_frequency=bool(estimate_frequency),
         fin_map=bool(fin_map),
         fin_phase=bool(fin_phase),
+        tail_sync=bool(tail_sync),
     )

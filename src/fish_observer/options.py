@@ -1,8 +1,8 @@
 """The observer's scenario options beyond the paper's K and enabled_from (issue 10).
 
 ``observer: {kind: internal_model, frequencies: [1.0], bandwidth: 0.8,
-estimate_frequency: false, fin_map: true, fin_phase: false}`` in a scenario; every key is
-optional and the defaults are those of :class:`fish_observer.block.ObserverConfig`
+estimate_frequency: false, fin_map: true, fin_phase: false, tail_sync: true}`` in a scenario;
+every key is optional and the defaults are those of :class:`fish_observer.block.ObserverConfig`
 (kind ``paper``).
 """
 
@@ -22,6 +22,7 @@ OBSERVER_OPTION_KEYS = (
     "estimate_frequency",
     "fin_map",
     "fin_phase",
+    "tail_sync",
 )
 
 
@@ -57,7 +58,7 @@ def config_from_options(gain: float, options: Mapping[str, Any]) -> ObserverConf
         if isinstance(b, bool) or not isinstance(b, (int, float)):
             raise FishConfigError(f"bandwidth={b!r} must be a number in rad/s")
         kwargs["bandwidth"] = float(b)
-    for key in ("estimate_frequency", "fin_map", "fin_phase"):
+    for key in ("estimate_frequency", "fin_map", "fin_phase", "tail_sync"):
         if key in options:
             if not isinstance(options[key], bool):
                 raise FishConfigError(f"{key}={options[key]!r} must be true or false")

@@ -12,6 +12,7 @@ by orders of magnitude, see docs/design.md.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -20,6 +21,9 @@ from fish_plant.params import FishParams, j1
 from fish_plant.plant import servo_command, substeps
 
 TWO_PI = 2.0 * math.pi
+#: s, how far back TailPhaseModel.measured accepts a measurement: ten FISH_TAILs at 10 Hz, far
+#: beyond the link's delay of tens of ms (docs/serial_protocol.md, latency budget).
+HISTORY_S = 1.0
 
 
 def fin_angle(phi: float, bias: float, delta_a: float) -> float:
@@ -125,6 +129,83 @@ class TailPhaseModel:
         self.phi = 0.0  # rad, tail phase
         self.freq = 0.0  # Hz, the servo's frequency now
         self.bias = 0.0  # rad, the servo's bias now
+        self.dt = float(dt)
+        # (t, phi, freq, bias) after each step of the last second (:meth:`measured`): a
+        # measurement arrives within the link's delay (tens of ms); 1 s is ten FISH_TAILs
+        self._history: deque[tuple[float, float, float, float]] = deque(
+            maxlen=max(2, math.ceil(HISTORY_S / self.dt))
+        )
+        self._pending: deque[tuple[float, float, float, float]] = deque(maxlen=16)
+
+    def stamp(self, t: float) -> None:
+        """Remember the servo's state as that of time t [s] (after a step), for :meth:`measured`.
+
+        A measurement not older than the model's state (:meth:`measured` with t_m at or after
+        the last stamp) is applied here, at the first stamp after its time.
+        """
+        self._history.append((float(t), self.phi, self.freq, self.bias))
+        while self._pending and self._pending[0][0] < t:
+            self._apply(*self._pending.popleft())
+
+    def measured(self, t_m: float, phi: float, freq: float, bias: float) -> float | None:
+        """Correct the model by the servo's measured phase, frequency and bias at t_m [s].
+
+        The measurement (FISH_TAIL, topic /fish/fin/state) is older than the model's state by
+        the link's delay, so it is compared with the model's own state at t_m: the last
+        :meth:`stamp` at or before t_m, its phase carried on to t_m at its frequency. The
+        differences (the phase's wrapped to (-pi, pi]) are added to the state now and to the
+        remembered states after t_m, the phase's with the frequency's difference run on since
+        t_m, so the model runs on from the measured servo. Measured in
+        ``tests/unit/test_tail_phase.py``: a servo that slews at half the model's rate is held
+        to the measured phase.
+
+        A measurement at or after the last stamp (by at most a second) waits for the model to
+        pass its time (:meth:`stamp` applies it at the next stamp after t_m), so the result does
+        not depend on whether the measurement or the state of the same step arrives first (the
+        graph's topics have no order; the core loop gives the measurement of step k after the
+        observer's step k, and both apply it at step k + 1).
+
+        Returns:
+            The phase correction [rad]; None when t_m is older than the remembered second
+            (nothing changed) or the measurement waits (``pending`` counts those).
+
+        Raises:
+            NonFiniteError: a measured value is not finite.
+        """
+        for name, value in (("phi", phi), ("freq", freq), ("bias", bias), ("t", t_m)):
+            if not math.isfinite(value):
+                raise NonFiniteError(f"measured tail {name}={value!r} is not finite")
+        hist = self._history
+        if not hist or t_m < hist[0][0] or t_m > hist[-1][0] + HISTORY_S:
+            return None
+        if t_m >= hist[-1][0]:
+            self._pending.append((float(t_m), float(phi), float(freq), float(bias)))
+            return None
+        return self._apply(t_m, phi, freq, bias)
+
+    @property
+    def pending(self) -> int:
+        """Measurements waiting for the model to reach their time."""
+        return len(self._pending)
+
+    def _apply(self, t_m: float, phi: float, freq: float, bias: float) -> float:
+        hist = self._history
+        k = len(hist) - 1
+        while hist[k][0] > t_m:
+            k -= 1
+        t_k, phi_k, freq_k, bias_k = hist[k]
+        d_phi = math.remainder(phi - (phi_k + TWO_PI * freq_k * (t_m - t_k)), TWO_PI)
+        d_freq, d_bias = freq - freq_k, bias - bias_k
+        # the states after t_m: the frequency's offset has run on in the phase since then
+        for j in range(k, len(hist)):
+            t_j, phi_j, freq_j, bias_j = hist[j]
+            d_j = d_phi + TWO_PI * d_freq * max(t_j - t_m, 0.0)
+            hist[j] = (t_j, phi_j + d_j, freq_j + d_freq, bias_j + d_bias)
+        d_now = d_phi + TWO_PI * d_freq * max(hist[-1][0] - t_m, 0.0)
+        self.phi = math.fmod(self.phi + d_now, TWO_PI)
+        self.freq += d_freq
+        self.bias += d_bias
+        return d_phi
 
     def sync(self, phi: float, freq: float, bias: float) -> None:
         """Set the servo's phase [rad], frequency [Hz] and bias [rad] (a measurement)."""

@@ -31,7 +31,7 @@ from fish_controller.trajectories import Trajectory
 from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.errors import InfeasibleTrajectoryError
 from fish_msgs_py.lockstep import YawUnwrap
-from fish_msgs_py.topics import POSE, REF_POSE
+from fish_msgs_py.topics import POSE, REF_POSE, tail_state_every
 from fish_observer.block import ObserverBlock
 from fish_plant.blocks import InjectorBlock, PlantBlock
 from fish_plant.envelope import manoeuvring_envelope
@@ -196,6 +196,7 @@ class ClosedLoop:
         self.dt = self.system.dt
         self.n_steps = self.system.n_steps
         self.k = 0
+        self._tail_every = tail_state_every(1.0 / self.dt)
         self.fin_prev = (0.0, 0.0)
         # the observer's estimate of the step before: the guidance's crab feedforward reads it
         # (its 10 s low-pass makes one step of 0.01 s immaterial), so in the graph the observer
@@ -218,6 +219,8 @@ class ClosedLoop:
         eta_rx = np.array((x, y, psi))
         d_true, v_f_true = s.injector.step(t, psi)  # 2.
         d_hat = s.observer.step(t, nu, self.fin_prev)  # 3.
+        if self.k % self._tail_every == 0:  # 3a. the servo's measured tail (/fish/fin/state)
+            s.observer.tail_measurement(t, float(state.x[6]), state.freq, state.bias)
         gd = s.guidance.step(t, eta_rx, nu, self.fin_prev, self.d_hat_prev)  # 4. (issue 10)
         out = gd.out
         x_d, y_d = floats(gd.ref.p)

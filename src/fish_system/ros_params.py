@@ -11,7 +11,7 @@
     /fish/observer:    {ros__parameters: {observer_gain, switch_times, switch_on,
                         observer_kind, observer_frequencies, observer_bandwidth,
                         observer_estimate_frequency, observer_fin_map,
-                        observer_fin_phase}}
+                        observer_fin_phase, observer_tail_sync}}
     /fish/guidance:    {ros__parameters: {trajectory, gains: {...}}}
     /fish/controller:  {ros__parameters: {trajectory, gains: {...}, safety: {state_timeout}}}
 
@@ -336,6 +336,7 @@ def build_observer(values: Mapping[str, Any], params: FishParams) -> ObserverBlo
         bool(values.get("observer_estimate_frequency", False)),
         bool(values.get("observer_fin_map", True)),
         bool(values.get("observer_fin_phase", False)),
+        bool(values.get("observer_tail_sync", True)),
     )
     return ObserverBlock(params, gain, rate, ObserverSchedule(times, on), config)
 
@@ -351,6 +352,7 @@ def observer_parameters(scenario: Scenario) -> dict[str, Any]:
         "observer_estimate_frequency": bool(cfg.estimate_frequency),
         "observer_fin_map": bool(cfg.fin_map),
         "observer_fin_phase": bool(cfg.fin_phase),
+        "observer_tail_sync": bool(cfg.tail_sync),
     }
 
 

@@ -246,7 +246,7 @@ def test_a_plant_command_that_ends_its_own_run_ends_it_cleanly(
     """
     out = tmp_path / "bag"
     plant = Path(sys.executable).with_name("fish-plant")
-    # the internal model with the tail-phase fin: fish-run says its servo model is open loop
+    # the internal model with the tail-phase fin: fish-run says where its tail comes from
     spec = load_scenario("sine").to_dict()
     spec["observer"].update(kind="internal_model", fin_phase=True)
     scenario = tmp_path / "sine_fin_phase.yaml"
@@ -257,7 +257,7 @@ def test_a_plant_command_that_ends_its_own_run_ends_it_cleanly(
         fish_env,
     )
     assert r.returncode == 0, r.stderr
-    assert "observer fin_phase runs its tail-phase servo model open loop" in r.stderr, r.stderr
+    assert "observer fin_phase corrects its tail-phase servo model by" in r.stderr, r.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["ok"] is True and "/fish/controller" not in metrics["faults"], metrics
     # whether rule C latches before the end of run reaches the controller is a race of 0.1 s

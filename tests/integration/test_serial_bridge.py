@@ -256,6 +256,8 @@ def test_bridge_end_to_end_through_the_graph(
     assert np.isin(np.round(fin["t"] * 1e9), np.round(pose["t"] * 1e9)).mean() > 0.99
     assert assert_only_genuine_states(out, tmp_path / "states.csv") == len(pose["t"])
     assert bridge["link_rx"]["rejected"] == 0 and bridge["reboots"] == 0
+    # every FISH_TAIL (10 Hz) after the first state went out on /fish/fin/state
+    assert 30 <= bridge["tails_published"] <= 70, bridge["tails_published"]
     counters = {k: v for k, v in emu.items() if isinstance(v, int)}  # for a failure's message
     assert emu["cmd_accepted"] >= 0.9 * emu["armed_ticks"], counters  # it followed the graph
     assert emu["latency_ms"]["p50"] >= (50 + 36) * BYTE_S * 1e3

@@ -7,11 +7,14 @@ with ``fin_phase``: the tail-phase servo model, started by the node's first samp
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
+import yaml
 from rosbags.rosbag2 import Reader
 
+from fish_plant.params import load_fish_params
 from fish_system.core_runner import run_core
 from fish_system.ros_params import BAG_PARAMS_FILE, read_params_file, section
 from fish_system.scenario import load_scenario, scenario_from_dict
@@ -43,5 +46,35 @@ def test_offshore_internal_model_graph_equals_core(tmp_path: Path) -> None:
     assert obs["observer_fin_phase"] is True
     g, c = _raw(tmp_path / "graph"), _raw(tmp_path / "core")
     assert set(g) == set(c)
+    for topic in c:
+        assert g[topic] == c[topic], topic
+
+
+def test_the_measured_tail_reaches_the_observer_node_as_in_the_core(tmp_path: Path) -> None:
+    """A fish whose servo slews at half the model's rate: the tail-phase observer's servo model
+    drifts from it, and only the measured tail (/fish/fin/state from the plant node, 10 Hz;
+    the core loop hands the same values over) pulls it back. The graph records the core's bag
+    byte for byte, so the observer node got every measurement and applied it at the same step
+    as the core (fish_plant.fin.TailPhaseModel.measured); without them its estimate differs."""
+    p = load_fish_params()
+    slow = p.replace(f_slew=0.5 * p.f_slew, bias_slew=0.5 * p.bias_slew)
+    values = {f.name: getattr(slow, f.name) for f in dataclasses.fields(slow)}
+    values = {k: v for k, v in values.items() if not k.startswith("_")}
+    values["k_t"] = slow.thrust_efficiency
+    plant_file = tmp_path / "slow_servo.yaml"
+    plant_file.write_text(yaml.safe_dump(values))
+    base = load_scenario("offshore").with_overrides(duration=3.0, plant_params_file=plant_file)
+    d = base.to_dict()
+    d["observer"]["fin_phase"] = True
+    s = scenario_from_dict(d, base.path)
+    run_core(s, tmp_path / "core", progress=False)
+    d["observer"]["tail_sync"] = False
+    run_core(scenario_from_dict(d, base.path), tmp_path / "open", progress=False)
+    opts = GraphOptions(engine="inprocess", domain_id=pick_domain_id(), progress=False)
+    run_graph(s, tmp_path / "graph", opts)
+    g, c = _raw(tmp_path / "graph"), _raw(tmp_path / "core")
+    open_loop = _raw(tmp_path / "open")
+    hat = "/fish/observer/disturbance"
+    assert open_loop[hat] != c[hat]  # the measurements changed the estimate
     for topic in c:
         assert g[topic] == c[topic], topic

@@ -214,3 +214,101 @@ def test_tail_phase_model_refuses_bad_values() -> None:
     model.sync(7.0, 2.0, 0.1)  # a measured phase (FISH_TAIL) wraps into [0, 2 pi)
     assert model.phi == pytest.approx(7.0 - 2.0 * math.pi)
     assert (model.freq, model.bias) == (2.0, 0.1)
+
+
+# --- the measured tail corrects the servo model (issue 10: FISH_TAIL -> /fish/fin/state) -------
+def _lagging_servo_run(every: int | None, delay_steps: int = 0) -> tuple[float, float]:
+    """A plant whose servo slews at half the model's rate, commanded with steps between 1 and
+    3.3 Hz; the model gets the plant's tail every ``every`` steps (None: never), ``delay_steps``
+    old. Returns the worst phase gap after 5 s and the worst frequency gap [rad, Hz]."""
+    p = load_fish_params()
+    slow = p.replace(f_slew=0.5 * p.f_slew, bias_slew=0.5 * p.bias_slew)
+    plant = ExactPlant(slow)
+    st = plant.initial_state([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    model = TailPhaseModel(p, 0.01)
+    model.stamp(0.0)
+    past: list[tuple[float, float, float, float]] = [(0.0, 0.0, 0.0, 0.0)]
+    worst_phi = worst_f = 0.0
+    for k in range(1, 2001):
+        t = k * 0.01
+        cmd = (3.3 if t % 4.0 < 2.0 else 1.0, 0.3 if t % 3.0 < 1.5 else -0.3)
+        st = plant.step(st, cmd, np.zeros(3), np.zeros(2), 0.01)
+        model.advance(cmd)
+        model.stamp(t)
+        past.append((t, float(st.x[6]), st.freq, st.bias))
+        if every is not None and k % every == 0 and k > delay_steps:
+            model.measured(*past[k - delay_steps])
+        if t >= 5.0:
+            gap = abs(math.remainder(float(st.x[6]) - model.phi, 2 * math.pi))
+            worst_phi = max(worst_phi, gap)
+            worst_f = max(worst_f, abs(st.freq - model.freq))
+    return worst_phi, worst_f
+
+
+def test_a_lagging_servo_takes_the_model_off_without_the_measured_tail() -> None:
+    """The model of the servo (the commands through the model's slew limits) drifts from a
+    servo that slews at half the rate: after 5 s the phase is off by more than a radian (it
+    wraps: 0.5 rad already took the offshore observer error from 4 to 10 % in surge,
+    docs/design.md 5a) and the frequency by more than 0.5 Hz (measured 3.1 rad, 1.15 Hz)."""
+    worst_phi, worst_f = _lagging_servo_run(None)
+    assert worst_phi > 1.0 and worst_f > 0.5, (worst_phi, worst_f)
+
+
+def test_the_measured_tail_at_10_hz_holds_the_model_to_the_servo() -> None:
+    """The same servo with its tail measured every 0.1 s (FISH_TAIL's rate): applied at once,
+    the phase stays within 0.2 rad (measured 0.16) and the frequency within the slew mismatch
+    over one period, 5 Hz/s x 0.1 s (measured 0.50 Hz; without the measurement 3.1 rad and
+    1.15 Hz). 30 ms late (a link's delay, corrected against the model's own past), within
+    0.4 rad (0.23) and 5 Hz/s x 0.13 s (0.60 Hz)."""
+    worst_phi, worst_f = _lagging_servo_run(10, 0)
+    assert worst_phi < 0.2 and worst_f <= 0.5 + 1e-9, (worst_phi, worst_f)
+    worst_phi, worst_f = _lagging_servo_run(10, 3)
+    assert worst_phi < 0.4 and worst_f <= 0.65 + 1e-9, (worst_phi, worst_f)
+    worst_phi, worst_f = _lagging_servo_run(1, 0)  # every step: one step's slew mismatch
+    assert worst_phi < 0.01 and worst_f <= 0.05 + 1e-9, (worst_phi, worst_f)
+
+
+def test_a_measurement_is_applied_at_the_next_step_whichever_arrives_first() -> None:
+    """A measured tail of step k waits (``pending``) until the model's step k + 1, whether it
+    arrives before the model's step k (as the plant publishes it first) or after it (as the
+    core loop gives it): the two orders end in the same state, bit for bit (the graph's topics
+    have no order, the lockstep graph must record the core's bag)."""
+    p = load_fish_params()
+    early, late, never = (TailPhaseModel(p, 0.01) for _ in range(3))
+    for m in (early, late, never):
+        m.stamp(0.0)
+        m.advance((2.0, 0.1))
+        m.stamp(0.01)
+    measurement = (0.02, 1.0, 1.5, 0.05)
+    assert early.measured(*measurement) is None and early.pending == 1
+    for m in (early, late, never):
+        m.advance((2.0, 0.1))
+        m.stamp(0.02)
+    assert late.measured(*measurement) is None and late.pending == 1
+    assert early.pending == 1  # t_m = 0.02 is not before the stamp 0.02 yet
+    for m in (early, late, never):
+        m.advance((2.0, 0.1))
+        m.stamp(0.03)
+    assert early.pending == late.pending == 0
+    assert (early.phi, early.freq, early.bias) == (late.phi, late.freq, late.bias)
+    # the measured state at 0.02, run on one step by the servo model
+    step = TailPhaseModel(p, 0.01)
+    step.sync(1.0, 1.5, 0.05)
+    step.advance((2.0, 0.1))
+    assert (early.phi, early.freq, early.bias) == pytest.approx((step.phi, step.freq, step.bias))
+    assert abs(never.phi - early.phi) > 0.1
+
+
+def test_a_stale_or_bad_measurement_changes_nothing() -> None:
+    p = load_fish_params()
+    model = TailPhaseModel(p, 0.01)
+    assert model.measured(0.0, 1.0, 1.0, 0.0) is None  # nothing remembered yet
+    for k in range(200):  # 2 s: the history keeps the last second
+        model.advance((2.0, 0.0))
+        model.stamp(0.01 * (k + 1))
+    before = (model.phi, model.freq, model.bias)
+    assert model.measured(0.5, 1.0, 1.0, 0.0) is None  # older than the remembered second
+    assert (model.phi, model.freq, model.bias) == before
+    with pytest.raises(NonFiniteError, match="measured tail freq=nan"):
+        model.measured(1.9, 1.0, math.nan, 0.0)
+    assert (model.phi, model.freq, model.bias) == before
