@@ -87,6 +87,11 @@ class ObserverNode(BlockNode):
             self.tail_counts["tail_refused"] += 1
             self.get_logger().warning(f"/fish/fin/state refused: {exc}")
             return
+        if self.tail_counts["tail_received"] == 1:
+            self.get_logger().info(
+                f"first measured tail on {TAIL_STATE.name} (t = {t_m:.3f} s): the servo model "
+                "follows it"
+            )
         if d_phi is not None:
             self.last_tail_correction = d_phi
         elif model.pending <= waiting:  # neither applied nor waiting: older than the history
