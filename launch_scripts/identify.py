@@ -36,7 +36,7 @@ import tempfile
 from pathlib import Path
 
 from fish_controller.excitation import TIME_SCALE_RANGE, excitation_programme, programme_duration
-from fish_controller.gain_rule import gain_rule_table
+from fish_controller.gain_rule import capped_switching_gains, fish_properties, gain_rule_table
 from fish_msgs_py.errors import FishConfigError
 from fish_plant.params import FishParams, load_fish_params
 from fish_plant.variants import list_variants, variant_path
@@ -317,6 +317,13 @@ def main(argv: list[str] | None = None) -> int:
     print("gain rule (fish_controller.gain_rule) for the identified fish:")
     for name, old, new in gain_rule_table(result.params, load_fish_params()):
         print(f"  {name:<10} {old:10.4g} -> {new:10.4g}")
+    delay = fish_properties(result.params).beat_delay
+    for name, uncapped in capped_switching_gains(result.params, load_fish_params()).items():
+        print(
+            f"  ({name}: {uncapped:.4g} by the fin's authority, capped by the beat-delay bound "
+            f"phi / T_beat with T_beat = {delay:.3g} s, half a beat at 0.08 m/s: "
+            "docs/design.md 12)"
+        )
     print(f"identified parameters: {args.out} (confidences in {args.out}.fit.json); plot: {plot}")
     print(f"fly it: fish-run --params {args.out} --scenario sine")
     return 0

@@ -177,6 +177,24 @@ def rescaled_gains(
     return {k: float(v) for k, v in out.items()}
 
 
+def capped_switching_gains(params: FishParams, nominal: FishParams) -> dict[str, float]:
+    """The switching gains the beat-delay bound caps for ``params``: name -> the uncapped value.
+
+    Empty when the rule keeps every switching gain at its authority's share (module
+    docstring, "The beat delay"), and for the nominal fish.
+    """
+    rule = rescaled_gains(params, nominal)
+    if not rule:
+        return {}
+    s = InverseSlidingModeGains()
+    new, old = fish_properties(params), fish_properties(nominal)
+    uncapped = {
+        "c2_u": s.c2_u * new.surge_authority / old.surge_authority,
+        "c2_r": s.c2_r * new.yaw_authority / old.yaw_authority,
+    }
+    return {k: v for k, v in uncapped.items() if rule[k] < v * (1.0 - 1e-12)}
+
+
 def gain_rule_table(params: FishParams, nominal: FishParams) -> list[tuple[str, float, float]]:
     """(gain, nominal default, rescaled) rows for printing (``fish-identify``, the docs)."""
     g = dataclasses.asdict(GuidanceGains())
@@ -189,6 +207,7 @@ def gain_rule_table(params: FishParams, nominal: FishParams) -> list[tuple[str, 
 __all__ = [
     "DESIGN_SPEED",
     "FishProperties",
+    "capped_switching_gains",
     "design_beat_frequency",
     "fish_properties",
     "gain_rule_table",

@@ -5,7 +5,12 @@ from __future__ import annotations
 import pytest
 
 from fish_controller.asmc import InverseSlidingModeGains
-from fish_controller.gain_rule import fish_properties, lateral_zero, rescaled_gains
+from fish_controller.gain_rule import (
+    capped_switching_gains,
+    fish_properties,
+    lateral_zero,
+    rescaled_gains,
+)
 from fish_controller.guidance import GuidanceGains
 from fish_plant.params import load_fish_params
 from fish_plant.variants import list_variants, variant_path
@@ -61,6 +66,11 @@ def test_switching_gains_stay_within_the_beat_delay_bound() -> None:
             assert overshoot <= 1.0 + 1e-9, (v.name, axis, overshoot)
         binds = g["c2_r"] * delay / g["phi_r"] > 1.0 - 1e-9
         assert binds == (v.name in bound), v.name
+        capped = capped_switching_gains(v.params(), nominal)
+        assert set(capped) == ({"c2_r"} if binds else set()), (v.name, capped)
+        if binds:
+            assert capped["c2_r"] > g["c2_r"]
+    assert capped_switching_gains(nominal, nominal) == {}
 
 
 def test_lookahead_never_shrinks_below_the_heading_loop_limit() -> None:
