@@ -9,7 +9,8 @@ command. Parameters: the common ones and ``observer_gain``, ``switch_times``, ``
 With ``observer_fin_phase`` (and ``observer_tail_sync``, default true) it also reads
 /fish/fin/state, the tail as the servo measures it (FISH_TAIL through the serial bridge, or the
 simulated plant's servo), and corrects its servo model by each message
-(``ObserverBlock.tail_measurement``); /diagnostics counts the corrections and shows the last.
+(``ObserverBlock.tail_measurement``); /diagnostics counts the measurements (received, stale,
+refused) and shows the last phase correction.
 No start gate waits for that topic: a plant that does not publish it leaves the model running
 on the commands alone.
 """
@@ -64,7 +65,6 @@ class ObserverNode(BlockNode):
         self.block = build_observer(self.param_values, self.fish_params)
         self.wire()
         self.tail_counts = {"tail_received": 0, "tail_stale": 0, "tail_refused": 0}
-        self.last_tail_correction: float | None = None
         cfg = self.block.config
         if cfg.fin_phase and cfg.tail_sync:
             self._tail_codec = PlanarCodec(TAIL_STATE)
@@ -92,18 +92,18 @@ class ObserverNode(BlockNode):
                 f"first measured tail on {TAIL_STATE.name} (t = {t_m:.3f} s): the servo model "
                 "follows it"
             )
-        if d_phi is not None:
-            self.last_tail_correction = d_phi
-        elif model.pending <= waiting:  # neither applied nor waiting: older than the history
+        if d_phi is None and model.pending <= waiting:  # neither applied nor waiting: too old
             self.tail_counts["tail_stale"] += 1
 
     def diagnostic_values(self) -> dict[str, Any]:
         """The block node's values plus the tail corrections (with fin_phase)."""
         values = super().diagnostic_values()
-        if self.block.config.fin_phase:
+        model = self.block.phase_model if self.block.config.fin_phase else None
+        if model is not None:
             values.update(self.tail_counts)
-            if self.last_tail_correction is not None:
-                values["last_tail_correction_rad"] = f"{self.last_tail_correction:.4f}"
+            values["tail_corrections"] = model.corrections
+            if model.last_correction is not None:
+                values["last_tail_correction_rad"] = f"{model.last_correction:.4f}"
         return values
 
     def inlets(self) -> tuple[Inlet, ...]:

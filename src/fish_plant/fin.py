@@ -136,6 +136,8 @@ class TailPhaseModel:
             maxlen=max(2, math.ceil(HISTORY_S / self.dt))
         )
         self._pending: deque[tuple[float, float, float, float]] = deque(maxlen=16)
+        self.last_correction: float | None = None  # rad, the phase correction applied last
+        self.corrections = 0  # measurements applied
 
     def stamp(self, t: float) -> None:
         """Remember the servo's state as that of time t [s] (after a step), for :meth:`measured`.
@@ -156,7 +158,7 @@ class TailPhaseModel:
         differences (the phase's wrapped to (-pi, pi]) are added to the state now and to the
         remembered states after t_m, the phase's with the frequency's difference run on since
         t_m, so the model runs on from the measured servo. Measured in
-        ``tests/unit/test_tail_phase.py``: a servo that slews at half the model's rate is held
+        ``tests/unit/test_fin.py``: a servo that slews at half the model's rate is held
         to the measured phase.
 
         A measurement at or after the last stamp (by at most a second) waits for the model to
@@ -205,6 +207,8 @@ class TailPhaseModel:
         self.phi = math.fmod(self.phi + d_now, TWO_PI)
         self.freq += d_freq
         self.bias += d_bias
+        self.last_correction = d_phi
+        self.corrections += 1
         return d_phi
 
     def sync(self, phi: float, freq: float, bias: float) -> None:

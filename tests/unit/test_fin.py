@@ -290,6 +290,8 @@ def test_a_measurement_is_applied_at_the_next_step_whichever_arrives_first() -> 
         m.advance((2.0, 0.1))
         m.stamp(0.03)
     assert early.pending == late.pending == 0
+    assert early.corrections == late.corrections == 1 and never.corrections == 0
+    assert early.last_correction == late.last_correction
     assert (early.phi, early.freq, early.bias) == (late.phi, late.freq, late.bias)
     # the measured state at 0.02, run on one step by the servo model
     step = TailPhaseModel(p, 0.01)
