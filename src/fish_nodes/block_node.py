@@ -159,12 +159,16 @@ class BlockNode(FishNode):
         self.enable_diagnostics()
 
     # --- the time base (real time) ----------------------------------------------------------
+    #: time.monotonic() [s] when the graph's arm set the time origin (real time; None before)
+    armed_at: float | None = None
+
     def _on_arm_topic(self, raw: bytes) -> None:
         """The graph's arm: set the time origin, run what arrived since at or after it."""
         origin = self._arm_codec.unpack(raw)
         if self.origin_ns is not None:
             return  # armed once per run; a re-arm of the failsafe keeps the time base
         self.origin_ns = origin
+        self.armed_at = time.monotonic()
         self.get_logger().info(f"armed: time origin {origin / 1e9:.6f} s (plant time base)")
         pending, self._pre_arm = list(self._pre_arm), deque(maxlen=64)
         for callback, msg in pending:

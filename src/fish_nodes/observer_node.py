@@ -18,10 +18,12 @@ on the commands alone.
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 
 from fish_msgs_py import graph
 from fish_msgs_py.cdr import PlanarCodec
@@ -30,6 +32,7 @@ from fish_msgs_py.topics import DIST_HAT, FIN, TAIL_STATE, TWIST
 from fish_nodes.base import ParamSpec, run_node_main
 from fish_nodes.block_node import BlockNode, Inlet, Triple
 from fish_system.ros_params import build_observer
+from fish_system.safety import tail_silence
 
 
 class ObserverNode(BlockNode):
@@ -65,6 +68,8 @@ class ObserverNode(BlockNode):
         self.block = build_observer(self.param_values, self.fish_params)
         self.wire()
         self.tail_counts = {"tail_received": 0, "tail_stale": 0, "tail_refused": 0}
+        self._tail_last: float | None = None  # monotonic [s] of the last measured tail
+        self._tail_warned = False
         cfg = self.block.config
         if cfg.fin_phase and cfg.tail_sync:
             self._tail_codec = PlanarCodec(TAIL_STATE)
@@ -74,6 +79,7 @@ class ObserverNode(BlockNode):
         """A measured tail: correct the servo model (module docstring); never raises."""
         ns, phi, freq, bias = self._tail_codec.unpack(raw)
         self.tail_counts["tail_received"] += 1
+        self._tail_last = time.monotonic()
         if not self.lockstep and self.origin_ns is None:  # before the arm: no time base yet
             self.tail_counts["tail_stale"] += 1
             return
@@ -94,6 +100,22 @@ class ObserverNode(BlockNode):
             )
         if d_phi is None and model.pending <= waiting:  # neither applied nor waiting: too old
             self.tail_counts["tail_stale"] += 1
+
+    def extra_statuses(self) -> list[DiagnosticStatus]:
+        """Real time with the tail-phase observer: a WARN while no measured tail comes in."""
+        statuses = super().extra_statuses()
+        cfg = self.block.config
+        if self.lockstep or not (cfg.fin_phase and cfg.tail_sync):
+            return statuses
+        why = tail_silence(time.monotonic(), self.armed_at, self._tail_last)
+        if why:
+            if not self._tail_warned:
+                self.get_logger().warning(why)
+                self._tail_warned = True
+            statuses.append(self.watch_status(DiagnosticStatus.WARN, "tail", why))
+        else:
+            self._tail_warned = False
+        return statuses
 
     def diagnostic_values(self) -> dict[str, Any]:
         """The block node's values plus the tail corrections (with fin_phase)."""

@@ -36,7 +36,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from fish_msgs_py.graph import NodeSpec, reads
-from fish_msgs_py.topics import TopicSpec
+from fish_msgs_py.topics import TAIL_STATE, TAIL_STATE_RATE, TopicSpec
 from fish_plant.params import FishParams
 
 # --- the numbers -------------------------------------------------------------------------------
@@ -740,3 +740,24 @@ def tick_horizon(dt: float) -> float:
     timeout (measured: 500.3 ms for a 500 ms timeout at load 6.7 with a one-period horizon).
     """
     return 1.5 * dt
+
+
+# --- the tail-phase observer's measured tail (docs/design.md 5a) ------------------------------
+#: s, real time: how long the tail-phase observer waits for a measured tail (/fish/fin/state)
+#: after the arm, or after the last one, before /diagnostics warns that its servo model runs
+#: open loop: ten FISH_TAIL periods at 10 Hz.
+TAIL_SILENCE_S = 10.0 / TAIL_STATE_RATE
+
+
+def tail_silence(now: float, armed_at: float | None, last_tail: float | None) -> str:
+    """Why the servo model runs unmeasured ('' if it does not): times are monotonic [s]."""
+    if armed_at is None:
+        return ""
+    since = now - (armed_at if last_tail is None else max(last_tail, armed_at))
+    if since <= TAIL_SILENCE_S:
+        return ""
+    what = "no measured tail yet" if last_tail is None else "no measured tail"
+    return (
+        f"{what} on {TAIL_STATE.name} for {since:.1f} s (limit {TAIL_SILENCE_S:g} s): the "
+        "tail-phase servo model runs open loop on the fin commands; does the fish send FISH_TAIL?"
+    )

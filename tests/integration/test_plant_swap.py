@@ -258,6 +258,7 @@ def test_a_plant_command_that_ends_its_own_run_ends_it_cleanly(
     )
     assert r.returncode == 0, r.stderr
     assert "observer fin_phase corrects its tail-phase servo model by" in r.stderr, r.stderr
+    assert "no measured tail" not in r.stderr, r.stderr  # fish-plant publishes its tail
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["ok"] is True and "/fish/controller" not in metrics["faults"], metrics
     # whether rule C latches before the end of run reaches the controller is a race of 0.1 s
@@ -266,3 +267,32 @@ def test_a_plant_command_that_ends_its_own_run_ends_it_cleanly(
         assert "after the plant command ended its own run" in r.stderr, r.stderr
     data = read_bag(out)
     assert 380 <= len(data[tp.POSE.name]["t"]) <= 410  # 4 s at 100 Hz of the plant's own clock
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_foreign_plant_without_a_tail_is_named_by_the_tail_phase_observer(
+    tmp_path: Path,
+    fish_env: dict[str, str],
+    domain_id: int,
+    fish_run: Callable[..., subprocess.CompletedProcess[str]],
+) -> None:
+    """The foreign plant above publishes no /fish/fin/state (a bridge to a fish that sends no
+    FISH_TAIL): the tail-phase observer says, within TAIL_SILENCE_S (1 s) of the arm plus a
+    diagnostics period, that its servo model runs open loop; the run itself is not failed."""
+    spec = load_scenario("sine").to_dict()
+    spec["observer"].update(kind="internal_model", fin_phase=True)
+    scenario = tmp_path / "sine_fin_phase.yaml"
+    scenario.write_text(yaml.safe_dump(spec))
+    out = tmp_path / "bag"
+    r = fish_run(
+        ["--realtime", "--plant-cmd", f"{sys.executable} {Path(__file__).resolve()}"]
+        + ["--scenario", str(scenario), "--duration", "4", "--out", str(out)]
+        + ["--domain-id", str(domain_id), "--quiet"],
+        fish_env,
+    )
+    assert r.returncode == 0, r.stderr
+    line = next((x for x in r.stderr.splitlines() if "no measured tail yet" in x), "")
+    assert "[fish.observer]" in line and "/fish/fin/state" in line, r.stderr
+    waited = float(line.split(" for ")[1].split(" s ")[0])
+    assert 1.0 < waited <= 2.5, line

@@ -8,8 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fish_msgs_py.topics import TAIL_STATE_RATE
 from fish_plant.params import load_fish_params
 from fish_system import safety as sf
+from fish_system.safety import TAIL_SILENCE_S, tail_silence
 
 pytestmark = pytest.mark.unit
 
@@ -386,3 +388,18 @@ def test_restamp_keeps_every_byte_but_the_stamp() -> None:
     assert codec.unpack(out)[1:] == (0.1, -0.2, 0.3)
     with pytest.raises(ValueError, match=">= 0"):
         restamp_cdr(raw, -1)
+
+
+def test_tail_silence_warns_after_a_second_without_a_measured_tail() -> None:
+    """The tail-phase observer in real time: no /fish/fin/state for more than TAIL_SILENCE_S
+    (ten FISH_TAIL periods) after the arm or after the last one -> a message that names the
+    topic, the time and the limit; before the arm, or with tails coming, nothing."""
+    assert tail_silence(100.0, None, None) == ""  # not armed: no time base yet
+    assert tail_silence(100.9, 100.0, None) == ""
+    why = tail_silence(101.5, 100.0, None)
+    assert why.startswith("no measured tail yet on /fish/fin/state for 1.5 s (limit 1 s)"), why
+    assert tail_silence(101.5, 100.0, 101.0) == ""  # one came 0.5 s ago
+    why = tail_silence(103.0, 100.0, 101.0)
+    assert why.startswith("no measured tail on /fish/fin/state for 2.0 s"), why
+    assert tail_silence(100.5, 100.0, 95.0) == ""  # a tail from before the arm: from the arm
+    assert TAIL_SILENCE_S == pytest.approx(10.0 / TAIL_STATE_RATE)
