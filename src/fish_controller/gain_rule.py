@@ -130,6 +130,16 @@ def fish_properties(params: FishParams) -> FishProperties:
     )
 
 
+def _authority_shares(
+    s: InverseSlidingModeGains, new: FishProperties, old: FishProperties
+) -> dict[str, float]:
+    """The switching gains scaled by the fin's authority alone (before the beat-delay bound)."""
+    return {
+        "c2_u": s.c2_u * (new.surge_authority / old.surge_authority),
+        "c2_r": s.c2_r * (new.yaw_authority / old.yaw_authority),
+    }
+
+
 def rescaled_gains(
     params: FishParams,
     nominal: FishParams,
@@ -160,12 +170,13 @@ def rescaled_gains(
 
     phi_u = s.phi_u * ratio("cruise_speed")
     phi_r = s.phi_r * ratio("max_yaw_rate")
+    share = _authority_shares(s, new, old)
     out: dict[str, Any] = {
         "h_u": s.h_u * ratio("surge_bandwidth"),
         "h_r": s.h_r * ratio("yaw_bandwidth"),
         # the switching gains: the authority's share, within the beat-delay bound (docstring)
-        "c2_u": min(s.c2_u * ratio("surge_authority"), phi_u / new.beat_delay),
-        "c2_r": min(s.c2_r * ratio("yaw_authority"), phi_r / new.beat_delay),
+        "c2_u": min(share["c2_u"], phi_u / new.beat_delay),
+        "c2_r": min(share["c2_r"], phi_r / new.beat_delay),
         "phi_u": phi_u,
         "phi_r": phi_r,
         "tau_d": s.tau_d * ratio("beat_period"),
@@ -186,13 +197,10 @@ def capped_switching_gains(params: FishParams, nominal: FishParams) -> dict[str,
     rule = rescaled_gains(params, nominal)
     if not rule:
         return {}
-    s = InverseSlidingModeGains()
-    new, old = fish_properties(params), fish_properties(nominal)
-    uncapped = {
-        "c2_u": s.c2_u * new.surge_authority / old.surge_authority,
-        "c2_r": s.c2_r * new.yaw_authority / old.yaw_authority,
-    }
-    return {k: v for k, v in uncapped.items() if rule[k] < v * (1.0 - 1e-12)}
+    share = _authority_shares(
+        InverseSlidingModeGains(), fish_properties(params), fish_properties(nominal)
+    )
+    return {k: v for k, v in share.items() if rule[k] < v * (1.0 - 1e-12)}
 
 
 def gain_rule_table(params: FishParams, nominal: FishParams) -> list[tuple[str, float, float]]:

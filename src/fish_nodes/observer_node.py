@@ -120,7 +120,7 @@ class ObserverNode(BlockNode):
     def diagnostic_values(self) -> dict[str, Any]:
         """The block node's values plus the tail corrections (with fin_phase)."""
         values = super().diagnostic_values()
-        model = self.block.phase_model if self.block.config.fin_phase else None
+        model = self.block.phase_model
         if model is not None:
             values.update(self.tail_counts)
             values["tail_corrections"] = model.corrections

@@ -328,7 +328,7 @@ class SerialBridgeNode(FishNode):
         self._offsets.append((mono, offset))
         while self._offsets and self._offsets[0][0] < mono - OFFSET_WINDOW_S:
             self._offsets.popleft()
-        stamp = min(o for _, o in self._offsets) + s.time_boot_ms * 1_000_000
+        stamp = self._fish_time_ns(s.time_boot_ms)
         if s.failsafe and not (self.fish_flags & codec.FLAG_FAILSAFE):
             self._event("fish_failsafe")
         self.fish_flags = s.flags
@@ -349,6 +349,10 @@ class SerialBridgeNode(FishNode):
         self._twist.send(stamp, s.u, s.v, s.r)
         self.counts["states_published"] += 1
 
+    def _fish_time_ns(self, time_boot_ms: int) -> int:
+        """The fish's clock mapped onto the ROS clock [ns]: the least delay seen lately."""
+        return min(o for _, o in self._offsets) + time_boot_ms * 1_000_000
+
     def _publish_tail(self, tail: codec.FishTail) -> None:
         """FISH_TAIL -> /fish/fin/state, stamped in the states' time base (module docstring).
 
@@ -357,7 +361,7 @@ class SerialBridgeNode(FishNode):
         """
         if not self._offsets or (self.stamps == "run" and self._origin_ns is None):
             return
-        stamp = min(o for _, o in self._offsets) + tail.time_boot_ms * 1_000_000
+        stamp = self._fish_time_ns(tail.time_boot_ms)
         if self.stamps == "run":
             assert self._origin_ns is not None
             stamp -= self._origin_ns

@@ -130,6 +130,8 @@ class ObserverBlock:
         self._was_on = False
         self.kind = self.config.kind
         self.fin_map: FinMap | None = None
+        #: the servo model of the tail-phase observer (``fin_phase``), else None
+        self.phase_model: TailPhaseModel | None = None
         if self.kind == "internal_model":
             cfg = self.config
             self.im = InternalModelObserver(model, cfg.frequencies, cfg.bandwidth, self.dt)
@@ -239,9 +241,7 @@ class ObserverBlock:
         Raises:
             NonFiniteError: a measured value is not finite.
         """
-        if self.kind != "internal_model" or self.phase_model is None:
-            return None
-        if not self.config.tail_sync:
+        if self.phase_model is None or not self.config.tail_sync:
             return None
         return self.phase_model.measured(t_m, phi, freq, bias)
 

@@ -97,6 +97,13 @@ def numeric_cycle_average(
     return np.array([fx.mean(), fy.mean(), tz.mean()])
 
 
+def _check_finite(what: str, **values: float) -> None:
+    """NonFiniteError naming the first value that is not finite."""
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise NonFiniteError(f"{what} {name}={value!r} is not finite")
+
+
 class TailPhaseModel:
     """The fin servo of the exact plant, run on the commands: the tail phase and its wrench.
 
@@ -129,11 +136,10 @@ class TailPhaseModel:
         self.phi = 0.0  # rad, tail phase
         self.freq = 0.0  # Hz, the servo's frequency now
         self.bias = 0.0  # rad, the servo's bias now
-        self.dt = float(dt)
         # (t, phi, freq, bias) after each step of the last second (:meth:`measured`): a
         # measurement arrives within the link's delay (tens of ms); 1 s is ten FISH_TAILs
         self._history: deque[tuple[float, float, float, float]] = deque(
-            maxlen=max(2, math.ceil(HISTORY_S / self.dt))
+            maxlen=max(2, math.ceil(HISTORY_S / dt))
         )
         self._pending: deque[tuple[float, float, float, float]] = deque(maxlen=16)
         self.last_correction: float | None = None  # rad, the phase correction applied last
@@ -174,9 +180,7 @@ class TailPhaseModel:
         Raises:
             NonFiniteError: a measured value is not finite.
         """
-        for name, value in (("phi", phi), ("freq", freq), ("bias", bias), ("t", t_m)):
-            if not math.isfinite(value):
-                raise NonFiniteError(f"measured tail {name}={value!r} is not finite")
+        _check_finite("measured tail", phi=phi, freq=freq, bias=bias, t=t_m)
         hist = self._history
         if not hist or t_m < hist[0][0] or t_m > hist[-1][0] + HISTORY_S:
             return None
@@ -213,9 +217,7 @@ class TailPhaseModel:
 
     def sync(self, phi: float, freq: float, bias: float) -> None:
         """Set the servo's phase [rad], frequency [Hz] and bias [rad] (a measurement)."""
-        for name, value in (("phi", phi), ("freq", freq), ("bias", bias)):
-            if not math.isfinite(value):
-                raise NonFiniteError(f"tail phase model {name}={value!r} is not finite")
+        _check_finite("tail phase model", phi=phi, freq=freq, bias=bias)
         self.phi, self.freq, self.bias = math.fmod(phi, TWO_PI), float(freq), float(bias)
 
     def wrench(self) -> tuple[float, float, float]:

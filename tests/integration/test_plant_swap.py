@@ -174,6 +174,15 @@ def test_realtime_graph_drives_a_foreign_plant(
     assert err.max() < 0.1, f"max tracking error {err.max():.3f} m"  # start transient ~50 mm
 
 
+def _fin_phase_sine(tmp_path: Path) -> Path:
+    """The shipped sine with the tail-phase observer (internal model, ``fin_phase``), as a file."""
+    spec = load_scenario("sine").to_dict()
+    spec["observer"].update(kind="internal_model", fin_phase=True)
+    scenario = tmp_path / "sine_fin_phase.yaml"
+    scenario.write_text(yaml.safe_dump(spec))
+    return scenario
+
+
 def _tracking_rms(out: Path) -> tuple[float, int]:
     """RMS of the position error over the run (pose vs reference pose at common stamps)."""
     data = read_bag(out)
@@ -247,10 +256,7 @@ def test_a_plant_command_that_ends_its_own_run_ends_it_cleanly(
     out = tmp_path / "bag"
     plant = Path(sys.executable).with_name("fish-plant")
     # the internal model with the tail-phase fin: fish-run says where its tail comes from
-    spec = load_scenario("sine").to_dict()
-    spec["observer"].update(kind="internal_model", fin_phase=True)
-    scenario = tmp_path / "sine_fin_phase.yaml"
-    scenario.write_text(yaml.safe_dump(spec))
+    scenario = _fin_phase_sine(tmp_path)
     r = fish_run(
         ["--realtime", "--plant-cmd", str(plant), "--duration", "4", "--out", str(out)]
         + ["--scenario", str(scenario), "--domain-id", str(domain_id), "--quiet"],
@@ -280,10 +286,7 @@ def test_a_foreign_plant_without_a_tail_is_named_by_the_tail_phase_observer(
     """The foreign plant above publishes no /fish/fin/state (a bridge to a fish that sends no
     FISH_TAIL): the tail-phase observer says, within TAIL_SILENCE_S (1 s) of the arm plus a
     diagnostics period, that its servo model runs open loop; the run itself is not failed."""
-    spec = load_scenario("sine").to_dict()
-    spec["observer"].update(kind="internal_model", fin_phase=True)
-    scenario = tmp_path / "sine_fin_phase.yaml"
-    scenario.write_text(yaml.safe_dump(spec))
+    scenario = _fin_phase_sine(tmp_path)
     out = tmp_path / "bag"
     r = fish_run(
         ["--realtime", "--plant-cmd", f"{sys.executable} {Path(__file__).resolve()}"]
