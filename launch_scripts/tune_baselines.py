@@ -10,7 +10,8 @@ import sys
 import time
 
 from fish_controller.registry import BASELINES
-from fish_system.tuning import TUNING_DURATION, markdown, tune
+from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError
+from fish_system.tuning import TUNING_DURATION, check_tuning_run, markdown, tune
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,6 +46,14 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     t0 = time.perf_counter()
+    try:
+        for k in kinds:  # a refused tuning run is named before any sweep starts
+            check_tuning_run(k, args.duration)
+    except (FishConfigError, InfeasibleTrajectoryError) as exc:
+        print(
+            f"tune_baselines: error: the tuning scenario cannot be flown: {exc}", file=sys.stderr
+        )
+        return 2
     results = {
         k: tune(k, args.passes, args.workers, args.duration, from_defaults=args.from_defaults)
         for k in kinds

@@ -25,13 +25,20 @@ the printed table is the one in docs/baselines.md.
    early after a pass without improvement.
 
 Cost: the steady-state RMS tracking error (t >= 5 s, metrics.STEADY_FROM) of the tuning
-scenario run for TUNING_DURATION = 150 s instead of its 40 s; a run that raises (NaN, refused
+scenario run for TUNING_DURATION = 90 s instead of its 80 s; a run that raises (NaN, refused
 input) costs inf. Runs are deterministic (seeded), so a gain is kept for any strict
-improvement. Why 150 s: in 40 s the tuning path never bends more than 0.30 1/m and a lateral
+improvement. Why long: in 40 s the tuning path never bends more than 0.30 1/m and a lateral
 loop slower than ~40 s cannot show its drift under the cross current. A first sweep on the
 40 s run chose a 3 s MPC horizon and a 2.8 m SMC lookahead, both of which drift off the path
 when run longer (tuning scenario, 150 s: MPC 1128 mm, SMC 180 mm RMS) and on all three scored
-paths (docs/baselines.md). At 150 s the tuning path passes its crest (0.385 1/m).
+paths (docs/baselines.md). Why 90 s and no longer (2026-12-18, eighth session): the earlier
+sweeps ran 150 s, but since the manoeuvring-envelope check of issue 9 the tuning path is
+refused from t = 94.2 s of its clock (turn demand 0.02076 rad/s against the envelope's
+0.02072 rad/s at 0.054 m/s through the 0.012 m/s current), so every 150 s candidate cost inf
+and a sweep kept its start unchanged. 90 s is the longest whole ten seconds the check
+accepts; with the acquisition start (about 20 s) it flies about 70 s of the path's clock.
+``tune`` checks the scenario once before the sweep and raises the refusal
+(:func:`check_tuning_run`) instead of sweeping over infinite costs.
 """
 
 from __future__ import annotations
@@ -48,12 +55,12 @@ import numpy as np
 
 from fish_controller.baselines import PAPER_PID
 from fish_controller.registry import default_gains
-from fish_system.closed_loop import ClosedLoop
+from fish_system.closed_loop import ClosedLoop, build_system
 from fish_system.metrics import STEADY_FROM
 from fish_system.scenario import load_scenario
 
 TUNING_SCENARIO = "tuning"
-TUNING_DURATION = 150.0  # s, see the module docstring
+TUNING_DURATION = 90.0  # s, see the module docstring (the envelope refuses the path from 94.2 s)
 TIME_SCALES = (1.0, 2.0, 4.0, 8.0, 15.0, 30.0)
 MPC_INPUT_SCALES = (1.0, 0.1, 0.01, 1e-3, 1e-4, 1e-5)
 
@@ -201,6 +208,24 @@ def evaluate(kind: str, gains: Mapping[str, Any], duration: float | None = None)
     return out
 
 
+def check_tuning_run(kind: str, duration: float | None = None) -> None:
+    """Raise if the tuning scenario of ``duration`` cannot be flown at all.
+
+    A refusal of the scenario itself (the trajectory outside the fish's envelope, a bad
+    duration) would otherwise cost every candidate inf, and the sweep would end at its start
+    without saying why.
+
+    Raises:
+        InfeasibleTrajectoryError: the reference leaves the envelope within ``duration``.
+        FishConfigError: a bad kind or duration.
+    """
+    scenario = load_scenario(TUNING_SCENARIO).with_overrides(
+        duration=TUNING_DURATION if duration is None else duration,
+        controller=kind,
+    )
+    build_system(scenario)
+
+
 def _run_many(
     pool: ProcessPoolExecutor | None,
     kind: str,
@@ -249,8 +274,12 @@ def tune(
 
     ``from_defaults`` resumes a sweep: it starts from the kind's current defaults (the last
     sweep's result) and skips the paper and time-scale stages.
+
+    Raises:
+        InfeasibleTrajectoryError: the tuning scenario itself is refused (check_tuning_run).
     """
     stream = stream or sys.stdout
+    check_tuning_run(kind, duration)
     rows: list[dict[str, Any]] = []
     pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
 

@@ -7,7 +7,9 @@ import dataclasses
 import pytest
 
 from fish_controller.registry import default_gains
+from fish_msgs_py.errors import InfeasibleTrajectoryError
 from fish_system import tuning as tb
+from launch_scripts import tune_baselines as tune_cli
 
 pytestmark = pytest.mark.unit
 
@@ -39,3 +41,21 @@ def test_grids() -> None:
     assert tb.grid("crab_feedforward", True) == [False]
     assert 0.2 not in tb.grid("dt_pred", 0.2) and 0.5 in tb.grid("dt_pred", 0.2)
     assert tb.grid("k_iy", 0.0) == list(tb.ZERO_START["k_iy"])
+
+
+def test_the_tuning_run_is_accepted_at_its_duration() -> None:
+    # every baseline's sweep flies the tuning scenario for TUNING_DURATION: refused, every
+    # candidate would cost inf and the sweep would keep its start without saying why
+    for kind in ("pid", "dob_smc", "dob_mpc"):
+        tb.check_tuning_run(kind)
+
+
+def test_a_refused_tuning_run_is_named_before_the_sweep(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # 150 s, the earlier sweeps' length: the path's crest at t = 94.2 s is outside the envelope
+    with pytest.raises(InfeasibleTrajectoryError, match=r"t=94\.\d+ s"):
+        tb.check_tuning_run("dob_mpc", 150.0)
+    assert tune_cli.main(["--kinds", "pid", "--duration", "150"]) == 2
+    err = capsys.readouterr().err
+    assert "tuning scenario cannot be flown" in err and "94.2" in err
