@@ -215,8 +215,9 @@ REF_PHASE = TopicSpec(
 #: The tail as the fin servo measures it (FISH_TAIL of the serial link, docs/serial_protocol.md;
 #: the simulated plant publishes its servo's), at TAIL_STATE_RATE, stamped with the time of the
 #: measurement in the state's time base. Read by the tail-phase observer (``observer_fin_phase``,
-#: docs/design.md 5a), which corrects its servo model by it. Not recorded (not in ALL_TOPICS):
-#: a 10 Hz topic beside the per-step control topics of the bag. No start gate waits for it.
+#: docs/design.md 5a), which corrects its servo model by it. Not a control step's topic (not in
+#: ALL_TOPICS: no start gate waits for it, no step's completeness counts it), but recorded
+#: (RECORDED_TOPICS) as it comes, so a bag keeps the servo's tail for fish-identify's servo fit.
 TAIL_STATE = TopicSpec(
     name="/fish/fin/state",
     msg_type=VECTOR3_STAMPED,
@@ -325,6 +326,10 @@ ALL_TOPICS: tuple[TopicSpec, ...] = (
     CURRENT_TRUE,
     REF_PHASE,
 )
+
+#: What a bag holds: every control topic, and the measured tail at its own 10 Hz (recorded as
+#: it arrives; a plant that sends none leaves that topic empty).
+RECORDED_TOPICS: tuple[TopicSpec, ...] = (*ALL_TOPICS, TAIL_STATE)
 
 _BY_NAME: dict[str, TopicSpec] = {
     spec.name: spec

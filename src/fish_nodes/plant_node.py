@@ -160,7 +160,7 @@ class PlantNode(FishNode):
         state = self.block.state
         x = state.x
         if self.driver.k % self._tail_every == 0:  # the observer applies it at its next step
-            self._tail.send(ns, float(x[6]), float(state.freq), float(state.bias))
+            self._tail.send(ns, *state.tail)
         self._pose.send(ns, float(x[0]), float(x[1]), float(x[2]))
         self._twist.send(ns, float(x[3]), float(x[4]), float(x[5]))
         if self.publish_clock:

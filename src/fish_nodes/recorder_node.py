@@ -1,7 +1,9 @@
 """`fish-record`: every topic of the contract, from the DDS graph, into a rosbag2 bag.
 
-Subscribes the ten topics of ``fish_msgs_py.topics.ALL_TOPICS`` with ``raw=True`` and writes
-the CDR bytes as received (``BagRecorder.write_raw``; log time = header stamp). A timer
+Subscribes the eleven topics of ``fish_msgs_py.topics.ALL_TOPICS`` with ``raw=True`` and writes
+the CDR bytes as received (``BagRecorder.write_raw``; log time = header stamp); also the
+measured tail (``TAIL_STATE``, 10 Hz, ``RECORDED_TOPICS``), written the same way but not
+counted in a step's completeness (a plant without a tail leaves it empty). A timer
 flushes the bag every ``flush_period`` (0.08 s), so a recorder killed outright loses at most
 that much plus the state in flight (0.08 + 0.01 s, under the 0.1 s of issue 12);
 ``fish_system.bag.recover_bag`` rewrites what it left. SIGINT / SIGTERM close the bag
@@ -48,6 +50,7 @@ from fish_msgs_py.topics import (
     POSE,
     RECORD_PROGRESS,
     RECORD_PROGRESS_EVERY,
+    TAIL_STATE,
 )
 from fish_nodes.base import FishNode, ParamSpec, end_slice, run_node_main
 from fish_nodes.msgs import MSG_TYPES, qos_profile
@@ -92,6 +95,8 @@ class RecorderNode(FishNode):
         #: names the node that stalled from it (fish_system.safety.stalled_node)
         self.last_seen = [0.0] * len(ALL_TOPICS)
         self.rejected = 0
+        #: measured tails (/fish/fin/state) recorded: not part of any step's completeness
+        self.tails = 0
         self.complete = self.n_steps == 0  # lockstep: every topic has n_steps messages
         #: a future the orchestrator spins on (fish-run's supervise loop); completed with the run
         self.wake: Any = None
@@ -138,12 +143,13 @@ class RecorderNode(FishNode):
             self.add_input(
                 spec, self._make_callback(i, spec.name), wait=False, defer=False, depth=depth
             )
+        self.add_input(TAIL_STATE, self._on_tail, wait=False, defer=False, depth=depth)
         self._flush_timer = self.create_timer(
             float(self.param_values["flush_period"]),
             self._flush,
             clock=RclClock(clock_type=ClockType.STEADY_TIME),
         )
-        self.get_logger().info(f"recording {len(ALL_TOPICS)} topics into {self.out}")
+        self.get_logger().info(f"recording {len(ALL_TOPICS)} topics and the tail into {self.out}")
 
     def _make_callback(self, i: int, name: str) -> Any:
         write = self.bag.write_raw
@@ -196,6 +202,28 @@ class RecorderNode(FishNode):
                     self.latency_stamp_ns.append(ns)
 
         return on_message
+
+    def _on_tail(self, raw: bytes) -> None:
+        """A measured tail: written like a control topic's message, counted apart."""
+        origin = self.origin_ns
+        if origin is None:  # real time, before the arm
+            self._pre_arm.append((self._on_tail, raw))
+            return
+        try:
+            ns = stamp_ns(raw)
+            if origin:
+                if ns < origin:
+                    return
+                ns -= origin
+                raw = restamp_cdr(raw, ns)
+            self.bag.write_raw(TAIL_STATE.name, ns, raw)
+        except ValueError as exc:
+            self.rejected += 1
+            self.get_logger().error(
+                f"{TAIL_STATE.name}: not recorded: {exc}", throttle_duration_sec=1.0
+            )
+            return
+        self.tails += 1
 
     def _on_diagnostics(self, msg: Any) -> None:
         """Keep the first latched fault of each node (not those the orchestrator caused)."""
@@ -273,8 +301,10 @@ class RecorderNode(FishNode):
         """Topics no publisher is matched with yet, with the node that should publish them."""
         out = []
         for sub in self.subscriptions:
+            name = "/" + sub.topic_name.lstrip("/")
+            if name == TAIL_STATE.name:  # optional: a plant may have no tail to report
+                continue
             if sub.get_publisher_count() == 0:
-                name = "/" + sub.topic_name.lstrip("/")
                 spec = next((s for s in ALL_TOPICS if s.name == name), None)
                 writer = graph.writer_of(spec) if spec is not None else None
                 out.append(f"{name} ({writer.name if writer else '?'})")

@@ -77,6 +77,16 @@ class PlantState:
         nu: np.ndarray = self.x[3:6].copy()
         return nu
 
+    @property
+    def tail(self) -> tuple[float, float, float]:
+        """The tail as the servo measures it: (phi in [0, 2 pi) [rad], f [Hz], bias [rad]).
+
+        What FISH_TAIL carries from a real fish and /fish/fin/state from the simulated one
+        (fish_msgs_py.topics.TAIL_STATE); phi (Eq 36) never decreases (f >= 0), so the
+        remainder of 2 pi puts it in the contract's range.
+        """
+        return math.fmod(float(self.x[6]), 2.0 * math.pi), float(self.freq), float(self.bias)
+
 
 class ExactPlant:
     """The referee: exact fish model, un-averaged Lighthill fin, current in the kinematics."""

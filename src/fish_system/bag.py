@@ -70,8 +70,8 @@ from fish_msgs_py.convert import MAX_STAMP_SEC, NS_PER_S, ns_from_seconds
 from fish_msgs_py.errors import NonFiniteError
 from fish_msgs_py.layouts import LAYOUTS, get_fields, layout_of
 from fish_msgs_py.topics import (
-    ALL_TOPICS,
     POSE_STAMPED,
+    RECORDED_TOPICS,
     TWIST_STAMPED,
     VECTOR3_STAMPED,
     WRENCH_STAMPED,
@@ -539,7 +539,7 @@ class BagRecorder:
 
     Args:
         path: bag directory to create; must not exist.
-        topics: topics to record (default: all of the contract).
+        topics: topics to record (default: all of the contract, RECORDED_TOPICS).
         flush_interval_s: if set, a write that comes at least this long (wall clock) after the
             last flush flushes (see :meth:`flush`); bounds the loss on SIGKILL.
 
@@ -551,7 +551,7 @@ class BagRecorder:
     def __init__(
         self,
         path: str | Path,
-        topics: Iterable[TopicSpec] = ALL_TOPICS,
+        topics: Iterable[TopicSpec] = RECORDED_TOPICS,
         *,
         flush_interval_s: float | None = None,
         keep_messages: bool = False,

@@ -5,6 +5,7 @@ One control step k at t_k = k / rate mirrors the node graph one to one:
   2. injector: d(t_k, psi_k), v_f(t_k)     -> /fish/truth/disturbance, /fish/truth/current
   3. observer: tail-beat average of nu_k, NDO with the mean wrench of fin command k-1
                                            -> /fish/observer/disturbance
+     3a. every tail_state_every-th step the servo's tail of s_k -> /fish/fin/state
   4. guidance: acquisition or the reference at its clock, current estimate (its crab
      feedforward reads the observer's estimate of step k-1, so 3. and 4. run side by side)
                                            -> /fish/reference/pose, /fish/reference/twist,
@@ -72,6 +73,9 @@ class StepRecord:
     solve_time: float | None = None  # s, optimiser time of the step (the MPC), else None
     phase: tuple[float, float, float] = (1.0, 0.0, 0.0)  # /fish/reference/phase (issue 9)
     message: str = ""  # why the run must end here (divergence watch, failed acquisition)
+    #: the servo's measured tail of this step (phi, f, bias), every tail_state_every steps
+    #: (/fish/fin/state, recorded), else None
+    tail: tuple[float, float, float] | None = None
 
 
 @dataclass
@@ -219,8 +223,10 @@ class ClosedLoop:
         eta_rx = np.array((x, y, psi))
         d_true, v_f_true = s.injector.step(t, psi)  # 2.
         d_hat = s.observer.step(t, nu, self.fin_prev)  # 3.
+        tail = None
         if self.k % self._tail_every == 0:  # 3a. the servo's measured tail (/fish/fin/state)
-            s.observer.tail_measurement(t, float(state.x[6]), state.freq, state.bias)
+            tail = state.tail
+            s.observer.tail_measurement(t, *tail)
         gd = s.guidance.step(t, eta_rx, nu, self.fin_prev, self.d_hat_prev)  # 4. (issue 10)
         out = gd.out
         x_d, y_d = floats(gd.ref.p)
@@ -250,6 +256,7 @@ class ClosedLoop:
             solve_time=ctl.solve_time,
             phase=gd.phase_vector,
             message=gd.message,
+            tail=tail,
         )
         s.plant.step((cmd.freq, cmd.bias), d_true, v_f_true, self.dt)  # 6.
         self.fin_prev = (cmd.freq, cmd.bias)

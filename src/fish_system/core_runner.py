@@ -59,7 +59,13 @@ STEP_TOPICS = (
 
 
 def write_step(bag: BagRecorder, r: StepRecord) -> None:
-    """The eleven topics of one control step (:data:`STEP_TOPICS`), all stamped r.t."""
+    """The eleven topics of one control step (:data:`STEP_TOPICS`), all stamped r.t.
+
+    And the servo's tail (/fish/fin/state) on the steps that measure it (``r.tail``), before
+    the step's topics, as the plant node publishes it before its state.
+    """
+    if r.tail is not None:
+        bag.write_vector3(T.TAIL_STATE, r.t, *r.tail)
     # the values as Python floats (the same values as the arrays' elements, cheaper to check
     # and to pack), three per topic
     ref_twist, v_f_hat, v_f_true = floats(r.ref_twist), floats(r.v_f_hat), floats(r.v_f_true)

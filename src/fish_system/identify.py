@@ -113,6 +113,8 @@ HUBER_K = 1.5
 THETA = ("G", "x_u", "x_uu", "m22", "y_v", "y_vv", "m33", "c_t_G", "n_r", "n_rr")
 #: FishParams fields the fit sets (the others come from the base parameters).
 IDENTIFIED = ("k_t", "x_u", "x_uu", "y_v", "y_vv", "n_r", "n_rr", "c_t", "y_vdot", "n_rdot")
+#: The servo's slew rates, fitted from the measured tail where a record has one (fit_servo).
+SERVO_IDENTIFIED = ("f_slew", "bias_slew")
 
 
 @dataclass(frozen=True)
@@ -124,12 +126,17 @@ class Record:
         nu: (n, 3) velocity u, v [m/s], r [rad/s] at t (body frame, through the water).
         fin: (n, 2) commanded frequency [Hz] and bias [rad] held over [t_k, t_k+1].
         source: where the record came from (for reports).
+        tail: (m, 3) the servo's measured tail (/fish/fin/state, FISH_TAIL): time [s, on the
+            axis of t], frequency [Hz], bias [rad]; None where the record has none (a bag of
+            a plant that sends no tail). The servo's slew rates are fitted from it
+            (:func:`fit_servo`).
     """
 
     t: np.ndarray
     nu: np.ndarray
     fin: np.ndarray
     source: str = ""
+    tail: np.ndarray | None = None
 
     @property
     def rate(self) -> float:
@@ -153,13 +160,20 @@ def run_core_excitation(
     t = np.arange(n) * dt
     nu = np.empty((n, 3))
     fin = np.empty((n, 2))
+    every = T.tail_state_every(rate)  # the servo's tail as the plant node publishes it
+    tail = []
     zero3, zero2 = np.zeros(3), np.zeros(2)
     for k in range(n):
         nu[k] = block.nu
+        if k % every == 0:
+            _, f_s, b_s = block.state.tail
+            tail.append((float(t[k]), f_s, b_s))
         cmd = command_at(prog, float(t[k]))
         fin[k] = cmd
         block.step(cmd, zero3, zero2, dt)
-    return Record(t, nu, fin, f"core exact plant ({n} steps at {rate:g} Hz)")
+    return Record(
+        t, nu, fin, f"core exact plant ({n} steps at {rate:g} Hz)", np.array(tail, dtype=float)
+    )
 
 
 #: The reference the guidance publishes while the programme flies (it is not followed): a
@@ -221,7 +235,8 @@ def programme_flown(rec: Record, programme: Sequence[Segment]) -> tuple[Record, 
     end = programme_duration(programme)
     dt = 1.0 / rec.rate
     keep = rec.t <= end - 0.5 * dt
-    cut = Record(rec.t[keep], rec.nu[keep], rec.fin[keep], rec.source)
+    tail = None if rec.tail is None else rec.tail[rec.tail[:, 0] <= end - 0.5 * dt]
+    cut = Record(rec.t[keep], rec.nu[keep], rec.fin[keep], rec.source, tail)
     want = np.array([command_at(programme, float(t)) for t in cut.t]).reshape(-1, 2)
     off: np.ndarray = (
         np.flatnonzero(np.abs(cut.fin - want).max(axis=1) > 1e-9)
@@ -257,7 +272,11 @@ def record_from_bag(path: str | Path) -> Record:
     fin = np.column_stack([fc["x"][idx], fc["y"][idx]])
     fin[t < fc["t"][0]] = 0.0
     nu = np.column_stack([tw["vx"], tw["vy"], tw["wz"]])
-    return Record(t - t[0], nu, fin, f"bag {path}")
+    tail = None
+    if bag.has(T.TAIL_STATE.name) and len(bag[T.TAIL_STATE.name]["t"]):
+        ts = bag[T.TAIL_STATE.name]
+        tail = np.column_stack([ts["t"] - t[0], ts["y"], ts["z"]])
+    return Record(t - t[0], nu, fin, f"bag {path}", tail)
 
 
 def write_record_bag(path: Path, rec: Record) -> Path:
@@ -406,6 +425,69 @@ class Coefficient:
         return (self.value - self.truth) / abs(self.truth)
 
 
+#: Fewest intervals between two measured tails, slewing throughout, that a servo slew rate is
+#: fitted from (:func:`fit_servo`); the shipped programme gives 40-70 per rate.
+SERVO_MIN_INTERVALS = 3
+
+
+def slew_rates(rec: Record, column: int) -> np.ndarray:
+    """The servo's measured rates [unit/s] over the intervals where it slewed throughout.
+
+    ``column`` 1: the frequency (commanded in ``fin[:, 0]``), 2: the bias (``fin[:, 1]``).
+    An interval between two measured tails counts when the command is one value over all of
+    it and the servo has not reached it at the interval's end, on the same side as at its
+    start: a rate-limited servo then moved at its limit the whole time, so the measured
+    change over the interval is its slew rate (a rate the command asked less of, or a
+    command that changed within the interval, is left out).
+    """
+    if rec.tail is None or len(rec.tail) < 2:
+        return np.zeros(0)
+    t, x = rec.tail[:, 0], rec.tail[:, column]
+    cmd = rec.fin[:, column - 1]
+    lo = np.searchsorted(rec.t, t[:-1] - 1e-9)
+    hi = np.searchsorted(rec.t, t[1:] - 1e-9)
+    out = []
+    for i in range(len(t) - 1):
+        seg = cmd[lo[i] : hi[i]]
+        if len(seg) == 0 or float(np.ptp(seg)) > 0.0 or t[i + 1] <= t[i]:
+            continue
+        before, after = float(seg[0] - x[i]), float(seg[0] - x[i + 1])
+        if before * after <= 0.0 or abs(after) < 1e-9:
+            continue
+        out.append(abs(float(x[i + 1] - x[i])) / float(t[i + 1] - t[i]))
+    return np.asarray(out, dtype=float)
+
+
+def fit_servo(
+    records: Sequence[Record], base: FishParams, truth: FishParams | None = None
+) -> tuple[FishParams, tuple[Coefficient, ...], tuple[str, ...]]:
+    """The servo's slew rates ``f_slew`` [Hz/s], ``bias_slew`` [rad/s] from the measured tail.
+
+    Each is the median of :func:`slew_rates` over every record, with the standard error of
+    the median (1.25 sigma / sqrt(n)) as its 1-sigma; with fewer than SERVO_MIN_INTERVALS
+    slewing intervals (no tail in the records, a programme without steps) the base's value
+    stays and a note says so. Returns (base with the fitted rates, their coefficients, notes).
+    """
+    fitted: dict[str, float] = {}
+    coeffs = []
+    notes = []
+    for name, column in zip(SERVO_IDENTIFIED, (1, 2)):
+        rates = np.concatenate([slew_rates(r, column) for r in records])
+        if len(rates) < SERVO_MIN_INTERVALS:
+            notes.append(
+                f"{name} not identified ({len(rates)} slewing intervals in the measured tail, "
+                f"fewer than {SERVO_MIN_INTERVALS}): the base's {getattr(base, name):g} is kept"
+            )
+            continue
+        value = float(np.median(rates))
+        sigma = 1.2533 * float(np.std(rates)) / math.sqrt(len(rates))
+        fitted[name] = value
+        coeffs.append(
+            Coefficient(name, value, sigma, None if truth is None else float(getattr(truth, name)))
+        )
+    return (base.replace(**fitted) if fitted else base), tuple(coeffs), tuple(notes)
+
+
 @dataclass(frozen=True)
 class FitResult:
     """The identified parameters, each coefficient's confidence and the fit's residuals."""
@@ -435,8 +517,10 @@ def fit_agent_model(
 
     Args:
         records: identification runs (any programme rich enough; the shipped one is).
-        base: parameters the fit does not touch (geometry, mass, I_zz, X_udot, fin limits,
-            servo slews) and whose fields it replaces (``IDENTIFIED``).
+        base: parameters the fit does not touch (geometry, mass, I_zz, X_udot, fin limits)
+            and whose fields it replaces (``IDENTIFIED``); its servo slews too, unless the
+            records carry the measured tail (:func:`fit_servo`, fitted first, so that the
+            agent model's fit sees the servo the fish has).
         truth: the plant's own parameters when they are known (simulated plants), to report
             the error of each coefficient.
         cutoff: low-pass cut-off [Hz].
@@ -446,6 +530,7 @@ def fit_agent_model(
     """
     if not records:
         raise FishConfigError("identification needs at least one record")
+    base, servo_coeffs, servo_notes = fit_servo(records, base, truth)
     parts = [_regression(r, base, cutoff) for r in records]
     phi = np.vstack([p[0] for p in parts])
     y = np.concatenate([p[1] for p in parts])
@@ -494,7 +579,7 @@ def fit_agent_model(
         lhs = np.sqrt(np.mean((phi[eq == e] @ theta) ** 2)) + 1e-300
         residual[name] = float(np.sqrt(np.mean(res[eq == e] ** 2)) / lhs)
     g, x_u, x_uu, m22, y_v, y_vv, m33, ctg, n_r, n_rr = (float(x) for x in theta)
-    notes = []
+    notes = list(servo_notes)
     if g <= 0.0:
         raise FishConfigError("identification: the fin gain came out 0: no thrust in the data")
     c_t = ctg / g
@@ -544,14 +629,17 @@ def fit_agent_model(
     params = base.replace(**values)
     env = fish_envelope(params)
     params = params.replace(cruise_speed=float(env.cruise_speed))
-    coeffs = tuple(
-        Coefficient(
-            k,
-            float(values[k]),
-            float(sigmas[k]),
-            None if truth is None else float(_truth_value(truth, k)),
+    coeffs = (
+        tuple(
+            Coefficient(
+                k,
+                float(values[k]),
+                float(sigmas[k]),
+                None if truth is None else float(_truth_value(truth, k)),
+            )
+            for k in IDENTIFIED
         )
-        for k in IDENTIFIED
+        + servo_coeffs
     )
     return FitResult(
         params, coeffs, residual, seconds, tuple(r.source for r in records), tuple(notes)

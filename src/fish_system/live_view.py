@@ -1,7 +1,7 @@
 """The live view: every topic of a run served over the Foxglove WebSocket protocol.
 
 A :class:`LiveView` wraps a ``foxglove-sdk`` WebSocket server (``ws://HOST:PORT``, default
-8765) with one channel per topic of the contract (:data:`fish_msgs_py.topics.ALL_TOPICS`):
+8765) with one channel per topic a bag records (:data:`fish_msgs_py.topics.RECORDED_TOPICS`):
 the schema is the topic's ROS 2 message definition (encoding ``ros2msg``, the same text a
 rosbag2 MCAP file holds) and every message is sent as the CDR bytes the bag gets, so nothing
 is re-encoded and Foxglove decodes a live run exactly as it decodes its bag. For the panels
@@ -44,9 +44,9 @@ from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.convert import NS_PER_S
 from fish_msgs_py.errors import FishConfigError
 from fish_msgs_py.topics import (
-    ALL_TOPICS,
     BASE_LINK,
     POSE,
+    RECORDED_TOPICS,
     REF_POSE,
     VECTOR3_STAMPED,
     WORLD,
@@ -211,7 +211,7 @@ class LiveView:
         host: str = "127.0.0.1",
         *,
         reference: np.ndarray | None = None,
-        topics: Iterable[TopicSpec] = ALL_TOPICS,
+        topics: Iterable[TopicSpec] = RECORDED_TOPICS,
         max_rate: float = 5000.0,
         queue_size: int = 4096,
         trail_points: int = 4000,

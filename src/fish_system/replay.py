@@ -32,7 +32,13 @@ from rosbags.rosbag2 import Reader
 from fish_msgs_py.cdr import PlanarCodec, stamp_ns
 from fish_msgs_py.errors import FishConfigError
 from fish_msgs_py.lockstep import StepGrid
-from fish_msgs_py.topics import ALL_TOPICS, POSE, POSE_STAMPED, TopicSpec, topic_by_name
+from fish_msgs_py.topics import (
+    POSE,
+    POSE_STAMPED,
+    RECORDED_TOPICS,
+    TopicSpec,
+    topic_by_name,
+)
 from fish_system.bag import COLUMNS
 
 #: Prefix of the re-run's output topics in the new bag.
@@ -280,9 +286,9 @@ def codec_columns(spec: TopicSpec) -> tuple[str, ...]:
 
 
 def contract_topics(names: Iterable[str]) -> list[TopicSpec]:
-    """The contract specs of ``names`` that are topics of the contract, in contract order."""
+    """The contract specs of ``names`` that a bag records (RECORDED_TOPICS), in that order."""
     wanted = set(names)
-    return [s for s in ALL_TOPICS if s.name in wanted]
+    return [s for s in RECORDED_TOPICS if s.name in wanted]
 
 
 def known_topic(name: str) -> TopicSpec | None:

@@ -11,7 +11,7 @@ import rclpy
 import yaml
 
 from fish_msgs_py.cdr import stamp_ns
-from fish_msgs_py.topics import ALL_TOPICS, CLOCK, DIST_HAT, FIN
+from fish_msgs_py.topics import CLOCK, DIST_HAT, FIN, RECORDED_TOPICS
 from fish_nodes.base import make_executor
 from fish_nodes.msgs import MSG_TYPES, qos_profile
 from fish_nodes.replay_node import PlaybackNode
@@ -39,7 +39,7 @@ def test_playback_publishes_the_recorded_bytes_and_clock(
     sub_node = rclpy.create_node("probe", context=ros_context)
     got: dict[str, list[bytes]] = {}
     clock: list[int] = []
-    for spec in ALL_TOPICS:
+    for spec in RECORDED_TOPICS:  # the measured tail is played back too
         if spec.name in node.topics:
             sub_node.create_subscription(
                 MSG_TYPES[spec.msg_type],

@@ -87,10 +87,12 @@ def test_lockstep_tracks_and_records_every_topic(lockstep_run: tuple[Path, dict]
     assert metrics["real_time_factor"] > 1.0
     assert metrics["fin_within_limits"]
     data = read_bag(out)
-    assert set(data.topics) == {spec.name for spec in tp.ALL_TOPICS}
+    assert set(data.topics) == {spec.name for spec in tp.RECORDED_TOPICS}
     stamps = np.array([round(k * (1.0 / 100.0) * 1e9) for k in range(N)]) / 1e9  # t_k as ns
     for spec in tp.ALL_TOPICS:
         np.testing.assert_array_equal(data[spec.name]["t"], stamps, err_msg=spec.name)
+    # the plant's measured tail, every tenth state, recorded beside the control topics
+    np.testing.assert_array_equal(data[tp.TAIL_STATE.name]["t"], stamps[::10])
     _assert_sane(data, max_error=0.15)
 
 

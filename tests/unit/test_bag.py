@@ -126,8 +126,12 @@ def test_metadata(tmp_path: Path) -> None:
         )
     data = read_bag(path)
     assert data.metadata.message_count == N_STEPS * len(tp.ALL_TOPICS)
-    assert data.metadata.topic_counts == {s.name: N_STEPS for s in tp.ALL_TOPICS}
-    assert data.metadata.topic_types == {s.name: s.msg_type for s in tp.ALL_TOPICS}
+    # the measured tail is recorded beside the control topics; this bag wrote none
+    assert data.metadata.topic_counts == {
+        **{s.name: N_STEPS for s in tp.ALL_TOPICS},
+        tp.TAIL_STATE.name: 0,
+    }
+    assert data.metadata.topic_types == {s.name: s.msg_type for s in tp.RECORDED_TOPICS}
     assert data.metadata.duration_s == pytest.approx((N_STEPS - 1) / 100, abs=1e-12)
     assert data.metadata.start_s == 0.0
 
@@ -144,7 +148,7 @@ def test_mcap_reader_sees_ros2_schemas_and_stamps(tmp_path: Path) -> None:
         assert set(schemas) == {s.msg_type for s in tp.ALL_TOPICS}
         assert all(s.encoding == "ros2msg" for s in schemas.values())
         channels = {c.topic: c for c in summary.channels.values()}
-        assert set(channels) == {s.name for s in tp.ALL_TOPICS}
+        assert set(channels) == {s.name for s in tp.RECORDED_TOPICS}
         assert all(c.message_encoding == "cdr" for c in channels.values())
         count = 0
         for schema, channel, message in reader.iter_messages():

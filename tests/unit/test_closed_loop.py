@@ -50,14 +50,22 @@ def test_bag_round_trip_with_rosbags(default_run: tuple[Path, dict]) -> None:
     with Reader(out) as reader:
         names = {c.topic: c.msgtype for c in reader.connections}
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert names == {s.name: s.msg_type for s in T.ALL_TOPICS}
+    assert names == {s.name: s.msg_type for s in T.RECORDED_TOPICS}
     n = load_scenario("sine").n_steps  # every topic every step (95 s at 100 Hz)
+    tail = counts.pop(T.TAIL_STATE.name)
     assert set(counts.values()) == {n}
     data = read_bag(out)
     stamps = [data[s.name]["t"] for s in T.ALL_TOPICS]
     for s in stamps[1:]:  # every message of one control step carries the same stamp
         np.testing.assert_array_equal(s, stamps[0])
     np.testing.assert_allclose(np.diff(stamps[0]), 0.01, atol=1e-9)
+    # the servo's tail every tenth step (10 Hz), in the contract's range, as the plant has it
+    assert tail == n // 10
+    t10 = data[T.TAIL_STATE.name]
+    np.testing.assert_array_equal(t10["t"], stamps[0][::10])
+    assert np.all((t10["x"] >= 0.0) & (t10["x"] < 2.0 * np.pi))
+    fin = data[T.FIN.name]
+    assert np.all((t10["y"] >= 0.0) & (t10["y"] <= np.max(fin["x"]) + 1e-12))
 
 
 def test_metrics_from_bag_equal_runner_metrics(default_run: tuple[Path, dict]) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -17,6 +18,8 @@ from fish_plant.variants import variant_path
 from fish_system.bag import BagRecorder
 from fish_system.identify import (
     IDENTIFIED,
+    SERVO_IDENTIFIED,
+    SERVO_MIN_INTERVALS,
     Record,
     agent_steady,
     excitation_scenario,
@@ -25,6 +28,7 @@ from fish_system.identify import (
     record_from_bag,
     run_core_excitation,
     servo_response,
+    slew_rates,
     weighed_base,
     write_params_file,
 )
@@ -63,7 +67,8 @@ def test_fit_recovers_every_nominal_coefficient_within_ten_percent(
 ) -> None:
     truth = load_fish_params()
     result = fit_agent_model([nominal_record], truth, truth)
-    assert {c.name for c in result.coefficients} == set(IDENTIFIED)
+    # the servo's slew rates too: the record carries the measured tail
+    assert {c.name for c in result.coefficients} == {*IDENTIFIED, *SERVO_IDENTIFIED}
     for c in result.coefficients:
         assert c.error is not None and abs(c.error) < 0.10, (c.name, c.error)
         assert math.isfinite(c.sigma) and c.sigma >= 0.0
@@ -118,9 +123,10 @@ def test_written_file_loads_as_fishparams_with_confidences(
     loaded = load_fish_params(path)
     assert loaded.thrust_efficiency == pytest.approx(result.params.thrust_efficiency)
     text = path.read_text()
-    assert text.count("# fit: +-") == len(IDENTIFIED)
+    assert text.count("# fit: +-") == len(IDENTIFIED) + len(SERVO_IDENTIFIED)
+    assert loaded.f_slew == pytest.approx(truth.f_slew, rel=1e-9)  # from the measured tail
     side = json.loads(Path(str(path) + ".fit.json").read_text())
-    assert set(side["coefficients"]) == set(IDENTIFIED)
+    assert set(side["coefficients"]) == {*IDENTIFIED, *SERVO_IDENTIFIED}
 
 
 # --- the programme as a law of the registry (the node graph flies it) -------------------------
@@ -198,3 +204,42 @@ def test_programme_flown_accepts_the_whole_programme_only(nominal_record: Record
     assert "leaves the programme at t = 30.00 s" in programme_flown(held, prog)[1]
     short = Record(nominal_record.t[:9000], nominal_record.nu[:9000], nominal_record.fin[:9000])
     assert "ends at t = 89.99 s" in programme_flown(short, prog)[1]
+
+
+def test_servo_slews_are_fitted_from_the_measured_tail_of_a_slow_servo() -> None:
+    # a servo slewing at half the model's rates (the fish the base parameters do not know)
+    base = load_fish_params()
+    slow = base.replace(f_slew=0.5 * base.f_slew, bias_slew=0.5 * base.bias_slew)
+    rec = run_core_excitation(slow)
+    assert rec.tail is not None and len(rec.tail) == len(rec.t) // 10  # 10 Hz
+    assert len(slew_rates(rec, 1)) >= SERVO_MIN_INTERVALS
+    result = fit_agent_model([rec], base, slow)
+    for name in SERVO_IDENTIFIED:
+        c = result.coefficient(name)
+        assert c.error is not None and abs(c.error) < 0.01, (name, c.value, c.truth)
+        assert getattr(result.params, name) == pytest.approx(getattr(slow, name), rel=0.01)
+    # the agent model's fit sees that servo: every coefficient within 10 % as on the nominal
+    for c in result.coefficients:
+        assert c.error is not None and abs(c.error) < 0.10, (c.name, c.error)
+    # without the tail the base's slews stay, and the note says so
+    blind = fit_agent_model([dataclasses.replace(rec, tail=None)], base, slow)
+    assert blind.params.f_slew == base.f_slew and blind.params.bias_slew == base.bias_slew
+    assert any("f_slew not identified (0 slewing intervals" in n for n in blind.notes)
+
+
+def test_slew_rates_leave_out_intervals_that_reach_the_command() -> None:
+    # a 0.1 s interval in which a servo at its limit reaches its command measures less than the
+    # limit, and one whose command changes within it measures nothing the servo decided
+    t = np.arange(100) * 0.01
+    fin = np.zeros((100, 2))
+    fin[:, 0] = 1.0  # one step to 1 Hz at t = 0; at 10 Hz/s reached at t = 0.1 s
+    fin[50:, 1] = 0.3  # the bias command steps at t = 0.5 s
+    tail_t = t[::10]
+    tail = np.column_stack([tail_t, np.minimum(10.0 * tail_t, 1.0), 0.0 * tail_t])
+    tail[6:, 2] = np.minimum(2.0 * (tail_t[6:] - 0.5), 0.3)  # 2 rad/s from 0.5 s on
+    rec = Record(t, np.zeros((100, 3)), fin, "synthetic", tail)
+    assert slew_rates(rec, 1).size == 0  # reached exactly at the end of the first interval
+    rates = slew_rates(rec, 2)
+    # [0.6, 0.7] (0.2 -> 0.3 reaches it: left out), [0.5, 0.6] the command starts at 0.5 s
+    # but the measured bias starts there too, at 0 -> 0.2 (2 rad/s)
+    assert rates.tolist() == pytest.approx([2.0])

@@ -18,7 +18,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from fish_msgs_py.cdr import PlanarCodec
-from fish_msgs_py.topics import ALL_TOPICS, POSE, REF_POSE
+from fish_msgs_py.topics import ALL_TOPICS, POSE, RECORDED_TOPICS, REF_POSE
 from fish_system.bag import read_bag, typestore
 from fish_system.core_runner import run_core
 from fish_system.foxglove_layout import layout_json
@@ -41,7 +41,7 @@ from launch_scripts.foxglove_probe import FoxgloveProbe
 pytestmark = pytest.mark.unit
 
 ROOT = Path(__file__).resolve().parents[2]
-N_CHANNELS = len(ALL_TOPICS) + len(VIEW_TOPICS)
+N_CHANNELS = len(RECORDED_TOPICS) + len(VIEW_TOPICS)
 
 
 def received_n(probe: FoxgloveProbe, topic: str) -> int:
@@ -162,7 +162,7 @@ def test_the_core_engine_serves_every_message_of_its_bag(tmp_path: Path) -> None
     data = read_bag(tmp_path / "bag")
     total = data.metadata.message_count
     assert stats.offered == total
-    got = sum(received.counts.get(s.name, 0) for s in ALL_TOPICS)
+    got = sum(received.counts.get(s.name, 0) for s in RECORDED_TOPICS)
     # what was never sent is counted as dropped; the rest reached the client (the close sends
     # the queue at the viewer's budget, within the server's backlog of 1024 per client)
     assert got == total - stats.dropped > 0
