@@ -40,7 +40,7 @@ import numpy as np
 from fish_controller.registry import REGISTRY
 from fish_msgs_py import graph
 from fish_msgs_py.errors import FishConfigError
-from fish_msgs_py.topics import ALL_TOPICS, TopicSpec
+from fish_msgs_py.topics import ALL_TOPICS, TAIL_STATE, TopicSpec
 from fish_system.bag import BagRecorder
 from fish_system.live_view import DEFAULT_PORT, LiveView, reference_xy
 from fish_system.replay import (
@@ -56,7 +56,7 @@ from fish_system.replay import (
     summary,
     timing_errors,
 )
-from fish_system.ros_params import ALL_NODES, BAG_PARAMS_FILE, read_params_file
+from fish_system.ros_params import ALL_NODES, BAG_PARAMS_FILE, node_values, read_params_file
 
 EXIT_STALLED = 1
 EXIT_BAD_INPUT = 2
@@ -323,7 +323,17 @@ def rerun(
     ]
     fed = [s for s in reads if s not in outputs]
     messages = read_messages(bag)
-    inputs = RerunInputs(messages, fed, rate)
+    # the measured tail (recorded, 10 Hz) reaches a re-run observer that reads it, at the
+    # steps that recorded it (outside the graph's table: no start gate waits for it)
+    obs = node_values(sections, "observer")
+    tail_fed = (
+        [TAIL_STATE]
+        if graph.OBSERVER in members
+        and bool(obs.get("observer_fin_phase", False))
+        and bool(obs.get("observer_tail_sync", True))
+        else []
+    )
+    inputs = RerunInputs(messages, fed, rate, sparse=tail_fed)
 
     from rclpy.parameter import Parameter  # optional ROS extra
 
@@ -345,7 +355,13 @@ def rerun(
             nodes.append(node)
             executor.add_node(node)
         driver = RerunDriverNode(
-            inputs, fed, outputs, members, pose_controller=pose_controller, context=context
+            inputs,
+            [*fed, *tail_fed],
+            outputs,
+            members,
+            pose_controller=pose_controller,
+            readers={s.name: 1 for s in tail_fed},
+            context=context,
         )
         nodes.append(driver)
         executor.add_node(driver)
@@ -386,6 +402,7 @@ def rerun(
         "params": str(params),
         "rerun": [m.name for m in members],
         "fed": [s.name for s in fed],
+        "tails_fed": inputs.sparse_fed.get(TAIL_STATE.name, 0),
         "steps": inputs.n_steps,
         "restamped_inputs": inputs.restamped,
         "held_inputs": inputs.held,

@@ -14,7 +14,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from rclpy.clock import Clock as RclClock
@@ -93,6 +93,8 @@ class RerunDriverNode(Node):
         outputs: the re-run nodes' outputs it waits for at every step.
         members: the re-run nodes.
         pose_controller: the control law reads the pose (a baseline).
+        readers: per fed topic name, the re-run readers to wait for where the graph's table
+            does not list them (the measured tail, which only a tail-phase observer reads).
     """
 
     def __init__(
@@ -103,9 +105,11 @@ class RerunDriverNode(Node):
         members: Iterable[graph.NodeSpec],
         *,
         pose_controller: bool = False,
+        readers: Mapping[str, int] | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__("rerun_driver", **kwargs)
+        readers = dict(readers or {})
         self.inputs = inputs
         self.grid: StepGrid = inputs.grid
         self.members = tuple(members)
@@ -121,7 +125,7 @@ class RerunDriverNode(Node):
             self._pubs[spec.name] = self.create_publisher(
                 MSG_TYPES[spec.msg_type], spec.name, qos_profile(spec.qos, spec.qos.writer_depth)
             )
-            self._expected[spec.name] = sum(
+            self._expected[spec.name] = readers.get(spec.name) or sum(
                 graph.reads(m, spec, pose_controller=pose_controller) for m in self.members
             )
         self._subs = []

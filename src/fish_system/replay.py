@@ -150,17 +150,28 @@ class RerunInputs:
     stamp is not the grid's stamp of step k is repacked with it (the values unchanged), so the
     nodes, which join on the grid in lockstep, accept it; ``restamped`` counts those.
 
+    A ``sparse`` topic (the measured tail, 10 Hz) is fed only at the steps that recorded it:
+    each of its messages at the first step k whose state is not older than it, restamped by
+    the grid's shift of that state (it stays as much older than state k as it was recorded:
+    its age is what the tail-phase observer corrects for), and none held over to the steps
+    between.
+
     Args:
         messages: the bag's messages (:func:`read_messages`).
         fed: the topics to feed.
         rate: control rate [Hz] of the re-run (the recorded run's).
+        sparse: topics fed at their own steps only (may be empty in the bag).
 
     Raises:
         FishConfigError: the bag has no pose, or a fed topic is not in the bag.
     """
 
     def __init__(
-        self, messages: Sequence[BagMessage], fed: Sequence[TopicSpec], rate: float
+        self,
+        messages: Sequence[BagMessage],
+        fed: Sequence[TopicSpec],
+        rate: float,
+        sparse: Sequence[TopicSpec] = (),
     ) -> None:
         self.grid = StepGrid(rate)
         by_topic: dict[str, list[BagMessage]] = {}
@@ -193,6 +204,26 @@ class RerunInputs:
                     raw = codec.pack(want, a, b, c)
                     self.restamped += 1
                 self.steps[k].append((spec, raw))
+        #: messages of the sparse topics fed, per topic name
+        self.sparse_fed: dict[str, int] = {}
+        states = np.array(self.state_ns)
+        for spec in sparse:
+            codec = PlanarCodec(spec)
+            n_fed = 0
+            for m in by_topic.get(spec.name, []):
+                ns = stamp_ns(m.data)
+                k = int(np.searchsorted(states, ns, side="left"))
+                if k >= self.n_steps:
+                    continue  # after the last state: no step left to feed it at
+                raw = m.data
+                want = max(0, self.grid.ns(k) - (int(states[k]) - ns))
+                if ns != want:
+                    _, a, b, c = codec.unpack(raw)
+                    raw = codec.pack(want, a, b, c)
+                    self.restamped += 1
+                self.steps[k].append((spec, raw))
+                n_fed += 1
+            self.sparse_fed[spec.name] = n_fed
 
 
 @dataclass(frozen=True)

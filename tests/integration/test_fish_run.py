@@ -64,7 +64,11 @@ def test_processes_lockstep_equals_core(
     core = tmp_path / "core"
     run_core(load_scenario("sine").with_overrides(duration=4.0), core, progress=False)
     g, c = read_bag(out), read_bag(core)
-    assert g.metadata.topic_counts == {spec.name: 400 for spec in tp.ALL_TOPICS}
+    # every control topic every step, the plant's measured tail every tenth (10 Hz)
+    assert g.metadata.topic_counts == {
+        **{spec.name: 400 for spec in tp.ALL_TOPICS},
+        tp.TAIL_STATE.name: 40,
+    }
     for topic, cols in c.topics.items():
         for name, col in cols.items():
             np.testing.assert_allclose(
@@ -132,10 +136,12 @@ def test_signal_mid_run_stops_every_node_and_closes_the_bag(
     assert _wait_gone(list(pids.values()), timeout=1.0) == [], "a node outlived fish-run"
     with Reader(out) as reader:  # rosbags opens it: metadata.yaml and summary are there
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert set(counts) == {spec.name for spec in tp.ALL_TOPICS}
+    assert set(counts) == {spec.name for spec in tp.RECORDED_TOPICS}
+    tails = counts.pop(tp.TAIL_STATE.name)  # the plant's measured tail, every tenth state
     n = counts[tp.POSE.name]
     assert 600 <= n < 6000
     assert all(n - 1 <= c <= n for c in counts.values()), counts  # up to the last step
+    assert n // 10 - 1 <= tails <= n // 10 + 1
     assert "tracking error" in stdout
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from fish_msgs_py.cdr import PlanarCodec, stamp_ns
 from fish_msgs_py.errors import FishConfigError
-from fish_msgs_py.topics import CURRENT_TRUE, FIN, POSE, REF_POSE, TWIST
+from fish_msgs_py.topics import CURRENT_TRUE, FIN, POSE, REF_POSE, TAIL_STATE, TWIST
 from fish_system.bag import BagRecorder
 from fish_system.replay import (
     RERUN_PREFIX,
@@ -123,3 +123,41 @@ def test_compare_outputs_wraps_a_yaw_difference() -> None:
 def test_rerun_topics_sit_beside_the_recorded_ones() -> None:
     assert rerun_spec(FIN).name == RERUN_PREFIX + FIN.name == "/rerun/fish/fin/command"
     assert rerun_spec(FIN).msg_type == FIN.msg_type
+
+
+def test_rerun_inputs_feed_a_sparse_topic_at_its_own_steps_with_its_age() -> None:
+    # a real-time recording: states 5 ms off the grid, the measured tail 4 ms older than the
+    # state after it, every third state; the tail goes to that step only, as old as it was
+    pose, tail = PlanarCodec(POSE), PlanarCodec(TAIL_STATE)
+    stamps = [k * 10_000_000 + 5_000_000 for k in range(7)]
+    msgs = [
+        BagMessage(POSE.name, POSE.msg_type, ns, pose.pack(ns, 0.0, 0.0, 0.0)) for ns in stamps
+    ]
+    tails = [stamps[k] - 4_000_000 for k in (0, 3, 6)]
+    msgs += [
+        BagMessage(TAIL_STATE.name, TAIL_STATE.msg_type, ns, tail.pack(ns, 1.0 + i, 2.0, 0.1))
+        for i, ns in enumerate(tails)
+    ]
+    msgs.append(  # after the last state: no step to feed it at
+        BagMessage(
+            TAIL_STATE.name,
+            TAIL_STATE.msg_type,
+            stamps[-1] + 1,
+            tail.pack(stamps[-1] + 1, 9.0, 0.0, 0.0),
+        )
+    )
+    inputs = RerunInputs(sorted(msgs, key=lambda m: m.log_ns), [POSE], 100.0, sparse=[TAIL_STATE])
+    assert inputs.sparse_fed == {TAIL_STATE.name: 3}
+    fed = {
+        k: [tail.unpack(raw) for s, raw in inputs.steps[k] if s is TAIL_STATE]
+        for k in range(inputs.n_steps)
+    }
+    assert fed == {
+        0: [(0, 1.0, 2.0, 0.1)],  # 4 ms before step 0's grid time: clamped at 0
+        1: [],
+        2: [],
+        3: [(26_000_000, 2.0, 2.0, 0.1)],  # 4 ms before step 3 (30 ms), not held to 4, 5
+        4: [],
+        5: [],
+        6: [(56_000_000, 3.0, 2.0, 0.1)],
+    }
