@@ -428,6 +428,12 @@ class Coefficient:
 #: Fewest intervals between two measured tails, slewing throughout, that a servo slew rate is
 #: fitted from (:func:`fit_servo`); the shipped programme gives 40-70 per rate.
 SERVO_MIN_INTERVALS = 3
+#: How far from its command the measured servo must still be at an interval's end for the
+#: interval to count as slewing [Hz, rad]: two quanta of FISH_TAIL's resolution (1 mHz,
+#: 1e-4 rad; docs/serial_protocol.md), so a servo that reached its command within the
+#: measurement's rounding is not taken for one that stands still while slewing (measured
+#: through the firmware emulator: 576 of 596 bias intervals had rate 0 without it).
+SERVO_REACHED_TOL = {1: 2e-3, 2: 2e-4}
 
 
 def slew_rates(rec: Record, column: int) -> np.ndarray:
@@ -435,10 +441,11 @@ def slew_rates(rec: Record, column: int) -> np.ndarray:
 
     ``column`` 1: the frequency (commanded in ``fin[:, 0]``), 2: the bias (``fin[:, 1]``).
     An interval between two measured tails counts when the command is one value over all of
-    it and the servo has not reached it at the interval's end, on the same side as at its
-    start: a rate-limited servo then moved at its limit the whole time, so the measured
-    change over the interval is its slew rate (a rate the command asked less of, or a
-    command that changed within the interval, is left out).
+    it and the servo has not reached it at the interval's end (by more than
+    SERVO_REACHED_TOL, the measurement's rounding), on the same side as at its start: a
+    rate-limited servo then moved at its limit the whole time, so the measured change over
+    the interval is its slew rate (a rate the command asked less of, or a command that
+    changed within the interval, is left out).
     """
     if rec.tail is None or len(rec.tail) < 2:
         return np.zeros(0)
@@ -452,7 +459,7 @@ def slew_rates(rec: Record, column: int) -> np.ndarray:
         if len(seg) == 0 or float(np.ptp(seg)) > 0.0 or t[i + 1] <= t[i]:
             continue
         before, after = float(seg[0] - x[i]), float(seg[0] - x[i + 1])
-        if before * after <= 0.0 or abs(after) < 1e-9:
+        if before * after <= 0.0 or abs(after) <= SERVO_REACHED_TOL[column]:
             continue
         out.append(abs(float(x[i + 1] - x[i])) / float(t[i + 1] - t[i]))
     return np.asarray(out, dtype=float)
@@ -480,6 +487,12 @@ def fit_servo(
             )
             continue
         value = float(np.median(rates))
+        if not value > 0.0:  # a servo measured standing still while slewing: not a rate
+            notes.append(
+                f"{name} not identified (the median of {len(rates)} slewing intervals is "
+                f"{value:g}): the base's {getattr(base, name):g} is kept"
+            )
+            continue
         sigma = 1.2533 * float(np.std(rates)) / math.sqrt(len(rates))
         fitted[name] = value
         coeffs.append(

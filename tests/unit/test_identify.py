@@ -24,6 +24,7 @@ from fish_system.identify import (
     agent_steady,
     excitation_scenario,
     fit_agent_model,
+    fit_servo,
     format_fit,
     record_from_bag,
     run_core_excitation,
@@ -243,3 +244,22 @@ def test_slew_rates_leave_out_intervals_that_reach_the_command() -> None:
     # [0.6, 0.7] (0.2 -> 0.3 reaches it: left out), [0.5, 0.6] the command starts at 0.5 s
     # but the measured bias starts there too, at 0 -> 0.2 (2 rad/s)
     assert rates.tolist() == pytest.approx([2.0])
+
+
+def test_slew_rates_of_a_tail_rounded_like_fish_tail() -> None:
+    # FISH_TAIL rounds the bias to 1e-4 rad: a servo that reached pi/4 reads 0.7854, 2e-6 short
+    # of the command, for as long as it holds; those intervals are not slewing at rate 0
+    t = np.arange(300) * 0.01
+    fin = np.zeros((300, 2))
+    fin[:, 1] = math.pi / 4
+    tail_t = t[::10]
+    exact = np.minimum(1.0 * tail_t, math.pi / 4)  # a 1 rad/s servo, reaching at 0.785 s
+    rounded = np.round(exact, 4)
+    tail = np.column_stack([tail_t, 0.0 * tail_t, rounded])
+    rec = Record(t, np.zeros((300, 3)), fin, "rounded", tail)
+    rates = slew_rates(rec, 2)
+    assert len(rates) == 7 and np.all(np.abs(rates - 1.0) < 2e-3)  # [0, 0.7] in 0.1 s steps
+    base = load_fish_params()
+    fitted, coeffs, notes = fit_servo([rec], base)
+    assert fitted.bias_slew == pytest.approx(1.0, abs=1e-3) and fitted.f_slew == base.f_slew
+    assert [c.name for c in coeffs] == ["bias_slew"] and "f_slew not identified" in notes[0]
