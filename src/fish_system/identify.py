@@ -426,7 +426,8 @@ class Coefficient:
 
 
 #: Fewest intervals between two measured tails, slewing throughout, that a servo slew rate is
-#: fitted from (:func:`fit_servo`); the shipped programme gives 40-70 per rate.
+#: fitted from (:func:`fit_servo`); the shipped programme gives 12-26 (frequency) and 54-116
+#: (bias) on the fish measured (docs/bringing_up_a_fish.md).
 SERVO_MIN_INTERVALS = 3
 #: How far from its command the measured servo must still be at an interval's end for the
 #: interval to count as slewing [Hz, rad]: two quanta of FISH_TAIL's resolution (1 mHz,
@@ -471,7 +472,7 @@ def fit_servo(
     """The servo's slew rates ``f_slew`` [Hz/s], ``bias_slew`` [rad/s] from the measured tail.
 
     Each is the median of :func:`slew_rates` over every record, with the standard error of
-    the median (1.25 sigma / sqrt(n)) as its 1-sigma; with fewer than SERVO_MIN_INTERVALS
+    the median (sqrt(pi / 2) sigma / sqrt(n), that of a normal sample) as its 1-sigma; with fewer than SERVO_MIN_INTERVALS
     slewing intervals (no tail in the records, a programme without steps) the base's value
     stays and a note says so. Returns (base with the fitted rates, their coefficients, notes).
     """
@@ -493,7 +494,7 @@ def fit_servo(
                 f"{value:g}): the base's {getattr(base, name):g} is kept"
             )
             continue
-        sigma = 1.2533 * float(np.std(rates)) / math.sqrt(len(rates))
+        sigma = math.sqrt(0.5 * math.pi) * float(np.std(rates)) / math.sqrt(len(rates))
         fitted[name] = value
         coeffs.append(
             Coefficient(name, value, sigma, None if truth is None else float(getattr(truth, name)))
