@@ -996,6 +996,7 @@ def run_graph(
         real_time_factor=(sim / wall) if wall else None,
         startup_s=(first_wall - run.t_launch) if first_wall is not None else None,
         topic_counts=counts,
+        tails_recorded=rec.tails,  # /fish/fin/state: recorded, not in topic_counts' steps
         expected_count=expected,
         complete=complete,
         rejected_messages=rejected,

@@ -459,6 +459,7 @@ def _rerun(args: argparse.Namespace, stop: _Stop) -> int:
     print(
         f"re-ran {', '.join(info['rerun'])} on {info['steps']} recorded steps "
         f"({info['wall_time_s']:.2f} s; fed {', '.join(info['fed'])}"
+        + (f" and {info['tails_fed']} measured tails" if info["tails_fed"] else "")
         + (f"; {info['restamped_inputs']} inputs restamped" if info["restamped_inputs"] else "")
         + ")"
     )

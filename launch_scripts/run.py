@@ -163,6 +163,11 @@ def _print_graph_lines(metrics: dict[str, Any]) -> None:
                 if metrics.get("expected_count") and not metrics.get("interrupted")
                 else ""
             )
+            + (
+                f", and {metrics['tails_recorded']} measured tails on /fish/fin/state"
+                if metrics.get("tails_recorded") is not None
+                else ""
+            )
         )
 
 

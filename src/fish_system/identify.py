@@ -472,9 +472,10 @@ def fit_servo(
     """The servo's slew rates ``f_slew`` [Hz/s], ``bias_slew`` [rad/s] from the measured tail.
 
     Each is the median of :func:`slew_rates` over every record, with the standard error of
-    the median (sqrt(pi / 2) sigma / sqrt(n), that of a normal sample) as its 1-sigma; with fewer than SERVO_MIN_INTERVALS
-    slewing intervals (no tail in the records, a programme without steps) the base's value
-    stays and a note says so. Returns (base with the fitted rates, their coefficients, notes).
+    the median (sqrt(pi / 2) sigma / sqrt(n), that of a normal sample) as its 1-sigma; with
+    fewer than SERVO_MIN_INTERVALS slewing intervals (no tail in the records, a programme
+    without steps) the base's value stays and a note says so. Returns (base with the fitted
+    rates, their coefficients, notes).
     """
     fitted: dict[str, float] = {}
     coeffs = []
