@@ -151,8 +151,27 @@ class RecorderNode(FishNode):
         )
         self.get_logger().info(f"recording {len(ALL_TOPICS)} topics and the tail into {self.out}")
 
+    def _write_relative(self, name: str, raw: bytes, origin: int) -> int | None:
+        """Write ``raw`` at its stamp relative to the run's time origin; that stamp [ns].
+
+        None if the message is older than the origin, or refused (it does not decode, a NaN,
+        a negative stamp: counted in ``rejected`` and logged).
+        """
+        try:
+            ns = stamp_ns(raw)
+            if origin:
+                if ns < origin:
+                    return None  # before the run's time origin
+                ns -= origin
+                raw = restamp_cdr(raw, ns)
+            self.bag.write_raw(name, ns, raw)
+        except ValueError as exc:
+            self.rejected += 1
+            self.get_logger().error(f"{name}: not recorded: {exc}", throttle_duration_sec=1.0)
+            return None
+        return ns
+
     def _make_callback(self, i: int, name: str) -> Any:
-        write = self.bag.write_raw
         n = self.n_steps
         counts = self.counts
 
@@ -170,17 +189,8 @@ class RecorderNode(FishNode):
                             self.first_seen_state_ns = self.latest_state_ns
                 self._pre_arm.append((on_message, raw))
                 return
-            try:
-                ns = stamp_ns(raw)
-                if origin:
-                    if ns < origin:
-                        return  # before the run's time origin
-                    ns -= origin
-                    raw = restamp_cdr(raw, ns)
-                write(name, ns, raw)
-            except ValueError as exc:  # does not decode, NaN, negative stamp: not written
-                self.rejected += 1
-                self.get_logger().error(f"{name}: not recorded: {exc}", throttle_duration_sec=1.0)
+            ns = self._write_relative(name, raw, origin)
+            if ns is None:
                 return
             c = counts[i] = counts[i] + 1
             self.last_seen[i] = time.monotonic()
@@ -209,21 +219,8 @@ class RecorderNode(FishNode):
         if origin is None:  # real time, before the arm
             self._pre_arm.append((self._on_tail, raw))
             return
-        try:
-            ns = stamp_ns(raw)
-            if origin:
-                if ns < origin:
-                    return
-                ns -= origin
-                raw = restamp_cdr(raw, ns)
-            self.bag.write_raw(TAIL_STATE.name, ns, raw)
-        except ValueError as exc:
-            self.rejected += 1
-            self.get_logger().error(
-                f"{TAIL_STATE.name}: not recorded: {exc}", throttle_duration_sec=1.0
-            )
-            return
-        self.tails += 1
+        if self._write_relative(TAIL_STATE.name, raw, origin) is not None:
+            self.tails += 1
 
     def _on_diagnostics(self, msg: Any) -> None:
         """Keep the first latched fault of each node (not those the orchestrator caused)."""
