@@ -22,8 +22,12 @@ fig07_current.png          Fig. 7            observer/current (+ truth/current)
 fig08_tracking_error.png   Fig. 8            state/pose, reference/pose
 fig09_velocity.png         Fig. 9            state/twist (+ reference/twist for u_r)
 fig10_velocity_error.png   Fig. 10           state/twist (+ reference/twist for u - u_r)
-fig11_fin.png              Fig. 11           fin/command
+fig11_fin.png              Fig. 11           fin/command (+ fin/state: the servo check)
 =========================  ================  ==============================================
+
+Where the bag has the measured tail (/fish/fin/state), Fig. 11 plots it over the commands and
+``figures.fin.servo`` (:func:`servo_check`) says how far it is from the servo model of the
+parameters (the commands through f_slew and bias_slew) and which slew rates the bag shows.
 
 Without a truth topic the estimate is plotted alone and the error numbers are absent. A topic
 that is missing never raises: the figure is skipped or drawn with what there is, and a line in
@@ -55,6 +59,13 @@ from fish_msgs_py import topics as T
 from fish_msgs_py.errors import FishConfigError
 from fish_plant.params import FishParams, load_fish_params
 from fish_system.bag import COLUMNS, BagData, read_bag
+from fish_system.identify import (
+    SERVO_IDENTIFIED,
+    SERVO_MIN_INTERVALS,
+    Record,
+    servo_response,
+    slew_rates,
+)
 from fish_system.metrics import (
     OBSERVER_FROM,
     SETTLED_ERROR,
@@ -543,14 +554,67 @@ def _lateral(ax: Any, t: np.ndarray, v: np.ndarray, label: str, ylabel: str) -> 
     ax.legend(fontsize=8, loc="best")
 
 
+def servo_check(data: BagData, fp: FishParams) -> dict[str, Any] | None:
+    """The measured tail (/fish/fin/state) against the servo model of ``fp`` on the commands.
+
+    The model (``fish_system.identify.servo_response``: the commands through f_slew and
+    bias_slew, from rest at the first command) gives the servo's frequency and bias at each
+    command's stamp; each measured tail up to the last command is compared with the model at
+    the first command at or after its stamp (in real time the fish applies a command a tick
+    after its state, so the first beat shows that delay). Also the slew rates the bag itself
+    shows (``slew_rates``: intervals with one command value throughout, where the servo was
+    still short of it), with how many intervals each median rests on; a closed-loop run,
+    whose command changes every step, has few or none. None when the bag has no measured tail
+    within its commands, or fewer than two commands.
+    """
+    if not (data.has(T.TAIL_STATE.name) and data.has(T.FIN.name)):
+        return None
+    tail, fin = data[T.TAIL_STATE.name], data[T.FIN.name]
+    t_cmd = fin["t"]
+    # the tails within the commands' span: after the last command the fin goes to neutral
+    # (the end of the run, a failsafe), which the commands do not say
+    keep = tail["t"] <= (t_cmd[-1] if len(t_cmd) else -np.inf)
+    t_tail, f_tail, b_tail = tail["t"][keep], tail["y"][keep], tail["z"][keep]
+    if len(t_tail) == 0 or len(t_cmd) < 2:
+        return None
+    cmd = np.column_stack([fin["x"], fin["y"]])
+    model = servo_response(cmd, fp, float(np.median(np.diff(t_cmd))))
+    idx = np.clip(np.searchsorted(t_cmd, t_tail - 1e-9), 0, len(t_cmd) - 1)
+    d_f, d_b = f_tail - model[idx, 0], b_tail - model[idx, 1]
+    rec = Record(
+        t_cmd, np.zeros((len(t_cmd), 3)), cmd, "bag", np.column_stack([t_tail, f_tail, b_tail])
+    )
+    out: dict[str, Any] = {
+        "tails": int(len(t_tail)),
+        "freq_error_rms_hz": float(np.sqrt(np.mean(d_f**2))),
+        "freq_error_max_hz": float(np.max(np.abs(d_f))),
+        "bias_error_rms_rad": float(np.sqrt(np.mean(d_b**2))),
+        "bias_error_max_rad": float(np.max(np.abs(d_b))),
+        "model_f_slew": fp.f_slew,
+        "model_bias_slew": fp.bias_slew,
+    }
+    for name, column in zip(SERVO_IDENTIFIED, (1, 2)):
+        rates = slew_rates(rec, column)
+        out[f"{name}_intervals"] = int(len(rates))
+        out[f"{name}_measured"] = (
+            float(np.median(rates)) if len(rates) >= SERVO_MIN_INTERVALS else None
+        )
+    return out
+
+
 def _fig_fin(data: BagData, fp: FishParams) -> _Drawn:
-    """Fig. 11: fin frequency and bias against their limits."""
+    """Fig. 11: fin frequency and bias against their limits, and the measured tail if any."""
     if not data.has(T.FIN.name):
         return _Drawn(None, missing=[f"Fig. 11 fin inputs: needs {T.FIN.name}"])
     fin = data[T.FIN.name]
     t, f, b = fin["t"], fin["x"], fin["y"]
+    servo = servo_check(data, fp)
     fig, (a0, a1) = _new_figure(7.0, 5.2, rows=2)
     a0.plot(t, f, "C0", lw=1.0, label="frequency f")
+    if servo is not None:
+        tail = data[T.TAIL_STATE.name]
+        a0.plot(tail["t"], tail["y"], "k.", ms=2.0, label="measured (/fish/fin/state)")
+        a1.plot(tail["t"], tail["z"], "k.", ms=2.0, label="measured (/fish/fin/state)")
     a0.axhline(fp.f_max, color="C3", ls="--", lw=1.0, label=f"f_max = {fp.f_max:g} Hz")
     if fp.f_min > 0:
         a0.axhline(fp.f_min, color="C3", ls=":", lw=1.0, label=f"f_min = {fp.f_min:g} Hz")
@@ -568,7 +632,10 @@ def _fig_fin(data: BagData, fp: FishParams) -> _Drawn:
     a1.set_ylabel("bias [rad]")
     a1.legend(fontsize=8, loc="lower right")
     _finish(fig, [a0, a1], _SPEC["fin"].title)
-    return _Drawn(fig, fin_figures(fin, fp.f_max, fp.bias_max))
+    measured = fin_figures(fin, fp.f_max, fp.bias_max)
+    if servo is not None:
+        measured["servo"] = servo
+    return _Drawn(fig, measured)
 
 
 _BUILDERS = {

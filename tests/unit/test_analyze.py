@@ -340,3 +340,29 @@ def test_late_window_rms(tmp_path: Path) -> None:
     assert_allclose(long["tracking_rms_late_m"], Y_OFFSET, rtol=1e-9)
     short = compute_metrics(read_bag(make_bag(tmp_path / "short", topics, n=100)))
     assert short["tracking_rms_late_m"] is None
+
+
+def _servo_bag(path: Path, servo_rate: float) -> Path:
+    """A 2 s bag: one frequency step to 2 Hz at t = 0 (then held), and the measured tail of a
+    servo slewing at ``servo_rate`` Hz/s, every tenth step (the model's is 10 Hz/s)."""
+    with BagRecorder(path) as bag:
+        for k in range(200):
+            t = k / 100.0
+            bag.write_vector3(tp.FIN, t, 2.0, 0.0, 0.3)
+            if k % 10 == 0:
+                bag.write_vector3(tp.TAIL_STATE, t, 0.0, min(servo_rate * t, 2.0), 0.0)
+    return path
+
+
+def test_the_measured_tail_is_checked_against_the_servo_model(tmp_path: Path) -> None:
+    same = analyze_bag(_servo_bag(tmp_path / "same", 10.0))["figures"]["fin"]["servo"]
+    assert same["tails"] == 20 and same["freq_error_max_hz"] < 1e-9
+    assert same["model_f_slew"] == 10.0
+    slow = analyze_bag(_servo_bag(tmp_path / "slow", 2.5))["figures"]["fin"]["servo"]
+    # at 2.5 Hz/s the servo is 0.75 Hz behind the model at 0.1 s, 1.5 Hz at 0.2 s (the model
+    # is at 2 Hz there), then closes the gap by 0.25 Hz every 0.1 s
+    assert slow["freq_error_max_hz"] == pytest.approx(1.5)
+    assert slow["f_slew_measured"] == pytest.approx(2.5) and slow["f_slew_intervals"] == 7
+    assert slow["bias_slew_measured"] is None  # the bias never moved: nothing to measure
+    no_tail = analyze_bag(make_bag(tmp_path / "none", n=50))["figures"]["fin"]
+    assert "servo" not in no_tail
