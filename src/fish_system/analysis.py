@@ -62,9 +62,8 @@ from fish_system.bag import COLUMNS, BagData, read_bag
 from fish_system.identify import (
     SERVO_IDENTIFIED,
     SERVO_MIN_INTERVALS,
-    Record,
     servo_response,
-    slew_rates,
+    slew_rates_of,
 )
 from fish_system.metrics import (
     OBSERVER_FROM,
@@ -562,7 +561,7 @@ def servo_check(data: BagData, fp: FishParams) -> dict[str, Any] | None:
     command's stamp; each measured tail up to the last command is compared with the model at
     the first command at or after its stamp (in real time the fish applies a command a tick
     after its state, so the first beat shows that delay). Also the slew rates the bag itself
-    shows (``slew_rates``: intervals with one command value throughout, where the servo was
+    shows (``slew_rates_of``: intervals with one command value throughout, where the servo was
     still short of it), with how many intervals each median rests on; a closed-loop run,
     whose command changes every step, has few or none. None when the bag has no measured tail
     within its commands, or fewer than two commands.
@@ -581,9 +580,7 @@ def servo_check(data: BagData, fp: FishParams) -> dict[str, Any] | None:
     model = servo_response(cmd, fp, float(np.median(np.diff(t_cmd))))
     idx = np.clip(np.searchsorted(t_cmd, t_tail - 1e-9), 0, len(t_cmd) - 1)
     d_f, d_b = f_tail - model[idx, 0], b_tail - model[idx, 1]
-    rec = Record(
-        t_cmd, np.zeros((len(t_cmd), 3)), cmd, "bag", np.column_stack([t_tail, f_tail, b_tail])
-    )
+    measured = np.column_stack([t_tail, f_tail, b_tail])
     out: dict[str, Any] = {
         "tails": int(len(t_tail)),
         "freq_error_rms_hz": float(np.sqrt(np.mean(d_f**2))),
@@ -594,7 +591,7 @@ def servo_check(data: BagData, fp: FishParams) -> dict[str, Any] | None:
         "model_bias_slew": fp.bias_slew,
     }
     for name, column in zip(SERVO_IDENTIFIED, (1, 2)):
-        rates = slew_rates(rec, column)
+        rates = slew_rates_of(t_cmd, cmd, measured, column)
         out[f"{name}_intervals"] = int(len(rates))
         out[f"{name}_measured"] = (
             float(np.median(rates)) if len(rates) >= SERVO_MIN_INTERVALS else None

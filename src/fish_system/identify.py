@@ -438,22 +438,33 @@ SERVO_REACHED_TOL = {1: 2e-3, 2: 2e-4}
 
 
 def slew_rates(rec: Record, column: int) -> np.ndarray:
-    """The servo's measured rates [unit/s] over the intervals where it slewed throughout.
+    """The servo's measured rates [unit/s] in ``rec`` (:func:`slew_rates_of`; none without a tail).
 
     ``column`` 1: the frequency (commanded in ``fin[:, 0]``), 2: the bias (``fin[:, 1]``).
-    An interval between two measured tails counts when the command is one value over all of
-    it and the servo has not reached it at the interval's end (by more than
-    SERVO_REACHED_TOL, the measurement's rounding), on the same side as at its start: a
-    rate-limited servo then moved at its limit the whole time, so the measured change over
+    """
+    if rec.tail is None:
+        return np.zeros(0)
+    return slew_rates_of(rec.t, rec.fin, rec.tail, column)
+
+
+def slew_rates_of(t_cmd: np.ndarray, fin: np.ndarray, tail: np.ndarray, column: int) -> np.ndarray:
+    """The servo's measured rates [unit/s] over the intervals where it slewed throughout.
+
+    ``t_cmd`` (n,) the commands' times, ``fin`` (n, 2) frequency and bias commanded, ``tail``
+    (m, 3) the measured tail (time, frequency, bias) on the same time axis; ``column`` 1: the
+    frequency, 2: the bias. An interval between two measured tails counts when the command
+    is one value over all of it and the servo has not reached it at the interval's end (by
+    more than SERVO_REACHED_TOL, the measurement's rounding), on the same side as at its
+    start: a rate-limited servo then moved at its limit the whole time, so the measured change over
     the interval is its slew rate (a rate the command asked less of, or a command that
     changed within the interval, is left out).
     """
-    if rec.tail is None or len(rec.tail) < 2:
+    if len(tail) < 2:
         return np.zeros(0)
-    t, x = rec.tail[:, 0], rec.tail[:, column]
-    cmd = rec.fin[:, column - 1]
-    lo = np.searchsorted(rec.t, t[:-1] - 1e-9)
-    hi = np.searchsorted(rec.t, t[1:] - 1e-9)
+    t, x = tail[:, 0], tail[:, column]
+    cmd = fin[:, column - 1]
+    lo = np.searchsorted(t_cmd, t[:-1] - 1e-9)
+    hi = np.searchsorted(t_cmd, t[1:] - 1e-9)
     out = []
     for i in range(len(t) - 1):
         seg = cmd[lo[i] : hi[i]]
