@@ -557,14 +557,16 @@ def servo_check(data: BagData, fp: FishParams) -> dict[str, Any] | None:
     """The measured tail (/fish/fin/state) against the servo model of ``fp`` on the commands.
 
     The model (``fish_system.identify.servo_response``: the commands through f_slew and
-    bias_slew, from rest at the first command) gives the servo's frequency and bias at each
-    command's stamp; each measured tail up to the last command is compared with the model at
-    the first command at or after its stamp (in real time the fish applies a command a tick
-    after its state, so the first beat shows that delay). Also the slew rates the bag itself
-    shows (``slew_rates_of``: intervals with one command value throughout, where the servo was
-    still short of it), with how many intervals each median rests on; a closed-loop run,
-    whose command changes every step, has few or none. None when the bag has no measured tail
-    within its commands, or fewer than two commands.
+    bias_slew, from rest at the first command, each held until the next on the control grid,
+    so a gap in a real-time recording lasts as long in the model) gives the servo's frequency
+    and bias at each grid time; each measured tail up to the last command is compared with the
+    model at the first grid time at or after its stamp (in real time the fish applies a
+    command a tick after its state, so the first beat shows that delay; a failsafe's neutral
+    command carries the stamp of the last state, not the time it went out). Also the slew
+    rates the bag itself shows (``slew_rates_of``: intervals with one command value
+    throughout, where the servo was still short of it), with how many intervals each median
+    rests on; a closed-loop run, whose command changes every step, has few or none. None when
+    the bag has no measured tail within its commands, or fewer than two commands.
     """
     if not (data.has(T.TAIL_STATE.name) and data.has(T.FIN.name)):
         return None
@@ -577,8 +579,13 @@ def servo_check(data: BagData, fp: FishParams) -> dict[str, Any] | None:
     if len(t_tail) == 0 or len(t_cmd) < 2:
         return None
     cmd = np.column_stack([fin["x"], fin["y"]])
-    model = servo_response(cmd, fp, float(np.median(np.diff(t_cmd))))
-    idx = np.clip(np.searchsorted(t_cmd, t_tail - 1e-9), 0, len(t_cmd) - 1)
+    # the servo model runs in time: on the control grid, each command held until the next (a
+    # real-time bag has gaps where a node stalled; the plant holds its last command there)
+    dt = float(np.median(np.diff(t_cmd)))
+    grid = t_cmd[0] + dt * np.arange(int(round((t_cmd[-1] - t_cmd[0]) / dt)) + 1)
+    held = np.clip(np.searchsorted(t_cmd, grid + 1e-9, side="right") - 1, 0, len(t_cmd) - 1)
+    model = servo_response(cmd[held], fp, dt)
+    idx = np.clip(np.searchsorted(grid, t_tail - 1e-9), 0, len(grid) - 1)
     d_f, d_b = f_tail - model[idx, 0], b_tail - model[idx, 1]
     measured = np.column_stack([t_tail, f_tail, b_tail])
     out: dict[str, Any] = {

@@ -366,3 +366,19 @@ def test_the_measured_tail_is_checked_against_the_servo_model(tmp_path: Path) ->
     assert slow["bias_slew_measured"] is None  # the bias never moved: nothing to measure
     no_tail = analyze_bag(make_bag(tmp_path / "none", n=50))["figures"]["fin"]
     assert "servo" not in no_tail
+
+
+def test_the_servo_check_holds_a_command_through_a_gap_of_the_recording(tmp_path: Path) -> None:
+    # a real-time bag whose commands stop for 0.49 s after a step to 0 Hz (a stalled node): the
+    # plant held that command meanwhile and slewed to 0 at 10 Hz/s, so the model must too
+    path = tmp_path / "gap"
+    with BagRecorder(path) as bag:
+        for k in range(200):
+            t = k / 100.0
+            if not 51 <= k < 100:
+                bag.write_vector3(tp.FIN, t, 2.0 if k < 50 else 0.0, 0.0, 0.3)
+            if k % 10 == 0:
+                f = min(10.0 * t, 2.0) if t <= 0.5 else max(2.0 - 10.0 * (t - 0.5), 0.0)
+                bag.write_vector3(tp.TAIL_STATE, t, 0.0, f, 0.0)
+    servo = analyze_bag(path)["figures"]["fin"]["servo"]
+    assert servo["tails"] == 20 and servo["freq_error_max_hz"] < 1e-9
