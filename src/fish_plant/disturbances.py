@@ -208,7 +208,8 @@ class WaveForce(_ForceComponent):
         self.frame = _frame(frame)
 
     def _raw(self, t: float) -> np.ndarray:
-        return self.amplitude * np.sin(self.omega * (t - self.onset) + self.phase)
+        raw: np.ndarray = self.amplitude * np.sin(self.omega * (t - self.onset) + self.phase)
+        return raw
 
     def _raw_bound(self) -> np.ndarray:
         return np.array(self.amplitude)
@@ -280,7 +281,8 @@ class RandomWaveForce(_ForceComponent):
 
     def _raw_bound(self) -> np.ndarray:
         # hard bound: all n sinusoids in phase; rms * sqrt(2 n)
-        return self.amplitudes * self.n_components
+        bound: np.ndarray = self.amplitudes * self.n_components
+        return bound
 
     def __repr__(self) -> str:
         return (

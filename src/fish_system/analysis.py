@@ -809,13 +809,13 @@ def analyze_bag(
             "report": str(out / HTML_NAME),
         }
     )
-    result = _jsonable(result)
+    report: dict[str, Any] = _jsonable(result)
     try:
-        (out / JSON_NAME).write_text(json.dumps(result, indent=2, allow_nan=False))
-        (out / HTML_NAME).write_text(_html(result, pngs), encoding="utf-8")
+        (out / JSON_NAME).write_text(json.dumps(report, indent=2, allow_nan=False))
+        (out / HTML_NAME).write_text(_html(report, pngs), encoding="utf-8")
     except OSError as exc:
         raise AnalysisInputError(f"cannot write into {out}: {_one_line(exc)}") from exc
-    return result
+    return report
 
 
 # --- HTML -------------------------------------------------------------------------------------

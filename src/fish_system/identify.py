@@ -312,7 +312,8 @@ def servo_response(fin: np.ndarray, params: FishParams, dt: float) -> np.ndarray
 def fin_amplitude_factor(params: FishParams, freq_hz: np.ndarray) -> np.ndarray:
     """a(f) = 1/2 delta_A w^2 J1(delta_A) [rad/s^2]: mean thrust per unit G (Eq 43 averaged)."""
     w = 2.0 * math.pi * np.asarray(freq_hz, dtype=float)
-    return 0.5 * params.delta_a * w * w * float(j1(params.delta_a))
+    factor: np.ndarray = 0.5 * params.delta_a * w * w * float(j1(params.delta_a))
+    return factor
 
 
 def _averaging_fails(servo: np.ndarray, dt: float) -> np.ndarray:
