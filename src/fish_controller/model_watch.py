@@ -24,6 +24,27 @@ and the nominal fish itself shows the same bias sawtooth late in the shipped run
 in 20 s after 75-88 s of the sine and the cloverleaf), so no swing count separates them
 (docs/bringing_up_a_fish.md, "The model watch").
 
+**The yaw drag error** (2026-12-25; given the measured velocity). A fish whose yaw damping or
+fin lever arm differs from the model's does not show it as a large estimate: in a steady turn
+the fin's torque balances the yaw drag, so the estimate is the *error* of that drag, a fraction
+of the authority that grows with the turn rate. It shows instead as a correlation: the yaw
+estimate follows the yaw drag. The watch regresses d_hat_psi on the model's yaw drag
+N(nu) = n_v v + (N_r + N_rr |r|) r at the beat-averaged velocity (the blocks' tail-beat
+filter at the commanded frequency), both through a critically damped low-pass at
+``drag_lowpass`` (below the swell band, 0.52 rad/s and up, which it passes at 13 %; the
+paper's 1 rad/s wave at 4 %), exponentially weighted over ``drag_window`` seconds, centred, with
+a ridge (``drag_ridge`` x the yaw authority)^2 on the drag's variance so that a run that does
+not turn reads 0:
+
+    kappa_psi = cov(d_hat_psi, N) / (var(N) + ridge^2),   the fish's yaw drag = (1 - kappa) N.
+
+|kappa_psi| is the fourth signal, bound ``drag_bound``. Measured (docs/bringing_up_a_fish.md,
+"The yaw drag error"): the nominal fish reads at most 0.15 on all ten shipped scenarios
+(offshore; 0.13 on the cloverleaf), the variants whose yaw differs by half (damping x0.5 and
+x1.5, c_t x0.5, soft_x0.5, wide_turn, fin x0.5) at least 0.38. The bound 0.3 lies between.
+(The same regression on the surge and sway axes was measured and is not used: a tether or the
+second-order wave drift is a drag the observer is there for, and reads 0.5-0.6 there.)
+
 It fires when one of the low-passed signals stays above its bound for ``hold`` seconds, after
 ``start`` seconds (the observer's own transient). Once fired it
 stays fired and names the signal, its value and the bound, with the advice to identify the
@@ -34,7 +55,8 @@ Defaults (docs/bringing_up_a_fish.md has the measured margins): ``bound`` 0.4, t
 tracking: acquisition from rest drives the fin to f_max on any fish; the nominal fish flying
 the sine has its bias at a limit up to about 70 % of a 5 s window in the bends); ``window``
 5 s (five wave periods of the paper's 1 rad/s wave: its mean is attenuated to about 1/5);
-``hold`` 2 s; ``start`` 5 s; swings counted beyond +-80 % of bias_max within 20 s.
+``hold`` 2 s; ``start`` 5 s; swings counted beyond +-80 % of bias_max within 20 s; yaw drag
+error bound 0.3 over a 10 s window (so it can fire from 12 s, within the issue's 20 s).
 """
 
 from __future__ import annotations
@@ -45,6 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fish_msgs_py.errors import FishConfigError
+from fish_plant.filters import TailBeatFilter
 from fish_plant.params import FishParams
 
 ADVICE = "the fish does not respond like its model: identify it (fish-identify)"
@@ -61,6 +84,10 @@ class ModelWatchConfig:
     start: float = 5.0  # s, no verdict before this time
     swing_level: float = 0.8  # -, a full swing goes beyond +-this fraction of bias_max
     swing_window: float = 20.0  # s, the swings are counted within this long (reported)
+    drag_bound: float = 0.3  # -, |kappa_psi|, the yaw drag error (module docstring)
+    drag_window: float = 10.0  # s, window of the yaw drag regression
+    drag_lowpass: float = 0.2  # rad/s, low-pass on both sides of that regression
+    drag_ridge: float = 0.05  # -, its ridge as a fraction of the yaw authority
 
     def __post_init__(self) -> None:
         """Every value finite and > 0 (``start`` >= 0), FishConfigError naming it."""
@@ -68,7 +95,8 @@ class ModelWatchConfig:
             raise FishConfigError(
                 f"model watch swing_level={self.swing_level!r} must be in (0, 1]"
             )
-        for name in ("bound", "saturation_bound", "window", "hold", "start", "swing_window"):
+        names = ("bound", "saturation_bound", "window", "hold", "start", "swing_window")
+        for name in (*names, "drag_bound", "drag_window", "drag_lowpass", "drag_ridge"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise FishConfigError(f"model watch {name}={v!r} must be finite and >= 0")
@@ -77,6 +105,9 @@ class ModelWatchConfig:
                 f"model watch window={self.window}, bound={self.bound}, "
                 f"saturation_bound={self.saturation_bound} must be > 0"
             )
+        for name in ("drag_bound", "drag_window", "drag_lowpass"):
+            if getattr(self, name) <= 0.0:
+                raise FishConfigError(f"model watch {name}={getattr(self, name)} must be > 0")
 
 
 @dataclass(frozen=True)
@@ -86,17 +117,68 @@ class ModelWatchState:
     e_x: float = 0.0
     e_psi: float = 0.0
     saturation: float = 0.0
-    above_since: tuple[float | None, float | None, float | None] = (None, None, None)
+    above_since: tuple[float | None, ...] = (None, None, None, None)
     fired_at: float | None = None
     message: str = ""
-    peak: tuple[float, float, float] = (0.0, 0.0, 0.0)  # largest value of each after start
+    #: largest value of each signal after start (the yaw drag error: |kappa_psi|)
+    peak: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     bias_side: int = 0  # -1 / +1: the limit side the bias last went beyond, 0: not yet
     swings: tuple[float, ...] = ()  # s, times of the full swings within the last window
     peak_swings: int = 0  # the largest number of swings within one window after start
+    kappa_psi: float = 0.0  # -, the yaw drag error of this step (0 without the velocity)
 
 
 #: Names of the watched signals, in the order of ``ModelWatchState.above_since``.
-SIGNALS = ("surge estimate", "yaw estimate", "fin saturation")
+SIGNALS = ("surge estimate", "yaw estimate", "fin saturation", "yaw drag error")
+
+
+class YawDragError:
+    """kappa_psi of the module docstring, one ``step`` per control period.
+
+    Mutable: it holds the tail-beat filter and the regression's running sums; the watch's
+    verdict stays in :class:`ModelWatchState`.
+    """
+
+    def __init__(self, params: FishParams, rate: float, config: ModelWatchConfig) -> None:
+        """The regression for the model ``params`` at ``rate`` [Hz]."""
+        self.params = params
+        self.dt = 1.0 / rate
+        self.window = config.drag_window
+        self.alpha = 1.0 - math.exp(-self.dt / config.drag_window)
+        self.beta = 1.0 - math.exp(-self.dt * config.drag_lowpass)
+        torque = params.c_t * params.max_thrust * math.sin(params.bias_max)
+        self.ridge = (config.drag_ridge * torque) ** 2
+        self.filter = TailBeatFilter(3, rate)
+        self._lp: list[float] | None = None  # two stages of (drag, d_hat_psi)
+        self._m = [0.0, 0.0, 0.0, 0.0]  # weighted means of N, d, N^2, N d
+        self._n = 0
+
+    def step(self, nu: np.ndarray, d_hat_psi: float, freq_hz: float) -> float:
+        """kappa_psi after this sample (0 for the first window)."""
+        p = self.params
+        _, v, r = self.filter.step_values(nu, freq_hz)
+        n_drag = p.n_v * v + (p.n_r + p.n_rr * abs(r)) * r
+        d = float(d_hat_psi)
+        if self._lp is None:
+            self._lp = [n_drag, d, n_drag, d]
+        lp, b = self._lp, self.beta
+        lp[0] += b * (n_drag - lp[0])
+        lp[1] += b * (d - lp[1])
+        lp[2] += b * (lp[0] - lp[2])
+        lp[3] += b * (lp[1] - lp[3])
+        x, y = lp[2], lp[3]
+        m, a = self._m, self.alpha
+        sample = (x, y, x * x, x * y)
+        if self._n == 0:
+            m[:] = sample
+        else:
+            for i in range(4):
+                m[i] += a * (sample[i] - m[i])
+        self._n += 1
+        if self._n * self.dt < self.window:
+            return 0.0
+        var = max(m[2] - m[0] * m[0], 0.0)
+        return (m[3] - m[0] * m[1]) / (var + self.ridge)
 
 
 class ModelWatch:
@@ -114,6 +196,8 @@ class ModelWatch:
         self.alpha = self.dt / (self.config.window + self.dt)
         self.max_force = params.max_thrust
         self.max_torque = params.c_t * params.max_thrust * math.sin(params.bias_max)
+        self.rate = rate
+        self.drag = YawDragError(params, rate, self.config)
 
     def step(
         self,
@@ -122,11 +206,14 @@ class ModelWatch:
         d_hat: np.ndarray,
         fin: tuple[float, float],
         tracking: bool = True,
+        nu: np.ndarray | None = None,
     ) -> ModelWatchState:
         """One step: the estimate d_hat (3,) [N, N, N m] and fin command (f [Hz], bias [rad]).
 
         ``tracking``: the reference clock runs (issue 9's phase); the fin saturation is only
         counted then (acquisition from rest drives the fin to its limits on any fish).
+        ``nu`` (3,): the measured velocity (u, v, r) of this sample, for the yaw drag error
+        (None: that signal stays 0).
         """
         c, p, a = self.config, self.params, self.alpha
         at_limit = fin[0] >= 0.98 * p.f_max or abs(fin[1]) >= 0.98 * p.bias_max
@@ -134,10 +221,16 @@ class ModelWatch:
         e_x = state.e_x + a * (abs(float(d_hat[0])) / self.max_force - state.e_x)
         e_psi = state.e_psi + a * (abs(float(d_hat[2])) / self.max_torque - state.e_psi)
         s = state.saturation + a * (sat - state.saturation)
-        values = (e_x, e_psi, s)
+        kappa = 0.0 if nu is None else self.drag.step(nu, float(d_hat[2]), fin[0])
+        values = (e_x, e_psi, s, abs(kappa))
         peak = state.peak
         if t >= c.start:
-            peak = (max(peak[0], e_x), max(peak[1], e_psi), max(peak[2], s))
+            peak = (
+                max(peak[0], e_x),
+                max(peak[1], e_psi),
+                max(peak[2], s),
+                max(peak[3], abs(kappa)),
+            )
         side, swings = state.bias_side, state.swings
         level = c.swing_level * p.bias_max
         new_side = 1 if fin[1] > level else (-1 if fin[1] < -level else side)
@@ -161,8 +254,9 @@ class ModelWatch:
                 side,
                 swings,
                 peak_swings,
+                kappa,
             )
-        bounds = (c.bound, c.bound, c.saturation_bound)
+        bounds = (c.bound, c.bound, c.saturation_bound, c.drag_bound)
         since: list[float | None] = []
         fired_at, message = None, ""
         for i, (v, b, was) in enumerate(zip(values, bounds, state.above_since)):
@@ -173,21 +267,23 @@ class ModelWatch:
             since.append(start)
             if fired_at is None and t - start >= c.hold:
                 fired_at = t
+                what = "of the model's yaw drag" if i == 3 else "of the fin's authority"
                 message = (
-                    f"model watch at t = {t:.1f} s: {SIGNALS[i]} {100 * v:.0f} % of the fin's "
-                    f"authority (bound {100 * b:.0f} %) for {c.hold:g} s: {ADVICE}"
+                    f"model watch at t = {t:.1f} s: {SIGNALS[i]} {100 * v:.0f} % {what} "
+                    f"(bound {100 * b:.0f} %) for {c.hold:g} s: {ADVICE}"
                 )
         return ModelWatchState(
             e_x,
             e_psi,
             s,
-            (since[0], since[1], since[2]),
+            tuple(since),
             fired_at,
             message,
             peak,
             side,
             swings,
             peak_swings,
+            kappa,
         )
 
 
@@ -198,17 +294,26 @@ def run_model_watch(
     fin: np.ndarray,
     config: ModelWatchConfig | None = None,
     tracking: np.ndarray | None = None,
+    nu: np.ndarray | None = None,
 ) -> ModelWatchState:
     """The watch over recorded arrays t (n,), d_hat (n, 3), fin (n, >= 2); the final state.
 
     ``tracking`` (n,) bool: the reference clock runs at that sample (default: always).
+    ``nu`` (n, 3): the measured velocity at those samples (None: no yaw drag error).
     """
     rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 100.0
     watch = ModelWatch(params, rate, config)
     state = ModelWatchState()
     for k in range(len(t)):
         on = True if tracking is None else bool(tracking[k])
-        state = watch.step(state, float(t[k]), d_hat[k], (float(fin[k, 0]), float(fin[k, 1])), on)
+        state = watch.step(
+            state,
+            float(t[k]),
+            d_hat[k],
+            (float(fin[k, 0]), float(fin[k, 1])),
+            on,
+            None if nu is None else nu[k],
+        )
     return state
 
 
@@ -218,5 +323,6 @@ __all__ = [
     "ModelWatch",
     "ModelWatchConfig",
     "ModelWatchState",
+    "YawDragError",
     "run_model_watch",
 ]

@@ -127,6 +127,7 @@ class ControllerNode(BlockNode):
                 np.array(d_hat),
                 (float(cmd.freq), float(cmd.bias)),
                 self._watch_saturation,
+                np.array(nu),
             )
         if was is None and self.model_watch_state.fired_at is not None:
             self.get_logger().warning(self.model_watch_state.message)

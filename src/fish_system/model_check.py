@@ -1,9 +1,9 @@
 """The model watch over a recorded bag (issue 11): the core engine's metrics entry.
 
-Runs :class:`fish_controller.model_watch.ModelWatch` over the bag's disturbance estimate and
-fin command, counting the fin saturation only while the reference clock runs (issue 9's
-/fish/reference/phase). The graph runs the same watch in the controller node and reports it on
-/diagnostics.
+Runs :class:`fish_controller.model_watch.ModelWatch` over the bag's disturbance estimate, fin
+command and measured velocity (for the yaw drag error), counting the fin saturation only while
+the reference clock runs (issue 9's /fish/reference/phase). The graph runs the same watch in
+the controller node and reports it on /diagnostics.
 """
 
 from __future__ import annotations
@@ -31,13 +31,18 @@ def watch_bag(
         return None
     d_hat = np.column_stack([dh["fx"][:n], dh["fy"][:n], dh["tz"][:n]])
     cmd = np.column_stack([fin["x"][:n], fin["y"][:n]])
+    nu = None  # the measured velocity at the estimate's samples, for the yaw drag error
+    if bag.has(T.TWIST.name) and len(bag[T.TWIST.name]["t"]) > 1:
+        tw = bag[T.TWIST.name]
+        ts = fin["t"][:n]
+        nu = np.column_stack([np.interp(ts, tw["t"], tw[c]) for c in ("vx", "vy", "wz")])
     tracking = None
     if bag.has(T.REF_PHASE.name):
         ph = bag[T.REF_PHASE.name]["x"]
         tracking = np.zeros(n, dtype=bool)
         m = min(n, len(ph))
         tracking[:m] = np.round(ph[:m]) == PHASE_TRACKING
-    return run_model_watch(params, fin["t"][:n], d_hat, cmd, config, tracking)
+    return run_model_watch(params, fin["t"][:n], d_hat, cmd, config, tracking, nu)
 
 
 def model_watch_metrics(bag: BagData, params: FishParams) -> dict[str, Any]:
@@ -52,6 +57,7 @@ def model_watch_metrics(bag: BagData, params: FishParams) -> dict[str, Any]:
             "surge_estimate": state.peak[0],
             "yaw_estimate": state.peak[1],
             "fin_saturation": state.peak[2],
+            "yaw_drag_error": state.peak[3],  # |kappa_psi| (fish_controller.model_watch)
             "bias_swings_in_window": state.peak_swings,  # full swings within swing_window
         },
     }

@@ -57,7 +57,8 @@ class BenchRow:
     bias_swings_per_min: float | None = None
     watch_fired_s: float | None = None
     watch_message: str = ""
-    watch_peak: list[float] | None = None  # peak e_x, e_psi, saturation (model_watch)
+    #: peak e_x, e_psi, saturation, yaw drag error (model_watch)
+    watch_peak: list[float] | None = None
     retime_factor: float | None = None  # --retime: the path flown this many times slower
 
 
@@ -176,7 +177,7 @@ def format_rows(rows: list[BenchRow]) -> str:
     head = (
         f"{'variant':<13} {'dev':>4} {'controller':<9} {'side':<10} {'path':<10} "
         f"{'RMS mm':>7} {'%BL':>5} {'max mm':>7} {'final':>6} {'acq s':>6} {'swing/min':>9} "
-        f"{'watch s':>7} {'peak x/psi/sat':>14}  note"
+        f"{'watch s':>7} {'peak x/psi/sat/drag':>19}  note"
     )
     out = [head]
 

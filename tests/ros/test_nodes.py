@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped, Vector3Stamped, WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
@@ -29,6 +30,7 @@ from fish_nodes.msgs import MSG_TYPES, from_msg, qos_profile, to_msg, topic_qos_
 from fish_nodes.observer_node import ObserverNode
 from fish_nodes.plant_node import PlantNode
 from fish_nodes.recorder_node import RecorderNode
+from fish_plant.params import load_fish_params
 from fish_system.ros_params import run_parameters, write_params_file
 from fish_system.scenario import load_scenario
 
@@ -232,6 +234,65 @@ def test_controller_holds_the_last_valid_command_on_nan(
         v = fins[1].vector
         assert all(math.isfinite(x) for x in (v.x, v.y, v.z))
         assert fins[1].header.stamp.nanosec == 20_000_000
+    finally:
+        executor.remove_node(ctl)
+        executor.remove_node(peer)
+        ctl.destroy_node()
+        peer.destroy_node()
+
+
+def test_controller_reports_the_yaw_drag_error_on_diagnostics(
+    ros_context: rclpy.Context, params_file: Path
+) -> None:
+    """The controller node's model watch reads the measured velocity (issue 11): fed the
+    estimate of a fish with half the model's yaw damping while it weaves, it publishes a WARN
+    status naming the yaw drag error and the advice, once, within 20 s of stamps."""
+    ctl = _node(ControllerNode, ros_context, params_file, lockstep=False)
+    peer = rclpy.create_node("peer", namespace="fish", context=ros_context)
+    statuses: list[Any] = []
+    peer.create_subscription(
+        DiagnosticArray,
+        tp.DIAGNOSTICS.name,
+        lambda m: statuses.extend(m.status),
+        topic_qos_profile(tp.DIAGNOSTICS),
+    )
+    fins: list[Vector3Stamped] = []
+    for i in range(3):  # the controller's start gate waits for every reader of its command
+        peer.create_subscription(
+            Vector3Stamped,
+            "fin/command",
+            fins.append if i == 0 else (lambda m: None),
+            qos_profile(tp.FIN.qos),
+        )
+    pub = {
+        spec.name: peer.create_publisher(
+            MSG_TYPES[spec.msg_type], spec.name, qos_profile(spec.qos)
+        )
+        for spec in (tp.TWIST, tp.REF_TWIST, tp.DIST_HAT)
+    }
+    executor = make_executor(ros_context)
+    executor.add_node(ctl)
+    executor.add_node(peer)
+    p = load_fish_params()
+    try:
+        _spin(executor, lambda: ctl.ready and pub[tp.TWIST.name].get_subscription_count() > 0)
+        arm = peer.create_publisher(Clock, tp.ARM.name, topic_qos_profile(tp.ARM))
+        arm.publish(Clock())
+        _spin(executor, lambda: ctl.origin_ns == 0)
+        for k in range(1, 1801):  # 18 s at 100 Hz
+            t = k / 100.0
+            nu = (0.08, 0.003 * math.sin(0.05 * t), 0.04 * math.sin(0.05 * t))
+            yaw_drag = p.n_v * nu[1] + (p.n_r + p.n_rr * abs(nu[2])) * nu[2]
+            pub[tp.REF_TWIST.name].publish(to_msg(tp.REF_TWIST, t, (0.08, 0.0, 0.0)))
+            pub[tp.DIST_HAT.name].publish(to_msg(tp.DIST_HAT, t, (0.0, 0.0, 0.5 * yaw_drag)))
+            pub[tp.TWIST.name].publish(to_msg(tp.TWIST, t, nu))
+            _spin(executor, lambda k=k: len(fins) >= k)
+        state = ctl.model_watch_state
+        assert state.fired_at is not None and state.fired_at <= 18.0, state
+        assert "yaw drag error" in state.message and "fish-identify" in state.message
+        _spin(executor, lambda: any(s.name.endswith("/model_watch") for s in statuses))
+        warn = [s for s in statuses if s.name.endswith("/model_watch")]
+        assert warn[0].level == DiagnosticStatus.WARN and warn[0].message == state.message
     finally:
         executor.remove_node(ctl)
         executor.remove_node(peer)

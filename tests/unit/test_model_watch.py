@@ -12,11 +12,12 @@ from fish_controller.model_watch import (
     ModelWatch,
     ModelWatchConfig,
     ModelWatchState,
+    YawDragError,
     run_model_watch,
 )
 from fish_msgs_py.errors import FishConfigError
-from fish_plant.params import load_fish_params
-from fish_plant.variants import variant_path
+from fish_plant.params import FishParams, load_fish_params
+from fish_plant.variants import scaled_params, variant_path
 from fish_system.core_runner import run_core
 from fish_system.scenario import load_scenario
 from fish_system.variant_bench import bias_swings_per_minute
@@ -173,3 +174,98 @@ def test_variant_bench_keys_the_identified_file_by_fish_and_code(tmp_path: Path)
     b = identified_path(tmp_path, "x", load_fish_params(v["stiff_x6"].path))
     assert a != b and a.parent == b.parent == tmp_path / "identified"
     assert a == identified_path(tmp_path, "x", load_fish_params(v["fin_x6"].path))
+
+
+# --- the yaw drag error (kappa_psi) -------------------------------------------------------------
+def _yaw_drag(p: FishParams, nu: np.ndarray) -> float:
+    return float(p.n_v * nu[1] + (p.n_r + p.n_rr * abs(nu[2])) * nu[2])
+
+
+def _weaving(t: float) -> np.ndarray:
+    """A fish turning one way and the other at 0.05 rad/s, up to 0.04 rad/s (a sine path's
+    bends: 0.46 of the tightest turn's 0.097 rad/s)."""
+    return np.array([0.08, 0.003 * math.sin(0.05 * t), 0.04 * math.sin(0.05 * t)])
+
+
+@pytest.mark.parametrize("kappa", [0.5, -0.5, 0.2])
+def test_yaw_drag_error_is_the_regression_of_the_estimate_on_the_drag(kappa: float) -> None:
+    """d_hat_psi = kappa N(nu) + a constant trim: the regression finds kappa where the fish
+    turns. The ridge only shrinks it, by var / (var + ridge^2) with var the drag's variance
+    within the 10 s window: a bend of 126 s period changes the drag little in 10 s (about
+    16 % here)."""
+    p = load_fish_params()
+    est = YawDragError(p, RATE, ModelWatchConfig())
+    for k in range(int(120 * RATE)):
+        nu = _weaving(k / RATE)
+        got = est.step(nu, kappa * _yaw_drag(p, nu) + 2e-4, 2.0)
+    assert 0.75 * abs(kappa) <= got * math.copysign(1.0, kappa) <= abs(kappa)
+
+
+def test_yaw_drag_error_reads_zero_straight_and_small_in_a_wave() -> None:
+    """Straight at constant speed: exactly 0 (no variation). Rolling in the sine scenario's
+    1 rad/s yaw wave, the yaw rate following the torque with the inertia's lag: well below
+    the bound, although the estimate and the drag are correlated at the wave."""
+    p = load_fish_params()
+    cfg = ModelWatchConfig()
+    est = YawDragError(p, RATE, cfg)
+    for _ in range(int(30 * RATE)):
+        got = est.step(np.array([0.08, 0.0, 0.0]), 2e-4, 2.0)
+    assert got == 0.0
+    tau = p.m33 / p.n_r  # s, the yaw time constant
+    worst = 0.0
+    for k in range(int(90 * RATE)):
+        t = k / RATE
+        torque = 0.0013 * math.sin(t)  # N m
+        r = torque / p.n_r / math.hypot(1.0, tau) * math.sin(t - math.atan(tau))
+        worst = max(worst, abs(est.step(np.array([0.08, 0.0, r]), 2e-4 + torque, 2.0)))
+    assert worst < 0.5 * cfg.drag_bound
+
+
+def _watch_weaving(p_model: FishParams, p_fish: FishParams, seconds: float) -> ModelWatchState:
+    """The watch on the model p_model while the estimate reports p_fish's yaw drag error."""
+    t = np.arange(int(seconds * RATE)) / RATE
+    nu = np.array([_weaving(x) for x in t])
+    d_psi = np.array([_yaw_drag(p_model, v) - _yaw_drag(p_fish, v) for v in nu])
+    d_hat = np.column_stack([np.zeros(len(t)), np.zeros(len(t)), d_psi])
+    fin = np.tile([2.0, 0.1], (len(t), 1))
+    return run_model_watch(p_model, t, d_hat, fin, nu=nu)
+
+
+def test_the_watch_fires_on_a_yaw_drag_error_beyond_its_bound() -> None:
+    """Half the yaw damping: fired after the regression's window and the hold, naming the
+    signal, while the estimate itself stays below its own 40 % bound; 0.85 of it (kappa
+    0.15, inside the bound): silent; without the velocity the same estimate fires nothing."""
+    p = load_fish_params()
+    cfg = ModelWatchConfig()
+    half = _watch_weaving(p, scaled_params(p, {"yaw_damping": 0.5}), 40.0)
+    assert half.fired_at is not None
+    assert cfg.drag_window + cfg.hold <= half.fired_at <= 20.0
+    assert "yaw drag error" in half.message and "fish-identify" in half.message
+    assert 0.4 <= half.peak[3] <= 0.5
+    assert half.peak[1] < cfg.bound  # the estimate alone would not have told
+    near = _watch_weaving(p, scaled_params(p, {"yaw_damping": 0.85}), 40.0)
+    assert near.fired_at is None and 0.1 <= near.peak[3] <= 0.15
+    t = np.arange(int(40 * RATE)) / RATE
+    nu = np.array([_weaving(x) for x in t])
+    d_psi = np.array([0.5 * _yaw_drag(p, v) for v in nu])
+    blind = run_model_watch(
+        p, t, np.column_stack([0 * t, 0 * t, d_psi]), np.tile([2.0, 0.1], (len(t), 1))
+    )
+    assert blind.fired_at is None and blind.peak[3] == 0.0
+    with pytest.raises(FishConfigError, match="drag_window"):
+        ModelWatchConfig(drag_window=0.0)
+
+
+@pytest.mark.slow
+def test_core_watch_names_the_yaw_drag_error_of_damping_x05(tmp_path: Path) -> None:
+    """damping_x0.5 flies the spiral on the nominal gains (within 1.5 % of the body length),
+    and its estimate never reaches the 40 % bound; the yaw drag error names it within 20 s.
+    The nominal fish over the same 20 s: silent, its yaw drag error below half the bound."""
+    spiral = load_scenario("spiral").with_overrides(duration=20.0)
+    weak = spiral.with_overrides(plant_params_file=variant_path("damping_x0.5"))
+    fired = run_core(weak, tmp_path / "weak", progress=False)["model_watch"]
+    assert fired["fired_at_s"] is not None and fired["fired_at_s"] <= 20.0, fired
+    assert "yaw drag error" in fired["message"], fired
+    quiet = run_core(spiral, tmp_path / "nominal", progress=False)["model_watch"]
+    assert quiet["fired_at_s"] is None, quiet
+    assert quiet["peak"]["yaw_drag_error"] < 0.5 * ModelWatchConfig().drag_bound, quiet
