@@ -33,13 +33,13 @@ N(nu) = n_v v + (N_r + N_rr |r|) r at the beat-averaged velocity (the blocks' ta
 filter at the commanded frequency), both through a critically damped low-pass at
 ``drag_lowpass`` (below the swell band, 0.52 rad/s and up, which it passes at 13 %; the
 paper's 1 rad/s wave at 4 %), exponentially weighted over ``drag_window`` seconds, centred, with
-a ridge (``drag_ridge`` x the yaw authority)^2 on the drag's variance so that a run that does
-not turn reads 0:
+a ridge (``drag_ridge`` x the yaw authority)^2 > 0 on the drag's variance so that a run that
+does not turn reads 0 (and nothing divides by zero):
 
     kappa_psi = cov(d_hat_psi, N) / (var(N) + ridge^2),   the fish's yaw drag = (1 - kappa) N.
 
 |kappa_psi| is the fourth signal, bound ``drag_bound``. Measured (docs/bringing_up_a_fish.md,
-"The yaw drag error"): the nominal fish reads at most 0.15 on all ten shipped scenarios
+"The yaw drag error"): the nominal fish reads at most 0.16 on all ten shipped scenarios
 (offshore; 0.13 on the cloverleaf), the variants whose yaw differs by half (damping x0.5 and
 x1.5, c_t x0.5, soft_x0.5, wide_turn, fin x0.5) at least 0.38. The bound 0.3 lies between.
 (The same regression on the surge and sway axes was measured and is not used: a tether or the
@@ -105,7 +105,7 @@ class ModelWatchConfig:
                 f"model watch window={self.window}, bound={self.bound}, "
                 f"saturation_bound={self.saturation_bound} must be > 0"
             )
-        for name in ("drag_bound", "drag_window", "drag_lowpass"):
+        for name in ("drag_bound", "drag_window", "drag_lowpass", "drag_ridge"):
             if getattr(self, name) <= 0.0:
                 raise FishConfigError(f"model watch {name}={getattr(self, name)} must be > 0")
 
@@ -196,7 +196,6 @@ class ModelWatch:
         self.alpha = self.dt / (self.config.window + self.dt)
         self.max_force = params.max_thrust
         self.max_torque = params.c_t * params.max_thrust * math.sin(params.bias_max)
-        self.rate = rate
         self.drag = YawDragError(params, rate, self.config)
 
     def step(

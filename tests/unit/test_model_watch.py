@@ -254,6 +254,8 @@ def test_the_watch_fires_on_a_yaw_drag_error_beyond_its_bound() -> None:
     assert blind.fired_at is None and blind.peak[3] == 0.0
     with pytest.raises(FishConfigError, match="drag_window"):
         ModelWatchConfig(drag_window=0.0)
+    with pytest.raises(FishConfigError, match="drag_ridge"):
+        ModelWatchConfig(drag_ridge=0.0)  # a straight run would divide 0 by 0
 
 
 @pytest.mark.slow
