@@ -71,6 +71,14 @@ from fish_plant.filters import TailBeatFilter
 from fish_plant.params import FishParams
 
 ADVICE = "the fish does not respond like its model: identify it (fish-identify)"
+#: The fin saturation's advice: a saturated fin is also what a fish that *is* its model shows
+#: when the path and the water ask more than it has (the nominal fish in current_turning from
+#: 36.5 s, in swell from 53.5 s), so it names both causes.
+SATURATION_ADVICE = (
+    "the fin is at its limits: the path and the water ask more than the fish has, or the fish "
+    "does not respond like its model: check the path against the fish (fish-run --retime "
+    "flies it slower) or identify it (fish-identify)"
+)
 
 
 @dataclass(frozen=True)
@@ -267,9 +275,12 @@ class ModelWatch:
             if fired_at is None and t - start >= c.hold:
                 fired_at = t
                 what = "of the model's yaw drag" if i == 3 else "of the fin's authority"
+                if i == 2:
+                    what = "of the time while tracking"
+                advice = SATURATION_ADVICE if i == 2 else ADVICE
                 message = (
                     f"model watch at t = {t:.1f} s: {SIGNALS[i]} {100 * v:.0f} % {what} "
-                    f"(bound {100 * b:.0f} %) for {c.hold:g} s: {ADVICE}"
+                    f"(bound {100 * b:.0f} %) for {c.hold:g} s: {advice}"
                 )
         return ModelWatchState(
             e_x,
@@ -318,6 +329,7 @@ def run_model_watch(
 
 __all__ = [
     "ADVICE",
+    "SATURATION_ADVICE",
     "SIGNALS",
     "ModelWatch",
     "ModelWatchConfig",

@@ -65,6 +65,9 @@ def test_saturation_counts_only_while_tracking() -> None:
     assert _run(d_hat, fin, tracking=np.zeros(n, dtype=bool)).fired_at is None
     fired = _run(d_hat, fin, tracking=np.ones(n, dtype=bool))
     assert fired.fired_at is not None and "saturation" in fired.message
+    # a saturated fin is also a path beyond the fish: the advice names both causes
+    assert "of the time while tracking" in fired.message
+    assert "--retime" in fired.message and "fish-identify" in fired.message
 
 
 def test_once_fired_it_stays_fired() -> None:
