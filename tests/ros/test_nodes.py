@@ -184,11 +184,13 @@ def test_publishers_keep_the_writer_depth(ros_context: rclpy.Context, params_fil
     assert subs and set(subs.values()) == {10}, subs
 
 
-def test_controller_holds_the_last_valid_command_on_nan(
-    ros_context: rclpy.Context, params_file: Path
-) -> None:
-    ctl = _node(ControllerNode, ros_context, params_file, lockstep=False)
-    peer = rclpy.create_node("peer", namespace="fish", context=ros_context)
+def _controller_rig(
+    ctx: rclpy.Context, params_file: Path
+) -> tuple[Any, Any, list[Vector3Stamped], dict[str, Any], Any]:
+    """(controller, peer, fins, publishers by topic, executor): the controller node alone,
+    started and armed, with a peer that publishes its inputs and records its fin command."""
+    ctl = _node(ControllerNode, ctx, params_file, lockstep=False)
+    peer = rclpy.create_node("peer", namespace="fish", context=ctx)
     fins: list[Vector3Stamped] = []
     # the controller's start gate waits for every reader of its fin command (plant, observer,
     # guidance): this peer stands in for all three
@@ -205,14 +207,28 @@ def test_controller_holds_the_last_valid_command_on_nan(
         )
         for spec in (tp.TWIST, tp.REF_TWIST, tp.DIST_HAT)
     }
-    executor = make_executor(ros_context)
+    executor = make_executor(ctx)
     executor.add_node(ctl)
     executor.add_node(peer)
+    _spin(executor, lambda: ctl.ready and pub[tp.TWIST.name].get_subscription_count() > 0)
+    arm = peer.create_publisher(Clock, tp.ARM.name, topic_qos_profile(tp.ARM))
+    arm.publish(Clock())  # the graph's arm, time origin 0 (fish-run does this)
+    _spin(executor, lambda: ctl.origin_ns == 0)
+    return ctl, peer, fins, pub, executor
+
+
+def _close_rig(ctl: Any, peer: Any, executor: Any) -> None:
+    executor.remove_node(ctl)
+    executor.remove_node(peer)
+    ctl.destroy_node()
+    peer.destroy_node()
+
+
+def test_controller_holds_the_last_valid_command_on_nan(
+    ros_context: rclpy.Context, params_file: Path
+) -> None:
+    ctl, peer, fins, pub, executor = _controller_rig(ros_context, params_file)
     try:
-        _spin(executor, lambda: ctl.ready and pub[tp.TWIST.name].get_subscription_count() > 0)
-        arm = peer.create_publisher(Clock, tp.ARM.name, topic_qos_profile(tp.ARM))
-        arm.publish(Clock())  # the graph's arm, time origin 0 (fish-run does this)
-        _spin(executor, lambda: ctl.origin_ns == 0)
 
         def step(t: float, nu: tuple[float, float, float]) -> None:
             pub[tp.REF_TWIST.name].publish(to_msg(tp.REF_TWIST, t, (0.08, 0.0, 0.0)))
@@ -235,10 +251,7 @@ def test_controller_holds_the_last_valid_command_on_nan(
         assert all(math.isfinite(x) for x in (v.x, v.y, v.z))
         assert fins[1].header.stamp.nanosec == 20_000_000
     finally:
-        executor.remove_node(ctl)
-        executor.remove_node(peer)
-        ctl.destroy_node()
-        peer.destroy_node()
+        _close_rig(ctl, peer, executor)
 
 
 def test_controller_reports_the_yaw_drag_error_on_diagnostics(
@@ -247,8 +260,7 @@ def test_controller_reports_the_yaw_drag_error_on_diagnostics(
     """The controller node's model watch reads the measured velocity (issue 11): fed the
     estimate of a fish with half the model's yaw damping while it weaves, it publishes a WARN
     status naming the yaw drag error and the advice, once, within 20 s of stamps."""
-    ctl = _node(ControllerNode, ros_context, params_file, lockstep=False)
-    peer = rclpy.create_node("peer", namespace="fish", context=ros_context)
+    ctl, peer, fins, pub, executor = _controller_rig(ros_context, params_file)
     statuses: list[Any] = []
     peer.create_subscription(
         DiagnosticArray,
@@ -256,29 +268,8 @@ def test_controller_reports_the_yaw_drag_error_on_diagnostics(
         lambda m: statuses.extend(m.status),
         topic_qos_profile(tp.DIAGNOSTICS),
     )
-    fins: list[Vector3Stamped] = []
-    for i in range(3):  # the controller's start gate waits for every reader of its command
-        peer.create_subscription(
-            Vector3Stamped,
-            "fin/command",
-            fins.append if i == 0 else (lambda m: None),
-            qos_profile(tp.FIN.qos),
-        )
-    pub = {
-        spec.name: peer.create_publisher(
-            MSG_TYPES[spec.msg_type], spec.name, qos_profile(spec.qos)
-        )
-        for spec in (tp.TWIST, tp.REF_TWIST, tp.DIST_HAT)
-    }
-    executor = make_executor(ros_context)
-    executor.add_node(ctl)
-    executor.add_node(peer)
     p = load_fish_params()
     try:
-        _spin(executor, lambda: ctl.ready and pub[tp.TWIST.name].get_subscription_count() > 0)
-        arm = peer.create_publisher(Clock, tp.ARM.name, topic_qos_profile(tp.ARM))
-        arm.publish(Clock())
-        _spin(executor, lambda: ctl.origin_ns == 0)
         for k in range(1, 1801):  # 18 s at 100 Hz
             t = k / 100.0
             nu = (0.08, 0.003 * math.sin(0.05 * t), 0.04 * math.sin(0.05 * t))
@@ -294,10 +285,7 @@ def test_controller_reports_the_yaw_drag_error_on_diagnostics(
         warn = [s for s in statuses if s.name.endswith("/model_watch")]
         assert warn[0].level == DiagnosticStatus.WARN and warn[0].message == state.message
     finally:
-        executor.remove_node(ctl)
-        executor.remove_node(peer)
-        ctl.destroy_node()
-        peer.destroy_node()
+        _close_rig(ctl, peer, executor)
 
 
 def test_recorder_refuses_nan_and_records_raw(
