@@ -39,37 +39,50 @@ def test_playback_publishes_the_recorded_bytes_and_clock(
     sub_node = rclpy.create_node("probe", context=ros_context)
     got: dict[str, list[bytes]] = {}
     clock: list[int] = []
+    subs = []
     for spec in RECORDED_TOPICS:  # the measured tail is played back too
         if spec.name in node.topics:
-            sub_node.create_subscription(
+            sub = sub_node.create_subscription(
                 MSG_TYPES[spec.msg_type],
                 spec.name,
                 lambda raw, n=spec.name: got.setdefault(n, []).append(raw),
                 qos_profile(spec.qos, 1000),
                 raw=True,
             )
-    sub_node.create_subscription(
-        MSG_TYPES[CLOCK.msg_type],
-        CLOCK.name,
-        lambda raw: clock.append(stamp_ns(raw)),
-        qos_profile(CLOCK.qos, 1000),
-        raw=True,
+            subs.append(sub)
+    subs.append(
+        sub_node.create_subscription(
+            MSG_TYPES[CLOCK.msg_type],
+            CLOCK.name,
+            lambda raw: clock.append(stamp_ns(raw)),
+            qos_profile(CLOCK.qos, 1000),
+            raw=True,
+        )
     )
     executor = make_executor(ros_context)
     executor.add_node(sub_node)
     deadline = time.monotonic() + 10.0
-    # every topic matched, /clock too (CI once played before the /clock match: no clock seen)
-    while (
-        min(node.subscriber_counts().values()) < 1 or (node.clock_subscriber_count() or 0) < 1
-    ) and time.monotonic() < deadline:
+
+    def matched() -> bool:
+        """Both sides of every topic and /clock matched. The writer's count alone is not
+        enough: CI once saw the /clock writer matched and its reader not yet, and every
+        /clock sample of the play was dropped (2026-12-25)."""
+        writers = min(node.subscriber_counts().values()) >= 1
+        clock_writer = (node.clock_subscriber_count() or 0) >= 1
+        return writers and clock_writer and all(s.get_publisher_count() >= 1 for s in subs)
+
+    while not matched() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
-    assert node.clock_subscriber_count() == 1
+    assert matched() and node.clock_subscriber_count() == 1
     time.sleep(0.3)
     t0 = time.perf_counter()
     result = replay.play(messages, node, rate=1.0)
     elapsed = time.perf_counter() - t0
     deadline = time.monotonic() + 3.0
-    while sum(map(len, got.values())) < len(messages) and time.monotonic() < deadline:
+    stamps = sorted({m.log_ns for m in messages})
+    while (
+        sum(map(len, got.values())) < len(messages) or len(clock) < len(stamps)
+    ) and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     executor.remove_node(sub_node)
     sub_node.destroy_node()
@@ -77,7 +90,7 @@ def test_playback_publishes_the_recorded_bytes_and_clock(
     assert result["published"] == len(messages)
     for topic in node.topics:
         assert got[topic] == [m.data for m in messages if m.topic == topic]  # as recorded
-    assert clock == sorted({m.log_ns for m in messages})  # one /clock per stamp
+    assert clock == stamps  # one /clock per stamp
     assert 0.29 <= elapsed < 1.0  # at 1x: 0.3 s of recording takes 0.3 s
     # the publish timing is a figure (fish-replay prints it), not a bound of a test: a loaded
     # machine gave p99 15 ms here against 1-2 ms idle
