@@ -140,6 +140,16 @@ class ModelWatchState:
 SIGNALS = ("surge estimate", "yaw estimate", "fin saturation", "yaw drag error")
 
 
+def yaw_drag(params: FishParams, v: float, r: float) -> float:
+    """N(nu) [N m]: the model's yaw drag n_v v + (N_r + N_rr |r|) r.
+
+    The damping share of the yaw row of agent_model.b_times_v; the regressor of
+    :class:`YawDragError`.
+    """
+    p = params
+    return p.n_v * v + (p.n_r + p.n_rr * abs(r)) * r
+
+
 class YawDragError:
     """kappa_psi of the module docstring, one ``step`` per control period.
 
@@ -163,9 +173,8 @@ class YawDragError:
 
     def step(self, nu: np.ndarray, d_hat_psi: float, freq_hz: float) -> float:
         """kappa_psi after this sample (0 for the first window)."""
-        p = self.params
         _, v, r = self.filter.step_values(nu, freq_hz)
-        n_drag = p.n_v * v + (p.n_r + p.n_rr * abs(r)) * r
+        n_drag = yaw_drag(self.params, v, r)
         d = float(d_hat_psi)
         if self._lp is None:
             self._lp = [n_drag, d, n_drag, d]
@@ -336,4 +345,5 @@ __all__ = [
     "ModelWatchState",
     "YawDragError",
     "run_model_watch",
+    "yaw_drag",
 ]

@@ -19,6 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 
+from fish_controller.model_watch import yaw_drag
 from fish_msgs_py import topics as tp
 from fish_msgs_py.cdr import PlanarCodec
 from fish_msgs_py.errors import FishConfigError
@@ -273,9 +274,9 @@ def test_controller_reports_the_yaw_drag_error_on_diagnostics(
         for k in range(1, 1801):  # 18 s at 100 Hz
             t = k / 100.0
             nu = (0.08, 0.003 * math.sin(0.05 * t), 0.04 * math.sin(0.05 * t))
-            yaw_drag = p.n_v * nu[1] + (p.n_r + p.n_rr * abs(nu[2])) * nu[2]
+            drag = yaw_drag(p, nu[1], nu[2])
             pub[tp.REF_TWIST.name].publish(to_msg(tp.REF_TWIST, t, (0.08, 0.0, 0.0)))
-            pub[tp.DIST_HAT.name].publish(to_msg(tp.DIST_HAT, t, (0.0, 0.0, 0.5 * yaw_drag)))
+            pub[tp.DIST_HAT.name].publish(to_msg(tp.DIST_HAT, t, (0.0, 0.0, 0.5 * drag)))
             pub[tp.TWIST.name].publish(to_msg(tp.TWIST, t, nu))
             _spin(executor, lambda k=k: len(fins) >= k)
         state = ctl.model_watch_state

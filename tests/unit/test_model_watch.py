@@ -14,6 +14,7 @@ from fish_controller.model_watch import (
     ModelWatchState,
     YawDragError,
     run_model_watch,
+    yaw_drag,
 )
 from fish_msgs_py.errors import FishConfigError
 from fish_plant.params import FishParams, load_fish_params
@@ -180,10 +181,6 @@ def test_variant_bench_keys_the_identified_file_by_fish_and_code(tmp_path: Path)
 
 
 # --- the yaw drag error (kappa_psi) -------------------------------------------------------------
-def _yaw_drag(p: FishParams, nu: np.ndarray) -> float:
-    return float(p.n_v * nu[1] + (p.n_r + p.n_rr * abs(nu[2])) * nu[2])
-
-
 def _weaving(t: float) -> np.ndarray:
     """A fish turning one way and the other at 0.05 rad/s, up to 0.04 rad/s (a sine path's
     bends: 0.46 of the tightest turn's 0.097 rad/s)."""
@@ -200,7 +197,7 @@ def test_yaw_drag_error_is_the_regression_of_the_estimate_on_the_drag(kappa: flo
     est = YawDragError(p, RATE, ModelWatchConfig())
     for k in range(int(120 * RATE)):
         nu = _weaving(k / RATE)
-        got = est.step(nu, kappa * _yaw_drag(p, nu) + 2e-4, 2.0)
+        got = est.step(nu, kappa * yaw_drag(p, nu[1], nu[2]) + 2e-4, 2.0)
     assert 0.75 * abs(kappa) <= got * math.copysign(1.0, kappa) <= abs(kappa)
 
 
@@ -228,7 +225,7 @@ def _watch_weaving(p_model: FishParams, p_fish: FishParams, seconds: float) -> M
     """The watch on the model p_model while the estimate reports p_fish's yaw drag error."""
     t = np.arange(int(seconds * RATE)) / RATE
     nu = np.array([_weaving(x) for x in t])
-    d_psi = np.array([_yaw_drag(p_model, v) - _yaw_drag(p_fish, v) for v in nu])
+    d_psi = np.array([yaw_drag(p_model, v[1], v[2]) - yaw_drag(p_fish, v[1], v[2]) for v in nu])
     d_hat = np.column_stack([np.zeros(len(t)), np.zeros(len(t)), d_psi])
     fin = np.tile([2.0, 0.1], (len(t), 1))
     return run_model_watch(p_model, t, d_hat, fin, nu=nu)
@@ -250,7 +247,7 @@ def test_the_watch_fires_on_a_yaw_drag_error_beyond_its_bound() -> None:
     assert near.fired_at is None and 0.1 <= near.peak[3] <= 0.15
     t = np.arange(int(40 * RATE)) / RATE
     nu = np.array([_weaving(x) for x in t])
-    d_psi = np.array([0.5 * _yaw_drag(p, v) for v in nu])
+    d_psi = np.array([0.5 * yaw_drag(p, v[1], v[2]) for v in nu])
     blind = run_model_watch(
         p, t, np.column_stack([0 * t, 0 * t, d_psi]), np.tile([2.0, 0.1], (len(t), 1))
     )
