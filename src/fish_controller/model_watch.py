@@ -44,6 +44,11 @@ does not turn reads 0 (and nothing divides by zero):
 x1.5, c_t x0.5, soft_x0.5, wide_turn, fin x0.5) at least 0.38. The bound 0.3 lies between.
 (The same regression on the surge and sway axes was measured and is not used: a tether or the
 second-order wave drift is a drag the observer is there for, and reads 0.5-0.6 there.)
+What it cannot tell (measured 2026-12-25): a yaw torque of the water that changes on the
+turns' time scale. Through the loop it turns the fish a little and the estimate reports it, so
+the estimate follows the drag here too: the nominal fish on a racetrack with a yaw wave of 20 %
+of the authority at 0.1-0.2 rad/s reads 0.47-0.60 and fires at 12-14 s. Its message therefore
+names both causes (``DRAG_ADVICE``) and the test that separates them: identify in still water.
 
 It fires when one of the low-passed signals stays above its bound for ``hold`` seconds, after
 ``start`` seconds (the observer's own transient). Once fired it
@@ -78,6 +83,17 @@ SATURATION_ADVICE = (
     "the fin is at its limits: the path and the water ask more than the fish has, or the fish "
     "does not respond like its model: check the path against the fish (fish-run --retime "
     "flies it slower) or identify it (fish-identify)"
+)
+#: The yaw drag error's advice: a yaw torque of the water that changes on the time scale of the
+#: turns (a slow yaw wave, a wandering tether) makes the yaw estimate follow the yaw drag too,
+#: through the loop (the torque turns the fish a little, the estimate reports the torque), and
+#: within one 10 s window the regression cannot tell the two apart (measured on the nominal
+#: fish: docs/bringing_up_a_fish.md, "What the yaw drag error cannot tell"), so it names both
+#: causes and the test that separates them.
+DRAG_ADVICE = (
+    "the fish's yaw drag differs from its model's, or a slow yaw torque of the water acts in "
+    "step with its turns: identify it in still water (fish-identify); if the fit returns the "
+    "model, the water was the cause"
 )
 
 
@@ -286,7 +302,7 @@ class ModelWatch:
                 what = "of the model's yaw drag" if i == 3 else "of the fin's authority"
                 if i == 2:
                     what = "of the time while tracking"
-                advice = SATURATION_ADVICE if i == 2 else ADVICE
+                advice = (ADVICE, ADVICE, SATURATION_ADVICE, DRAG_ADVICE)[i]
                 message = (
                     f"model watch at t = {t:.1f} s: {SIGNALS[i]} {100 * v:.0f} % {what} "
                     f"(bound {100 * b:.0f} %) for {c.hold:g} s: {advice}"
@@ -338,6 +354,7 @@ def run_model_watch(
 
 __all__ = [
     "ADVICE",
+    "DRAG_ADVICE",
     "SATURATION_ADVICE",
     "SIGNALS",
     "ModelWatch",

@@ -241,6 +241,7 @@ def test_the_watch_fires_on_a_yaw_drag_error_beyond_its_bound() -> None:
     assert half.fired_at is not None
     assert cfg.drag_window + cfg.hold <= half.fired_at <= 20.0
     assert "yaw drag error" in half.message and "fish-identify" in half.message
+    assert "slow yaw torque" in half.message and "still water" in half.message  # both causes
     assert 0.4 <= half.peak[3] <= 0.5
     assert half.peak[1] < cfg.bound  # the estimate alone would not have told
     near = _watch_weaving(p, scaled_params(p, {"yaw_damping": 0.85}), 40.0)
