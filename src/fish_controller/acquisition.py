@@ -300,6 +300,32 @@ def acquisition_step(
     )
 
 
+#: Acquisition is reported slow from this fraction of its timeout on: a warning halfway to
+#: giving up, so that the user hears of a fish that does not settle before the run ends (a rule,
+#: not a measured bound: the nominal fish acquires the shipped paths in 8-33 s of the default
+#: 90 s, docs/bringing_up_a_fish.md; a fish whose lever arm is 30 % short does not acquire the
+#: sine at all while the model watch stays silent).
+SLOW_FRACTION = 0.5
+#: What a slow acquisition can mean, in the warning.
+SLOW_ADVICE = (
+    "the path may ask more than this fish has (fish-run --retime flies it slower), or the fish "
+    "does not respond like its model (fish-identify)"
+)
+
+
+def slow_acquisition(state: AcquisitionState, t: float, tol: AcquisitionTolerances) -> str:
+    """The warning once acquisition has run ``SLOW_FRACTION`` of its timeout ('' before, after).
+
+    Names the time, the timeout, the condition not met at this step and the advice.
+    """
+    if state.phase != PHASE_ACQUIRING or t < SLOW_FRACTION * tol.timeout:
+        return ""
+    return (
+        f"still acquiring at t = {t:.1f} s (gives up at {tol.timeout:g} s): {state.reason}: "
+        f"{SLOW_ADVICE}"
+    )
+
+
 def tracking_time(state: AcquisitionState, t: float) -> float:
     """Reference time at t once the clock runs: tau_c + (t - t_c) [s]."""
     assert state.t_clock is not None and state.tau_clock is not None

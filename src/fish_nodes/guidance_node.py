@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus  # issue 9 hook
 
+from fish_controller.acquisition import PHASE_NAMES, slow_acquisition
 from fish_controller.guidance import GuidanceGains
 from fish_msgs_py import graph
 from fish_msgs_py.topics import (
@@ -79,6 +80,7 @@ class GuidanceNode(BlockNode):
     def step_block(self, t: float, inputs: Sequence[tuple[float, ...]]) -> tuple[Triple, ...]:
         """Reference at t, (u_r, r_r) of Eq 22 and the current estimate."""
         fin_prev, eta, nu, d_hat = inputs  # d_hat: issue 10 hook
+        self.step_t = t
         gd = self.block.step(
             t, np.array(eta), np.array(nu), (fin_prev[0], fin_prev[1]), np.array(d_hat)
         )
@@ -87,6 +89,10 @@ class GuidanceNode(BlockNode):
             self.guidance_stop = gd.message
             self.get_logger().error(gd.message)
             self.publish_diagnostics()
+        elif not getattr(self, "slow_reported", False) and self._slow_message():
+            self.slow_reported = True  # once: the status repeats it until the clock starts
+            self.get_logger().warning(self._slow_message())
+            self.publish_diagnostics()
         return (
             (float(rt[0]), 0.0, float(rt[1])),
             (float(rp[0]), float(rp[1]), float(rp[2])),
@@ -94,12 +100,36 @@ class GuidanceNode(BlockNode):
             gd.phase_vector,  # issue 9 hook: /fish/reference/phase
         )
 
+    def _slow_message(self) -> str:
+        """The slow-acquisition warning of this step ('' if none; issue 11)."""
+        block = self.block
+        return slow_acquisition(block.acquisition, getattr(self, "step_t", 0.0), block.tolerances)
+
+    def diagnostic_values(self) -> dict[str, Any]:
+        """The phase, why acquisition is not done yet, and when the reference clock started."""
+        block = getattr(self, "block", None)
+        if block is None:  # a status published before the block was built
+            return super().diagnostic_values()
+        acq = block.acquisition
+        return {
+            **super().diagnostic_values(),
+            "phase": PHASE_NAMES.get(acq.phase, str(acq.phase)),
+            "acquisition": acq.reason,  # the first unmet trim condition ("" once tracking)
+            "clock_started_at_s": "" if acq.t_clock is None else f"{acq.t_clock:.2f}",
+        }
+
     def extra_statuses(self) -> list[DiagnosticStatus]:
-        """An ERROR status once the guidance ended the run (issue 9: watch or acquisition)."""
+        """ERROR once the guidance ended the run (issue 9), WARN while acquisition is slow.
+
+        Slow: beyond half its timeout (``acquisition.slow_acquisition``, issue 11).
+        """
         why = getattr(self, "guidance_stop", "")
-        if not why:
-            return []
-        return [self.watch_status(DiagnosticStatus.ERROR, "divergence_watch", why)]
+        if why:
+            return [self.watch_status(DiagnosticStatus.ERROR, "divergence_watch", why)]
+        slow = self._slow_message()
+        if slow:
+            return [self.watch_status(DiagnosticStatus.WARN, "acquisition", slow)]
+        return []
 
 
 def main(args: list[str] | None = None) -> None:

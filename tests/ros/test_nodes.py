@@ -289,6 +289,69 @@ def test_controller_reports_the_yaw_drag_error_on_diagnostics(
         _close_rig(ctl, peer, executor)
 
 
+def test_guidance_warns_on_diagnostics_while_acquisition_is_slow(
+    ros_context: rclpy.Context, params_file: Path
+) -> None:
+    """The guidance node alone, in real time (issue 11): a fish that holds still off the path
+    never acquires; from half the acquisition timeout its status carries a WARN named
+    ``guidance/acquisition`` with the unmet condition and the advice, and its values the
+    phase and the reason."""
+    g = _node(
+        GuidanceNode, ros_context, params_file, lockstep=False, **{"gains.acq_timeout": 10.0}
+    )
+    peer = rclpy.create_node("peer", namespace="fish", context=ros_context)
+    refs: list[TwistStamped] = []
+    statuses: list[Any] = []
+    for spec in (tp.REF_POSE, tp.REF_TWIST, tp.CURRENT_HAT, tp.REF_PHASE):
+        for i in range(3):  # as many readers as the start gate may count
+            cb = refs.append if (spec is tp.REF_TWIST and i == 0) else (lambda m: None)
+            peer.create_subscription(
+                MSG_TYPES[spec.msg_type], spec.name, cb, qos_profile(spec.qos)
+            )
+    peer.create_subscription(
+        DiagnosticArray,
+        tp.DIAGNOSTICS.name,
+        lambda m: statuses.extend(m.status),
+        topic_qos_profile(tp.DIAGNOSTICS),
+    )
+    pub = {
+        spec.name: peer.create_publisher(
+            MSG_TYPES[spec.msg_type], spec.name, qos_profile(spec.qos)
+        )
+        for spec in (tp.POSE, tp.TWIST, tp.FIN, tp.DIST_HAT)
+    }
+    executor = make_executor(ros_context)
+    executor.add_node(g)
+    executor.add_node(peer)
+    try:
+        _spin(executor, lambda: g.ready)
+        arm = peer.create_publisher(Clock, tp.ARM.name, topic_qos_profile(tp.ARM))
+        arm.publish(Clock())
+        _spin(executor, lambda: g.origin_ns == 0)
+        pub[tp.FIN.name].publish(to_msg(tp.FIN, 0.0, (0.0, 0.0, 0.0)))
+        pub[tp.DIST_HAT.name].publish(to_msg(tp.DIST_HAT, 0.0, (0.0, 0.0, 0.0)))
+        for k in range(1, 601):  # 6 s at 100 Hz, at rest 0.3 m beside the path's start
+            t = k / 100.0
+            pub[tp.POSE.name].publish(to_msg(tp.POSE, t, (0.0, 0.3, 0.0)))
+            pub[tp.TWIST.name].publish(to_msg(tp.TWIST, t, (0.0, 0.0, 0.0)))
+            _spin(executor, lambda k=k: len(refs) >= k)
+        g.publish_diagnostics()
+        _spin(executor, lambda: any(s.name.endswith("guidance/acquisition") for s in statuses))
+        warn = [s for s in statuses if s.name.endswith("guidance/acquisition")][-1]
+        assert warn.level == DiagnosticStatus.WARN
+        assert warn.message.startswith("still acquiring at t = "), warn.message
+        assert "(gives up at 10 s)" in warn.message and "fish-identify" in warn.message
+        own = [s for s in statuses if s.name.endswith("/guidance")][-1]
+        values = {kv.key: kv.value for kv in own.values}
+        assert values["phase"] == "acquiring" and values["acquisition"], values
+        assert values["clock_started_at_s"] == ""
+    finally:
+        executor.remove_node(g)
+        executor.remove_node(peer)
+        g.destroy_node()
+        peer.destroy_node()
+
+
 def test_recorder_refuses_nan_and_records_raw(
     ros_context: rclpy.Context, tmp_path: object
 ) -> None:
