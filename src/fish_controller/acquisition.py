@@ -300,12 +300,13 @@ def acquisition_step(
     )
 
 
-#: Acquisition is reported slow from this fraction of its timeout on: a warning halfway to
-#: giving up, so that the user hears of a fish that does not settle before the run ends (a rule,
-#: not a measured bound: the nominal fish acquires the shipped paths in 8-33 s of the default
-#: 90 s, docs/bringing_up_a_fish.md; a fish whose lever arm is 30 % short does not acquire the
-#: sine at all while the model watch stays silent).
-SLOW_FRACTION = 0.5
+#: Acquisition is reported slow from this fraction of its timeout on: a warning before giving
+#: up, so that the user hears of a fish that does not settle before the run ends. A rule with a
+#: measured margin: the nominal fish acquires the shipped scenarios in 8-33 s and the twelve
+#: flown paths of the path family (fly_family --random 6) in 32-46 s, against 60 s of the
+#: default 90 s timeout (docs/bringing_up_a_fish.md); a fish whose lever arm is 30 % short does
+#: not acquire the sine at all while the model watch stays silent.
+SLOW_FRACTION = 2.0 / 3.0
 #: What a slow acquisition can mean, in the warning.
 SLOW_ADVICE = (
     "the path may ask more than this fish has (fish-run --retime flies it slower), or the fish "

@@ -121,7 +121,7 @@ class GuidanceNode(BlockNode):
     def extra_statuses(self) -> list[DiagnosticStatus]:
         """ERROR once the guidance ended the run (issue 9), WARN while acquisition is slow.
 
-        Slow: beyond half its timeout (``acquisition.slow_acquisition``, issue 11).
+        Slow: beyond two thirds of its timeout (``acquisition.slow_acquisition``, issue 11).
         """
         why = getattr(self, "guidance_stop", "")
         if why:

@@ -293,7 +293,7 @@ def test_guidance_warns_on_diagnostics_while_acquisition_is_slow(
     ros_context: rclpy.Context, params_file: Path
 ) -> None:
     """The guidance node alone, in real time (issue 11): a fish that holds still off the path
-    never acquires; from half the acquisition timeout its status carries a WARN named
+    never acquires; from two thirds of the acquisition timeout its status carries a WARN named
     ``guidance/acquisition`` with the unmet condition and the advice, and its values the
     phase and the reason."""
     g = _node(
@@ -330,7 +330,7 @@ def test_guidance_warns_on_diagnostics_while_acquisition_is_slow(
         _spin(executor, lambda: g.origin_ns == 0)
         pub[tp.FIN.name].publish(to_msg(tp.FIN, 0.0, (0.0, 0.0, 0.0)))
         pub[tp.DIST_HAT.name].publish(to_msg(tp.DIST_HAT, 0.0, (0.0, 0.0, 0.0)))
-        for k in range(1, 601):  # 6 s at 100 Hz, at rest 0.3 m beside the path's start
+        for k in range(1, 701):  # 7 s at 100 Hz, at rest 0.3 m beside the path's start
             t = k / 100.0
             pub[tp.POSE.name].publish(to_msg(tp.POSE, t, (0.0, 0.3, 0.0)))
             pub[tp.TWIST.name].publish(to_msg(tp.TWIST, t, (0.0, 0.0, 0.0)))

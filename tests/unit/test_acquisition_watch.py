@@ -78,14 +78,14 @@ def test_timeout_fails_with_the_unmet_condition() -> None:
     assert acquisition_step(states[-1], 40.0, IN_TRIM, TOL).phase == PHASE_FAILED
 
 
-def test_a_slow_acquisition_warns_halfway_to_the_timeout() -> None:
-    """Silent before half the timeout; from then on, until it gives up, the warning names the
-    time, the timeout, the unmet condition and both causes; silent once tracking."""
+def test_a_slow_acquisition_warns_before_the_timeout() -> None:
+    """Silent before two thirds of the timeout; from then on, until it gives up, the warning
+    names the time, the timeout, the unmet condition and both causes; silent once tracking."""
     slow = TrimErrors(tau=1.0, cross_track=0.03, heading=0.0, speed=0.0, yaw_rate=0.0)
     states = _run([slow] * 3100)
-    assert [slow_acquisition(states[k], k * 0.01, TOL) for k in (0, 1499)] == ["", ""]
-    warn = slow_acquisition(states[1500], 15.0, TOL)
-    assert warn.startswith("still acquiring at t = 15.0 s (gives up at 30 s)"), warn
+    assert [slow_acquisition(states[k], k * 0.01, TOL) for k in (0, 1999)] == ["", ""]
+    warn = slow_acquisition(states[2000], 20.0, TOL)
+    assert warn.startswith("still acquiring at t = 20.0 s (gives up at 30 s)"), warn
     assert "cross-track error 0.03 m > tolerance 0.01 m" in warn
     assert "--retime" in warn and "fish-identify" in warn
     assert states[-1].phase == PHASE_FAILED and slow_acquisition(states[-1], 31.0, TOL) == ""
