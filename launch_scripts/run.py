@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from fish_controller.guidance import LINK_POSE_FILTER  # hook (issue 14)
 from fish_msgs_py.errors import FishConfigError, InfeasibleTrajectoryError, NonFiniteError
 from fish_msgs_py.graph import LOCKSTEP_STALL_TIMEOUT as STALL_TIMEOUT_DEFAULT
 from fish_plant.variants import variant_path  # issue 11 hook
@@ -227,6 +228,16 @@ def main(argv: list[str] | None = None) -> int:
             params_file=_params_arg(args.params),  # issue 11 hook
             plant_params_file=_params_arg(args.plant_params),  # issue 11 hook
         )
+        if args.bridge is not None and "pose_filter" not in scenario.gains:  # issue 14 hook
+            # the serial link carries the pose in whole millimetres (docs/serial_protocol.md):
+            # without the filter the fin chatters at its slew limits (docs/design.md 6.2)
+            gains = {**scenario.gains, "pose_filter": LINK_POSE_FILTER}
+            scenario = scenario.with_overrides(gains=gains)
+            print(
+                f"fish-run: --bridge: gains.pose_filter = {LINK_POSE_FILTER:g} rad/s (the "
+                f"link's 1 mm pose; docs/design.md 6.2)",
+                file=sys.stderr,
+            )
         if args.retime:  # hook (issue 9)
             scenario, factor = retime_scenario(scenario)
             if factor is not None:

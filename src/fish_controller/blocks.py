@@ -40,6 +40,7 @@ from fish_controller.guidance import (
     Guidance,
     GuidanceGains,
     GuidanceOutput,
+    PoseFilter,
     steady_turn_sway,
     water_velocity_world,
 )
@@ -108,6 +109,8 @@ class GuidanceBlock:
         # the position's beat ripple is ~0.1 mm sideways, but the line of sight turns it into
         # k_psi dy / lookahead of yaw-rate demand: averaged in fin phase like the heading
         self.position_filter = BeatAverage(2, rate, params.f_slew)
+        #: the measured position's complementary filter (gains.pose_filter > 0, else None)
+        self.pose_filter = PoseFilter(gains.pose_filter) if gains.pose_filter > 0.0 else None
         self._state = self.guidance.initial_state()
         self.tolerances = AcquisitionTolerances(
             position=gains.acq_tol_position,
@@ -170,6 +173,9 @@ class GuidanceBlock:
             else floats(flt.step(nu, fin_prev[0]))
         )
         e = floats(eta)
+        if self.pose_filter is not None:  # the measured position, quantisation filtered out
+            ph = self.pose_filter.step(e[:2], e[2], nu, self.dt)
+            e = [ph[0], ph[1], e[2]]
         # --- issue 10 hook: the crab a slowly varying lateral disturbance needs, from the
         # observer's estimate low-passed below the lateral loop's bandwidth (u_d / lookahead
         # ~ 0.2 1/s): a wave-frequency estimate fed forward makes the tracking worse

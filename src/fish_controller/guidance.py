@@ -74,6 +74,10 @@ class GuidanceGains:
     # current estimate (a second-order Butterworth low-pass after the 1/gamma stage; 0: off).
     # Set (0.2 rad/s) by the scenarios whose water has an orbital wave motion (swell,
     # wave_drift, offshore); off elsewhere, where its lag only costs (docs/design.md 6.1)
+    pose_filter: float = 0.0  # rad/s, corner w of the complementary filter of the measured
+    # position (PoseFilter; docs/design.md 6.2): the position the guidance uses is the
+    # integrated velocity through the water, corrected towards the measurement at w, so a
+    # quantised or noisy pose (the serial link's 1 mm) does not reach the fin; 0: off
 
     def __post_init__(self) -> None:
         """current_law one of the two laws, every number finite and >= 0 (FishConfigError)."""
@@ -102,6 +106,7 @@ class GuidanceGains:
             "watch_bound",
             "watch_time",
             "current_cutoff",
+            "pose_filter",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
@@ -237,6 +242,66 @@ def kinematic_current_step(
     water = water_now if water_last is None else 0.5 * (water_now + water_last)
     v_new: np.ndarray = v_f_hat + dt * gamma * (ground - water - v_f_hat)
     return v_new
+
+
+#: rad/s, the pose filter's corner where the pose crosses the serial link (1 mm, FISH_STATE;
+#: ``fish-run --bridge`` sets it unless the scenario does): three times the fastest loop that
+#: closes through the fish (about 0.3 1/s, where the fin's side force moves it the wrong way
+#: first; GuidanceGains.lookahead), so that those loops see the measured position, and low
+#: enough that the link's millimetre steps reach the guidance at 0.18 of their size and their
+#: step-to-step increments, which the current estimate differentiates, at 1.5 %
+#: (tests/unit/test_pose_filter.py; the fin's ripple in docs/design.md 6.2).
+LINK_POSE_FILTER = 1.0
+
+
+class PoseFilter:
+    """Complementary filter of the measured position (``GuidanceGains.pose_filter``).
+
+    The position is the integral of the ground velocity J(psi) v + v_c (Eq 1 with the
+    current), and the velocity through the water, the twist, comes at a finer resolution than
+    the pose. The filter integrates it (trapezoid, like the current estimate) with a velocity
+    offset b_hat of its own (the current, and any bias of the twist), and corrects both
+    towards the measured position: a critically damped second-order observer of corner w,
+
+        p_pred = p_hat + dt (J v (trapezoid) + b_hat),   e = p - p_pred,
+        p_hat  = p_pred + 2 w dt e,                      b_hat = b_hat + w^2 dt e.
+
+    Below w the measurement wins, above it the integrated velocity: the measurement's
+    quantisation and noise are attenuated, the beat ripple (in both) passes unchanged. Its own
+    offset makes it unbiased for a constant current (a ramp of the current leaves ramp / w^2)
+    and keeps it independent of the guidance's current estimate, which it feeds.
+    """
+
+    def __init__(self, corner: float) -> None:
+        """The filter with corner ``corner`` [rad/s] (> 0)."""
+        if not (math.isfinite(corner) and corner > 0.0):
+            raise FishConfigError(f"pose_filter={corner!r} must be a finite corner > 0 rad/s")
+        self.corner = float(corner)
+        self.p_hat: tuple[float, float] | None = None
+        self.b_hat = (0.0, 0.0)  # m/s, the velocity offset (world)
+        self._water: tuple[float, float] | None = None
+
+    def step(self, p: Vector, psi: float, nu: Vector, dt: float) -> tuple[float, float]:
+        """The filtered position from the measured one ``p`` (2,), the yaw and the twist."""
+        p0, p1 = float(p[0]), float(p[1])
+        c, s = math.cos(psi), math.sin(psi)
+        w0 = c * float(nu[0]) - s * float(nu[1])
+        w1 = s * float(nu[0]) + c * float(nu[1])
+        if self.p_hat is None or self._water is None:
+            self.p_hat = (p0, p1)
+        else:
+            h0, h1 = self.p_hat
+            l0, l1 = self._water
+            b0, b1 = self.b_hat
+            q0 = h0 + dt * (0.5 * (w0 + l0) + b0)
+            q1 = h1 + dt * (0.5 * (w1 + l1) + b1)
+            e0, e1 = p0 - q0, p1 - q1
+            k1 = min(2.0 * self.corner * dt, 1.0)
+            k2 = self.corner * self.corner * dt
+            self.p_hat = (q0 + k1 * e0, q1 + k1 * e1)
+            self.b_hat = (b0 + k2 * e0, b1 + k2 * e1)
+        self._water = (w0, w1)
+        return self.p_hat
 
 
 class Guidance:

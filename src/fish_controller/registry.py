@@ -260,7 +260,7 @@ def _fields_of_type(cls: type[Any], kind: type) -> set[str]:
 #: estimate, the acquisition's trim test and the divergence watch, which are the same for
 #: every controller of a comparison. None collides with a baseline's own gain name.
 SHARED_GUIDANCE_GAINS: frozenset[str] = frozenset(
-    {"gamma", "current_law", "v_f_max", "adapt_current", "current_cutoff"}
+    {"gamma", "current_law", "v_f_max", "adapt_current", "current_cutoff", "pose_filter"}
     | {f.name for f in dataclasses.fields(GuidanceGains) if f.name.startswith(("acq_", "watch_"))}
 )
 

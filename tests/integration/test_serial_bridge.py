@@ -22,7 +22,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 
+from fish_controller.guidance import LINK_POSE_FILTER
 from fish_msgs_py import topics as tp
 from fish_msgs_py.wire import codec, link
 from fish_system.bag import read_bag
@@ -256,6 +258,11 @@ def test_bridge_end_to_end_through_the_graph(
     assert np.isin(np.round(fin["t"] * 1e9), np.round(pose["t"] * 1e9)).mean() > 0.99
     assert assert_only_genuine_states(out, tmp_path / "states.csv") == len(pose["t"])
     assert bridge["link_rx"]["rejected"] == 0 and bridge["reboots"] == 0
+    # the link's whole-millimetre pose goes through the guidance's pose filter (design.md 6.2)
+    params = yaml.safe_load((out / "ros_params.yaml").read_text())
+    gains = params["/fish/guidance"]["ros__parameters"]["gains"]
+    assert gains["pose_filter"] == LINK_POSE_FILTER, gains
+    assert f"gains.pose_filter = {LINK_POSE_FILTER:g} rad/s" in r.stderr, r.stderr
     # every FISH_TAIL (10 Hz) after the first state went out on /fish/fin/state
     assert 30 <= bridge["tails_published"] <= 70, bridge["tails_published"]
     counters = {k: v for k, v in emu.items() if isinstance(v, int)}  # for a failure's message
