@@ -282,8 +282,15 @@ class PoseFilter:
         self._water: tuple[float, float] | None = None
 
     def step(self, p: Vector, psi: float, nu: Vector, dt: float) -> tuple[float, float]:
-        """The filtered position from the measured one ``p`` (2,), the yaw and the twist."""
+        """The filtered position from the measured one ``p`` (2,), the yaw and the twist.
+
+        Raises:
+            NonFiniteError: an input is not finite; the filter's state is left as it was, so
+                a rejected sample does not poison the samples after it.
+        """
         p0, p1 = float(p[0]), float(p[1])
+        if not all(math.isfinite(v) for v in (p0, p1, psi, float(nu[0]), float(nu[1]))):
+            raise NonFiniteError(f"pose filter input not finite: p=({p0}, {p1}), psi={psi}")
         c, s = math.cos(psi), math.sin(psi)
         w0 = c * float(nu[0]) - s * float(nu[1])
         w1 = s * float(nu[0]) + c * float(nu[1])

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from fish_controller.guidance import LINK_POSE_FILTER, GuidanceGains, PoseFilter
-from fish_msgs_py.errors import FishConfigError
+from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_msgs_py.wire.codec import FishState, state_fields, state_from_fields
 from fish_system.closed_loop import ClosedLoop
 from fish_system.scenario import load_scenario
@@ -97,6 +97,18 @@ def test_a_bad_corner_is_refused_by_name(bad: float) -> None:
     if not bad == 0.0:
         with pytest.raises(FishConfigError, match="pose_filter"):
             GuidanceGains(pose_filter=bad)
+
+
+def test_a_non_finite_sample_is_refused_and_does_not_poison_the_filter() -> None:
+    p, psi, nu, _ = _turning_fish(200)
+    flt = PoseFilter(LINK_POSE_FILTER)
+    _filtered(flt, p[:100], psi[:100], nu[:100])
+    before = (flt.p_hat, flt.b_hat)
+    with pytest.raises(NonFiniteError, match="pose filter"):
+        flt.step(np.array([math.nan, 0.0]), float(psi[100]), nu[100], DT)
+    assert (flt.p_hat, flt.b_hat) == before
+    out = flt.step(p[100], float(psi[100]), nu[100], DT)
+    assert all(math.isfinite(v) for v in out)
 
 
 class _WireLoop(ClosedLoop):
