@@ -111,6 +111,7 @@ class GuidanceBlock:
         self.position_filter = BeatAverage(2, rate, params.f_slew)
         #: the measured position's complementary filter (gains.pose_filter > 0, else None)
         self.pose_filter = PoseFilter(gains.pose_filter) if gains.pose_filter > 0.0 else None
+        self._pose_t: float | None = None  # s, the time of the last state it took
         self._state = self.guidance.initial_state()
         self.tolerances = AcquisitionTolerances(
             position=gains.acq_tol_position,
@@ -174,7 +175,11 @@ class GuidanceBlock:
         )
         e = floats(eta)
         if self.pose_filter is not None:  # the measured position, quantisation filtered out
-            ph = self.pose_filter.step(e[:2], e[2], nu, self.dt)
+            # over the states' own interval: a dropped state is integrated, not a jump
+            last = self._pose_t
+            dt_pose = self.dt if last is None else max(t - last, 0.0)
+            self._pose_t = t
+            ph = self.pose_filter.step(e[:2], e[2], nu, dt_pose)
             e = [ph[0], ph[1], e[2]]
         # --- issue 10 hook: the crab a slowly varying lateral disturbance needs, from the
         # observer's estimate low-passed below the lateral loop's bandwidth (u_d / lookahead

@@ -284,6 +284,9 @@ class PoseFilter:
     def step(self, p: Vector, psi: float, nu: Vector, dt: float) -> tuple[float, float]:
         """The filtered position from the measured one ``p`` (2,), the yaw and the twist.
 
+        ``dt`` [s] is the time since the sample before (>= 0; 0, a repeated sample, leaves the
+        estimate as it was).
+
         Raises:
             NonFiniteError: an input is not finite; the filter's state is left as it was, so
                 a rejected sample does not poison the samples after it.
@@ -296,7 +299,7 @@ class PoseFilter:
         w1 = s * float(nu[0]) + c * float(nu[1])
         if self.p_hat is None or self._water is None:
             self.p_hat = (p0, p1)
-        else:
+        elif dt > 0.0:
             h0, h1 = self.p_hat
             l0, l1 = self._water
             b0, b1 = self.b_hat

@@ -99,6 +99,26 @@ def test_a_bad_corner_is_refused_by_name(bad: float) -> None:
             GuidanceGains(pose_filter=bad)
 
 
+def test_dropped_and_repeated_samples_are_taken_at_their_own_times() -> None:
+    # the link drops every fourth state (the filter gets the next one 0.02 s later) and
+    # repeats one: integrated over the states' own intervals, the exact pose still passes
+    p, psi, nu, _ = _turning_fish(6000)
+    flt = PoseFilter(LINK_POSE_FILTER)
+    out, last = [], None
+    for k in range(len(p)):
+        if k % 4 == 3:
+            continue
+        dt = DT if last is None else (k - last) * DT
+        last = k
+        out.append((k, flt.step(p[k], float(psi[k]), nu[k], dt)))
+        if k == 4000:
+            again = flt.step(p[k], float(psi[k]), nu[k], 0.0)  # the same state twice
+            assert again == out[-1][1]
+    settled = [(k, q) for k, q in out if k > int(10.0 / LINK_POSE_FILTER / DT)]
+    err = max(float(np.max(np.abs(np.array(q) - p[k]))) for k, q in settled)
+    assert err < 2e-5, err
+
+
 def test_a_non_finite_sample_is_refused_and_does_not_poison_the_filter() -> None:
     p, psi, nu, _ = _turning_fish(200)
     flt = PoseFilter(LINK_POSE_FILTER)
