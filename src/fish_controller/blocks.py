@@ -52,6 +52,12 @@ from fish_plant.filters import TailBeatFilter
 from fish_plant.params import FishParams
 from fish_plant.vec import floats
 
+#: -, an interval between two states longer than this many control periods means the link
+#: dropped the states between them (one dropped state makes 2; the stamps' jitter through the
+#: serial bridge is +-2 %, docs/serial_protocol.md): the blocks then integrate over the real
+#: interval. Below it they use the nominal period, so a lockstep run is unchanged to the bit.
+DROPPED_STATE = 1.5
+
 
 # --- guidance --------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -111,7 +117,7 @@ class GuidanceBlock:
         self.position_filter = BeatAverage(2, rate, params.f_slew)
         #: the measured position's complementary filter (gains.pose_filter > 0, else None)
         self.pose_filter = PoseFilter(gains.pose_filter) if gains.pose_filter > 0.0 else None
-        self._pose_t: float | None = None  # s, the time of the last state it took
+        self._t_last: float | None = None  # s, the time of the state before
         self._state = self.guidance.initial_state()
         self.tolerances = AcquisitionTolerances(
             position=gains.acq_tol_position,
@@ -174,12 +180,14 @@ class GuidanceBlock:
             else floats(flt.step(nu, fin_prev[0]))
         )
         e = floats(eta)
+        # the interval since the state before: the control period, or, where the link dropped
+        # states, their real interval, so that the current estimate's position difference is
+        # divided by the time it took (docs/design.md 6.2)
+        gap = None if self._t_last is None else t - self._t_last
+        self._t_last = t
+        dt_step = gap if gap is not None and gap > DROPPED_STATE * self.dt else self.dt
         if self.pose_filter is not None:  # the measured position, quantisation filtered out
-            # over the states' own interval: a dropped state is integrated, not a jump
-            last = self._pose_t
-            dt_pose = self.dt if last is None else max(t - last, 0.0)
-            self._pose_t = t
-            ph = self.pose_filter.step(e[:2], e[2], nu, dt_pose)
+            ph = self.pose_filter.step(e[:2], e[2], nu, self.dt if gap is None else max(gap, 0.0))
             e = [ph[0], ph[1], e[2]]
         # --- issue 10 hook: the crab a slowly varying lateral disturbance needs, from the
         # observer's estimate low-passed below the lateral loop's bandwidth (u_d / lookahead
@@ -223,7 +231,7 @@ class GuidanceBlock:
             eta_g,
             nu_avg,
             ref,
-            self.dt,
+            dt_step,
             nu_raw=nu,
             crab_feedforward=self.crab_feedforward,
             eta_raw=e,

@@ -14,9 +14,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from fish_controller.blocks import GuidanceBlock
 from fish_controller.guidance import LINK_POSE_FILTER, GuidanceGains, PoseFilter
+from fish_controller.trajectories import make_trajectory
 from fish_msgs_py.errors import FishConfigError, NonFiniteError
 from fish_msgs_py.wire.codec import FishState, state_fields, state_from_fields
+from fish_plant.params import load_fish_params
 from fish_system.closed_loop import ClosedLoop
 from fish_system.scenario import load_scenario
 
@@ -161,3 +164,29 @@ def test_the_fin_does_not_chatter_on_the_links_pose() -> None:
     wire_filtered = _freq_ripple(_WireLoop(on))
     assert wire > 3.0 * exact, (wire, exact)  # the fault this filter is for
     assert wire_filtered < 1.5 * exact, (wire_filtered, exact)
+
+
+def _current_after_a_drop(drop: bool) -> float:
+    """Largest |v_f_hat| of the guidance block on a fish gliding at 0.08 m/s in still water."""
+    params = load_fish_params(None)
+    block = GuidanceBlock(
+        params, GuidanceGains(), make_trajectory({"type": "sine"}), rate=1.0 / DT
+    )
+    worst = 0.0
+    for k in range(400):
+        if drop and k == 200:
+            continue  # the link dropped this state
+        t = k * DT
+        step = block.step(
+            t, np.array([0.08 * t, 0.0, 0.0]), np.array([0.08, 0.0, 0.0]), (2.0, 0.0)
+        )
+        if k > 200:
+            worst = max(worst, float(np.hypot(*step.out.v_f_hat)))
+    return worst
+
+
+def test_a_dropped_state_is_not_a_current() -> None:
+    # the current estimate differences the position: over the dropped state's real interval
+    # (DROPPED_STATE), not the control period, or 1.6 mm / 0.01 s would read as 0.08 m/s
+    assert _current_after_a_drop(drop=False) < 1e-9
+    assert _current_after_a_drop(drop=True) < 1e-9
