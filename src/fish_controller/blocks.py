@@ -54,8 +54,8 @@ from fish_plant.vec import floats
 
 #: -, an interval between two states longer than this many control periods means the link
 #: dropped the states between them (one dropped state makes 2; the stamps' jitter through the
-#: serial bridge is +-2 %, docs/serial_protocol.md): the blocks then integrate over the real
-#: interval. Below it they use the nominal period, so a lockstep run is unchanged to the bit.
+#: serial bridge is +-2 %, docs/design.md 6.2): the guidance then differences the position over
+#: the real interval. Below it, the control period: a lockstep run is unchanged to the bit.
 DROPPED_STATE = 1.5
 
 
