@@ -194,10 +194,15 @@ def steady_turn_sway(params: FishParams, u: float, r: float) -> float:
     return math.copysign(mag, b)
 
 
+def water_velocity_xy(psi: float, u: float, v: float) -> tuple[float, float]:
+    """J(psi) (u, v) as two floats: the velocity through the water in the world frame (Eq 1)."""
+    c, s = math.cos(psi), math.sin(psi)
+    return c * u - s * v, s * u + c * v
+
+
 def water_velocity_world(psi: float, nu: Vector) -> np.ndarray:
     """J(psi) (u, v): the velocity through the water in the world frame (Eq 1)."""
-    c, s = math.cos(psi), math.sin(psi)
-    return np.array([c * float(nu[0]) - s * float(nu[1]), s * float(nu[0]) + c * float(nu[1])])
+    return np.array(water_velocity_xy(psi, float(nu[0]), float(nu[1])))
 
 
 def clip_norm(v: np.ndarray, bound: float) -> np.ndarray:
@@ -294,9 +299,7 @@ class PoseFilter:
         p0, p1 = float(p[0]), float(p[1])
         if not all(math.isfinite(v) for v in (p0, p1, psi, float(nu[0]), float(nu[1]))):
             raise NonFiniteError(f"pose filter input not finite: p=({p0}, {p1}), psi={psi}")
-        c, s = math.cos(psi), math.sin(psi)
-        w0 = c * float(nu[0]) - s * float(nu[1])
-        w1 = s * float(nu[0]) + c * float(nu[1])
+        w0, w1 = water_velocity_xy(psi, float(nu[0]), float(nu[1]))
         if self.p_hat is None or self._water is None:
             self.p_hat = (p0, p1)
         elif dt > 0.0:
@@ -416,8 +419,7 @@ class Guidance:
         er = e if eta_raw is None else floats(eta_raw)
         nr = n if nu_raw is None else floats(nu_raw)
         pn0, pn1 = er[0], er[1]
-        cw, sw = math.cos(er[2]), math.sin(er[2])  # J(psi) (u, v), water_velocity_world
-        wn0, wn1 = cw * nr[0] - sw * nr[1], sw * nr[0] + cw * nr[1]
+        wn0, wn1 = water_velocity_xy(er[2], nr[0], nr[1])
         v0, v1 = vf0, vf1
         k0, k1 = (vf0, vf1) if state.v_f_kin is None else floats(state.v_f_kin)
         q0, q1 = (0.0, 0.0) if state.v_f_rate is None else floats(state.v_f_rate)

@@ -48,6 +48,11 @@ class GuidanceNode(BlockNode):
     )
     HOLD_ACTION = "publishing the last valid reference"
 
+    #: the slow-acquisition warning of the last step ('' if none; issue 11), and whether it
+    #: was logged (once)
+    slow_message: str = ""
+    slow_reported: bool = False
+
     def __init__(self, **kwargs: Any) -> None:
         """Build the guidance block on its (checked) trajectory and wire the topics."""
         super().__init__(**kwargs)
@@ -80,7 +85,6 @@ class GuidanceNode(BlockNode):
     def step_block(self, t: float, inputs: Sequence[tuple[float, ...]]) -> tuple[Triple, ...]:
         """Reference at t, (u_r, r_r) of Eq 22 and the current estimate."""
         fin_prev, eta, nu, d_hat = inputs  # d_hat: issue 10 hook
-        self.step_t = t
         gd = self.block.step(
             t, np.array(eta), np.array(nu), (fin_prev[0], fin_prev[1]), np.array(d_hat)
         )
@@ -89,9 +93,10 @@ class GuidanceNode(BlockNode):
             self.guidance_stop = gd.message
             self.get_logger().error(gd.message)
             self.publish_diagnostics()
-        elif not getattr(self, "slow_reported", False) and self._slow_message():
+        self.slow_message = slow_acquisition(self.block.acquisition, t, self.block.tolerances)
+        if not gd.message and self.slow_message and not self.slow_reported:
             self.slow_reported = True  # once: the status repeats it until the clock starts
-            self.get_logger().warning(self._slow_message())
+            self.get_logger().warning(self.slow_message)
             self.publish_diagnostics()
         return (
             (float(rt[0]), 0.0, float(rt[1])),
@@ -99,11 +104,6 @@ class GuidanceNode(BlockNode):
             (float(vf[0]), float(vf[1]), 0.0),
             gd.phase_vector,  # issue 9 hook: /fish/reference/phase
         )
-
-    def _slow_message(self) -> str:
-        """The slow-acquisition warning of this step ('' if none; issue 11)."""
-        block = self.block
-        return slow_acquisition(block.acquisition, getattr(self, "step_t", 0.0), block.tolerances)
 
     def diagnostic_values(self) -> dict[str, Any]:
         """The phase, why acquisition is not done yet, and when the reference clock started."""
@@ -126,9 +126,8 @@ class GuidanceNode(BlockNode):
         why = getattr(self, "guidance_stop", "")
         if why:
             return [self.watch_status(DiagnosticStatus.ERROR, "divergence_watch", why)]
-        slow = self._slow_message()
-        if slow:
-            return [self.watch_status(DiagnosticStatus.WARN, "acquisition", slow)]
+        if self.slow_message:
+            return [self.watch_status(DiagnosticStatus.WARN, "acquisition", self.slow_message)]
         return []
 
 
